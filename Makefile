@@ -1,0 +1,44 @@
+# rotorfusion: two commands set everything up on a fresh machine.
+#   make demo   creates .venv, installs, runs the main job on the bundled recording
+#   make test   creates .venv, installs, runs ruff and the whole test suite
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed-dev
+BENCH_STAMP := $(VENV)/.installed-bench
+
+.PHONY: test demo lint bench reproduce install clean
+
+$(BIN)/python:
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+
+$(STAMP): pyproject.toml | $(BIN)/python
+	$(BIN)/python -m pip install --quiet -e ".[dev,plot,data]"
+	touch $(STAMP)
+
+$(BENCH_STAMP): $(STAMP)
+	$(BIN)/python -m pip install --quiet -e ".[dev,plot,data,bench]"
+	touch $(BENCH_STAMP)
+
+install: $(STAMP)
+
+lint: $(STAMP)
+	$(BIN)/ruff check .
+
+test: $(STAMP)
+	$(BIN)/ruff check .
+	$(BIN)/python -m pytest -q
+
+demo: $(STAMP)
+	$(BIN)/python examples/demo.py
+
+bench: $(BENCH_STAMP)
+	$(BIN)/python benchmarks/speed.py
+	$(BIN)/python benchmarks/broad.py
+
+reproduce: $(STAMP)
+	$(BIN)/rotorfusion reproduce --out reproduction
+
+clean:
+	rm -rf $(VENV) .pytest_cache .ruff_cache .mypy_cache build dist src/*.egg-info

@@ -1,0 +1,140 @@
+"""One source for every step: compiled with numba, or rebuilt as plain Python.
+
+Kernel functions are written once, in scalar form, with their numeric constants taken from
+module-level names (``HALF``, ``ONE``, … in :mod:`rotorfusion._scalar`). :func:`kernel` compiles
+such a function with numba. :func:`rebuild` makes a new, uncompiled copy of it, and of every
+kernel it calls, with some global names replaced. That one mechanism gives
+
+* the pure-Python step (``rebuild(f)``), which runs the same code on floats or numpy arrays;
+* the single-precision build (``specialize(f, np.float32)``), where the constants become float32
+  so that numba keeps the whole step in single precision;
+* the operation counts of the paper's Tables 1–2, obtained by running the library's own step on a
+  counting number type (:mod:`rotorfusion.reproduce.opcount`).
+"""
+
+from __future__ import annotations
+
+import types
+from collections.abc import Callable
+from typing import Any
+
+import numba
+import numpy as np
+
+# Fast-math flags that are safe here: reassociation, contraction to FMA, reciprocal and
+# approximate functions. 'nnan' and 'ninf' are left out on purpose: the step tests samples for
+# NaN and inf, and those flags would let LLVM delete the tests.
+FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}
+
+_PYTHON_TWIN: dict[int, Callable[..., Any]] = {}
+_KERNELS: dict[int, Any] = {}
+
+
+def kernel(fn: Callable[..., Any] | None = None, *, python: Callable[..., Any] | None = None,
+           parallel: bool = False) -> Any:
+    """Compile ``fn`` with ``numba.njit`` (cached, no GIL, safe fast-math).
+
+    ``python`` gives the plain-Python implementation to use when the kernel is rebuilt (only
+    needed for numba intrinsics, which have no Python body).
+    """
+
+    def wrap(f: Callable[..., Any]) -> Any:
+        compiled = numba.njit(cache=True, nogil=True, fastmath=FASTMATH, parallel=parallel)(f)
+        _KERNELS[id(compiled)] = compiled
+        if python is not None:
+            _PYTHON_TWIN[id(compiled)] = python
+        return compiled
+
+    return wrap(fn) if fn is not None else wrap
+
+
+def register_python_twin(compiled: Any, python: Callable[..., Any]) -> None:
+    """Declare the plain-Python implementation of a compiled object without a Python body."""
+    _PYTHON_TWIN[id(compiled)] = python
+
+
+def _is_kernel(obj: Any) -> bool:
+    return isinstance(obj, numba.core.registry.CPUDispatcher) or id(obj) in _PYTHON_TWIN
+
+
+def rebuild(fn: Any, overrides: dict[str, Any] | None = None,
+            _memo: dict[int, Any] | None = None) -> Callable[..., Any]:
+    """Uncompiled copy of kernel ``fn`` and of every kernel it calls, with globals replaced.
+
+    Parameters
+    ----------
+    fn : numba dispatcher or function
+        A function compiled with :func:`kernel`.
+    overrides : dict, optional
+        Global names to replace in ``fn`` and in every kernel it reaches (e.g. ``{"sqrt": f}``).
+
+    Returns
+    -------
+    callable
+        A plain Python function with the same code.
+    """
+    overrides = overrides or {}
+    memo = {} if _memo is None else _memo
+    if id(fn) in memo:
+        return memo[id(fn)]
+    if id(fn) in _PYTHON_TWIN:
+        twin = _PYTHON_TWIN[id(fn)]
+        memo[id(fn)] = twin
+        return twin
+    py = fn.py_func if hasattr(fn, "py_func") else fn
+    new_globals: dict[str, Any] = dict(py.__globals__)
+    clone = types.FunctionType(py.__code__, new_globals, py.__name__, py.__defaults__,
+                               py.__closure__)
+    clone.__kwdefaults__ = py.__kwdefaults__
+    memo[id(fn)] = clone
+    for name in py.__code__.co_names:
+        if name in overrides:
+            new_globals[name] = overrides[name]
+        elif name in new_globals and _is_kernel(new_globals[name]):
+            new_globals[name] = rebuild(new_globals[name], overrides, memo)
+    return clone
+
+
+def _constant_overrides(module_globals: dict[str, Any], dtype: Any) -> dict[str, Any]:
+    from . import _scalar
+
+    return {name: dtype(value) for name, value in _scalar.CONSTANTS.items()}
+
+
+def specialize(fn: Any, dtype: Any) -> Any:
+    """``fn`` compiled with every kernel constant of type ``dtype`` (e.g. ``np.float32``)."""
+    if np.dtype(dtype) == np.float64:
+        return fn
+    key = (id(fn), np.dtype(dtype).str)
+    cache = _SPECIALIZED
+    if key not in cache:
+        overrides = _constant_overrides({}, np.dtype(dtype).type)
+        cache[key] = _compile_tree(fn, overrides)
+    return cache[key]
+
+
+_SPECIALIZED: dict[tuple[int, str], Any] = {}
+
+
+def _compile_tree(fn: Any, overrides: dict[str, Any], _memo: dict[int, Any] | None = None) -> Any:
+    memo = {} if _memo is None else _memo
+    if id(fn) in memo:
+        return memo[id(fn)]
+    if id(fn) in _PYTHON_TWIN and not hasattr(fn, "py_func"):
+        return fn
+    if not hasattr(fn, "py_func"):  # an intrinsic: usable as it is
+        return fn
+    py = fn.py_func
+    new_globals: dict[str, Any] = dict(py.__globals__)
+    clone = types.FunctionType(py.__code__, new_globals, py.__name__, py.__defaults__,
+                               py.__closure__)
+    for name in py.__code__.co_names:
+        if name in overrides:
+            new_globals[name] = overrides[name]
+        elif name in new_globals and isinstance(new_globals[name],
+                                                 numba.core.registry.CPUDispatcher):
+            new_globals[name] = _compile_tree(new_globals[name], overrides, memo)
+    compiled = numba.njit(nogil=True, fastmath=FASTMATH,
+                          parallel=fn.targetoptions.get("parallel", False))(clone)
+    memo[id(fn)] = compiled
+    return compiled

@@ -1,0 +1,131 @@
+"""The paper's attitude from accelerometer and magnetometer: TRIAD and a DCM rotor (eqs. 5–10).
+
+The sensor readings are orthogonalised (eq. 5, TRIAD): ``a = acc/|acc|`` (up),
+``c = (a × m)/|a × m|`` (west) and ``m' = c × a`` (horizontal north). ``R = [m' c a]`` then holds north, west and up as
+columns in sensor coordinates, so the natural earth frame is NWU. The rotor is read from the
+column of the element matrix ``M`` (eq. 6) with the largest diagonal ``D_k`` (eqs. 7, 9), which
+is always ``>= 1``, so the method has no singular axis.
+
+Eq. (8), the off-diagonal terms lost from the paper's text, for the sensor-to-earth rotor:
+``N1 = a_y − c_z, N2 = m'_z − a_x, N3 = c_x − m'_y, P1 = a_y + c_z, P2 = a_x + m'_z,
+P3 = c_x + m'_y``. Negating the three N gives the earth-to-sensor rotor.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from .. import _scalar
+from .._jit import kernel
+from .._scalar import HALF, ONE
+from ._common import finish, prepare
+
+__all__ = ["dcm"]
+
+#: acc and mag closer to parallel than this (|â × m̂|², i.e. sin² of their angle) are rejected.
+PARALLEL_EPS = 1e-12
+
+
+@kernel
+def dcm_nwu(ax, ay, az, mx, my, mz, isqrt):  # type: ignore[no-untyped-def]
+    """Sensor-to-NWU rotor from one acc/mag pair, and whether the pair was usable.
+
+    ``isqrt`` selects the inverse square root (``_scalar.ISQRT_*``). Returns
+    ``(w, x, y, z, ok)``; when ``ok`` is False (a non-finite or zero vector, or acc parallel
+    to mag) the rotor is the identity and must not be used.
+    """
+    na = ax * ax + ay * ay + az * az
+    nm = mx * mx + my * my + mz * mz
+    if not (na > 0.0 and nm > 0.0 and np.isfinite(na) and np.isfinite(nm)):
+        return ONE, 0.0 * ax, 0.0 * ax, 0.0 * ax, False
+    k = _scalar.inv_sqrt(na, isqrt)  # eq. (5): a = acc / |acc|
+    ax, ay, az = ax * k, ay * k, az * k
+    cx = ay * mz - az * my  # c = a × m / |a × m|
+    cy = az * mx - ax * mz
+    cz = ax * my - ay * mx
+    nc = cx * cx + cy * cy + cz * cz
+    if not nc > PARALLEL_EPS * nm:
+        return ONE, 0.0 * ax, 0.0 * ax, 0.0 * ax, False
+    k = _scalar.inv_sqrt(nc, isqrt)
+    cx, cy, cz = cx * k, cy * k, cz * k
+    nx = cy * az - cz * ay  # m' = c × a
+    ny = cz * ax - cx * az
+    nz = cx * ay - cy * ax
+    w, x, y, z = dcm_rotor(nx, ny, nz, cx, cy, cz, ax, ay, az, isqrt)
+    return w, x, y, z, True
+
+
+@kernel
+def dcm_rotor(nx, ny, nz, cx, cy, cz, ax, ay, az, isqrt):  # type: ignore[no-untyped-def]
+    """Eqs. (6)–(10): the rotor of ``R = [m' c a]`` from the column of M with the largest D."""
+    d0 = ONE + nx + cy + az  # eq. (7)
+    d1 = ONE + nx - cy - az
+    d2 = ONE - nx + cy - az
+    d3 = ONE - nx - cy + az
+    if d0 >= d1 and d0 >= d2 and d0 >= d3:  # k = argmax D_k, eq. (9)
+        k = HALF * _scalar.inv_sqrt(d0, isqrt)
+        return d0 * k, (ay - cz) * k, (nz - ax) * k, (cx - ny) * k
+    if d1 >= d2 and d1 >= d3:
+        k = HALF * _scalar.inv_sqrt(d1, isqrt)
+        return (ay - cz) * k, d1 * k, (cx + ny) * k, (ax + nz) * k
+    if d2 >= d3:
+        k = HALF * _scalar.inv_sqrt(d2, isqrt)
+        return (nz - ax) * k, (cx + ny) * k, d2 * k, (ay + cz) * k
+    k = HALF * _scalar.inv_sqrt(d3, isqrt)
+    return (cx - ny) * k, (ax + nz) * k, (ay + cz) * k, d3 * k
+
+
+@kernel
+def _dcm_loop(acc, mag, isqrt, out):  # type: ignore[no-untyped-def]
+    for i in range(acc.shape[0]):
+        w, x, y, z, ok = dcm_nwu(acc[i, 0], acc[i, 1], acc[i, 2],
+                                 mag[i, 0], mag[i, 1], mag[i, 2], isqrt)
+        if ok:
+            out[i, 0], out[i, 1], out[i, 2], out[i, 3] = w, x, y, z
+        else:
+            out[i, 0] = out[i, 1] = out[i, 2] = out[i, 3] = np.nan
+
+
+def dcm(acc: Any, mag: Any, *, frame: Any = "ENU", inv_sqrt: str = "exact") -> np.ndarray:
+    """Sensor-to-earth orientation from accelerometer and magnetometer, the paper's DCM method.
+
+    Parameters
+    ----------
+    acc : array_like, shape (..., 3)
+        Specific force in the sensor frame (reads +g along up at rest); any unit.
+    mag : array_like, shape (..., 3)
+        Magnetic field in the sensor frame; any unit. Only its component orthogonal to ``acc``
+        is used (the dip angle does not matter).
+    frame : Frame or str, default "ENU"
+        Earth frame of the result. Magnetic north is taken as geographic north.
+    inv_sqrt : {"exact", "quake", "moroz"}
+        Inverse square root used in the normalisations (see :mod:`rotorfusion.fastmath`).
+
+    Returns
+    -------
+    ndarray, shape (..., 4)
+        Unit quaternions (to the inverse square root's precision). The sign follows eq. (9) and
+        jumps between hemispheres along a motion; use :func:`rotorfusion.stateful.make_stateful`
+        for continuity. Samples with a zero-length or non-finite vector, or with acc parallel to
+        mag, are NaN (never an exception).
+
+    Raises
+    ------
+    ValueError
+        If a shape is not ``(..., 3)`` or the shapes do not broadcast.
+
+    Examples
+    --------
+    >>> dcm([0, 0, 9.81], [0, 20, -40], frame="ENU").round(6)   # level, x east
+    array([1., 0., 0., 0.])
+    """
+    a, m, shape, frame_q = prepare(acc, mag, frame)
+    if inv_sqrt not in _scalar.ISQRT_METHODS:
+        raise ValueError(
+            f"inv_sqrt must be one of {sorted(_scalar.ISQRT_METHODS)}, got {inv_sqrt!r}"
+        )
+    out = np.empty((a.shape[0], 4))
+    _dcm_loop(a, m, _scalar.ISQRT_METHODS[inv_sqrt], out)
+    return finish(out, shape, frame_q)
