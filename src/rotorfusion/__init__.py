@@ -1,8 +1,26 @@
-"""rotorfusion: orientation from IMU/MARG sensors with the stateful rotor."""
+"""rotorfusion: orientation from IMU/MARG sensors with the stateful rotor.
 
-from . import conventions, fastmath, quaternion, stateful, vectors
+Conventions (see :mod:`rotorfusion.conventions`): scalar-first Hamilton quaternions,
+sensor-to-earth orientations, ENU by default; gyroscope rad/s, accelerometer m/s²,
+magnetometer µT, time s.
+"""
+
+from . import conventions, fastmath, quaternion, simulate, stateful, vectors
 from .conventions import Frame
+from .filters import FilterParams, FusionResult, RotorFilter, fuse
 
 __version__ = "0.1.0"
 
-__all__ = ["Frame", "conventions", "fastmath", "quaternion", "stateful", "vectors"]
+__all__ = [
+    "FilterParams",
+    "Frame",
+    "FusionResult",
+    "RotorFilter",
+    "conventions",
+    "fastmath",
+    "fuse",
+    "quaternion",
+    "simulate",
+    "stateful",
+    "vectors",
+]

@@ -9,7 +9,7 @@ test suite on a dense grid):
 method                    newton_steps=1  newton_steps=2
 ========================  ==============  ===============
 ``"quake"`` (0x5F3759DF)  1.752e-3        4.6e-6
-``"moroz"`` (0x5F1FFFF9)  6.502e-4        4.2e-7
+``"moroz"`` (0x5F1FFFF9)  6.502e-4        6.34e-7
 ========================  ==============  ===============
 
 For ``"moroz"`` the first step is Walczyk & Moroz's modified Newton step and later steps are

@@ -42,6 +42,8 @@ _qrotate = rebuild(_scalar.qrotate)
 
 #: Axis returned for a rotation by (numerically) zero angle, where the axis is undefined.
 DEFAULT_AXIS = (0.0, 0.0, 1.0)
+#: ``1 − |sin pitch|`` below which :func:`euler_from_quaternion` treats pitch as ±90°.
+_GIMBAL_EPS = 1e-15
 
 
 def _components(q: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
@@ -208,7 +210,10 @@ def quaternion_from_rotation_vector(rotvec: Any) -> FloatArray:
 
 
 def rotation_vector_from_quaternion(q: Any) -> FloatArray:
-    """Logarithmic map: rotation vector ``angle * axis`` (rad, angle in ``[0, π]``), ``(..., 3)``."""
+    """Logarithmic map: rotation vector ``angle * axis``, shape ``(..., 3)``.
+
+    The angle is in radians, in ``[0, π]``.
+    """
     axis, angle = axis_angle_from_quaternion(q)
     return axis * angle[..., None]
 
@@ -229,12 +234,22 @@ def euler_from_quaternion(q: Any, *, degrees: bool = False) -> FloatArray:
 
     ``q = qz(yaw) ⊗ qy(pitch) ⊗ qx(roll)``, the same as scipy's
     ``Rotation.from_euler("ZYX", [yaw, pitch, roll])``. Roll and yaw in ``[-π, π]``, pitch in
-    ``[-π/2, π/2]``. At pitch ±90° (gimbal lock) roll and yaw are not separable; the sum is kept.
+    ``[-π/2, π/2]``. At pitch ±90° (gimbal lock) roll and yaw are not separable: there roll is
+    0 and yaw holds their combination (``yaw − roll`` at +90°, ``yaw + roll`` at −90°).
     """
     w, x, y, z = _components(normalize(q))
+    sin_pitch = np.clip(2 * (w * y - z * x), -1.0, 1.0)
     roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
+    pitch = np.arcsin(sin_pitch)
     yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    # At gimbal lock both arguments of each arctan2 above are rounding noise; only
+    # yaw ∓ roll is defined there: keep it in yaw, with roll = 0.
+    s = np.where(sin_pitch < 0, -1.0, 1.0)
+    lock = 1.0 - np.abs(sin_pitch) < _GIMBAL_EPS
+    locked_yaw = 2 * np.arctan2(z - s * x, w + s * y)
+    locked_yaw = np.arctan2(np.sin(locked_yaw), np.cos(locked_yaw))
+    roll = np.where(lock, 0.0, roll)
+    yaw = np.where(lock, locked_yaw, yaw)
     out = np.stack([roll, pitch, yaw], axis=-1)
     return np.degrees(out) if degrees else out
 

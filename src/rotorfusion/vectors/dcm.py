@@ -1,10 +1,10 @@
 """The paper's attitude from accelerometer and magnetometer: TRIAD and a DCM rotor (eqs. 5–10).
 
 The sensor readings are orthogonalised (eq. 5, TRIAD): ``a = acc/|acc|`` (up),
-``c = (a × m)/|a × m|`` (west) and ``m' = c × a`` (horizontal north). ``R = [m' c a]`` then holds north, west and up as
-columns in sensor coordinates, so the natural earth frame is NWU. The rotor is read from the
-column of the element matrix ``M`` (eq. 6) with the largest diagonal ``D_k`` (eqs. 7, 9), which
-is always ``>= 1``, so the method has no singular axis.
+``c = (a × m)/|a × m|`` (west) and ``m' = c × a`` (horizontal north). ``R = [m' c a]`` then
+holds north, west and up as columns in sensor coordinates, so the natural earth frame is NWU.
+The rotor is read from the column of the element matrix ``M`` (eq. 6) with the largest diagonal
+``D_k`` (eqs. 7, 9), which is always ``>= 1``, so the method has no singular axis.
 
 Eq. (8), the off-diagonal terms lost from the paper's text, for the sensor-to-earth rotor:
 ``N1 = a_y − c_z, N2 = m'_z − a_x, N3 = c_x − m'_y, P1 = a_y + c_z, P2 = a_x + m'_z,
