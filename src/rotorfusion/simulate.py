@@ -227,7 +227,7 @@ def hand_experiment(rate: float = 10.0, *, seconds_per_turn: float = 4.0,
     """
     rate = check_positive_finite(rate, "rate")
     total = 3 * rest_s + 2 * seconds_per_turn
-    t = np.arange(int(round(total * rate)) + 1) / rate
+    t = np.arange(round(total * rate) + 1) / rate
     a1 = 2 * np.pi * _smooth_profile(t - rest_s, seconds_per_turn)
     a2 = 2 * np.pi * _smooth_profile(t - 2 * rest_s - seconds_per_turn, seconds_per_turn)
     qy = rotation_about([0.0, 1.0, 0.0], a1)
@@ -247,7 +247,7 @@ def random_motion(duration: float, rate: float, *, max_rate_dps: float = 200.0,
     duration = check_positive_finite(duration, "duration")
     rate = check_positive_finite(rate, "rate")
     rng = np.random.default_rng(seed)
-    n = int(round(duration * rate)) + 1
+    n = round(duration * rate) + 1
     t = np.arange(n) / rate
     freq = rng.uniform(0.05, 1.0, size=(3, 5))
     phase = rng.uniform(0, 2 * np.pi, size=(3, 5))
