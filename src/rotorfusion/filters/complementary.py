@@ -51,11 +51,18 @@ class FusionResult:
         initialised at this sample, not yet initialised.
     frame : Frame
         Earth frame of ``quat``.
+    bias : ndarray (N, 3)
+        Gyro bias estimate after each sample, rad/s, sensor frame (zero unless estimated).
+    gate : ndarray (N, 2)
+        Inclination and heading gates after each sample, in [0, 1]: the fraction of the nominal
+        correction applied (1 when gating is off or with a single blend).
     """
 
     quat: FloatArray
     flags: np.ndarray
     frame: Frame
+    bias: FloatArray
+    gate: FloatArray
 
     @property
     def valid(self) -> np.ndarray:
@@ -67,22 +74,44 @@ class FusionResult:
 
 
 def _coefficients(params: FilterParams, frame: Frame, has_mag: bool) -> np.ndarray:
+    """The kernel's coefficient vector, derived once from the parameters (``C_*`` indices)."""
     cf = np.zeros(K.NCOEF)
     cf[K.C_ISQRT] = ISQRT_METHODS[params.inv_sqrt]
     cf[K.C_ROTOR] = GYRO_ROTORS[params.gyro_rotor]
     cf[K.C_STATEFUL] = 1.0 if params.stateful else 0.0
     cf[K.C_HAS_MAG] = 1.0 if has_mag else 0.0
     cf[K.C_FW:K.C_FZ + 1] = frame_rotation(Frame.NWU, frame)
+    cf[K.C_SPLIT] = 0.0 if params.tau_heading is None else 1.0
+    cf[K.C_REST] = 1.0 if params.rest_bias else 0.0
+    cf[K.C_REST_LP] = 1.0 / params.rest_filter_tau
+    cf[K.C_REST_GYR2] = np.radians(params.rest_gyr_dps) ** 2
+    cf[K.C_REST_ACC2] = params.rest_acc**2
+    cf[K.C_REST_MIN_T] = params.rest_min_s
+    cf[K.C_BIAS_REST] = 1.0 / params.bias_tau_rest
+    cf[K.C_BIAS_KI] = 1.0 / params.bias_tau_motion**2
+    cf[K.C_BIAS_CLIP] = np.radians(params.bias_clip_dps)
+    cf[K.C_ACC_TOL] = params.acc_tol
+    cf[K.C_MAG_TOL] = params.mag_norm_tol
+    cf[K.C_DIP_TOL] = params.dip_tol
+    cf[K.C_MAG_REF_LP] = 1.0 / params.mag_ref_tau
+    cf[K.C_MAG_REJ_T] = params.mag_reject_s
+    cf[K.C_ACC_LP] = 0.0 if params.acc_lp_tau == 0 else 1.0 / params.acc_lp_tau
     return cf
 
 
+def _weight(tau: float, dt: np.ndarray) -> np.ndarray:
+    """``1 − exp(−dt/τ)`` computed as ``-expm1(-dt/τ)``: exact even when α ≈ 1."""
+    return np.zeros_like(dt) if math.isinf(tau) else -np.expm1(-dt / tau)
+
+
 def _measurement_weight(params: FilterParams, dt: np.ndarray) -> np.ndarray:
-    """``k = 1 − α`` per entry of ``dt``: ``-expm1(-dt/τ)``, exact even when α ≈ 1."""
+    """``(k, kh)`` rows, one per entry of ``dt``: the weights of the measured rotors."""
     if params.alpha is not None:
-        return np.array([1.0 - params.alpha])
-    if math.isinf(params.tau):
-        return np.zeros(1)
-    return -np.expm1(-dt / params.tau)
+        k = np.full_like(dt, 1.0 - params.alpha)
+    else:
+        k = _weight(params.tau, dt)
+    kh = k if params.tau_heading is None else _weight(params.tau_heading, dt)
+    return np.ascontiguousarray(np.stack([k, kh], axis=-1))
 
 
 def _initial_state(q0: Any, frame: Frame) -> np.ndarray:
@@ -117,6 +146,7 @@ def fuse(
     params: FilterParams | None = None,
     frame: Frame | str = Frame.ENU,
     q0: Any = None,
+    offline: bool = False,
 ) -> FusionResult:
     """Estimate the orientation along a whole recording with the stateful rotor filter.
 
@@ -141,7 +171,13 @@ def fuse(
         Earth frame of the output (and of ``q0``).
     q0 : array_like, shape (4,), optional
         Initial orientation (sensor-to-earth in ``frame``). By default the filter starts from the
-        first valid accelerometer/magnetometer rotor.
+        first valid accelerometer/magnetometer rotor. It is the state *before* sample 0, whose
+        gyro reading is integrated from it.
+    offline : bool, default False
+        Non-causal smoothing with the whole recording (see :func:`rotorfusion.filters.offline`):
+        a forward pass, a backward pass started from its final state (bias included), and a
+        second forward pass started from the backward pass's bias; the two last passes are
+        averaged on one hemisphere (stateful rotor). Needs a recording, not a stream.
 
     Returns
     -------
@@ -167,7 +203,7 @@ def fuse(
     g = check_samples(gyr, "gyr")
     n = g.shape[0]
     a = check_samples(acc, "acc", n)
-    m = check_samples(mag, "mag", n) if mag is not None else np.zeros((1, 3))
+    m = check_samples(mag, "mag", n) if mag is not None else None
     if (rate is None) == (timestamps is None):
         raise ValueError("give exactly one of rate (Hz) and timestamps (s)")
     if rate is not None:
@@ -177,16 +213,33 @@ def fuse(
         if n == 1:
             raise ValueError("timestamps needs at least 2 samples to define a time step")
         dt = np.empty(n)
-        dt[1:] = np.diff(t)
-        dt[0] = dt[1] if n > 1 else 0.0
-    k = _measurement_weight(params, dt)
-    cf = _coefficients(params, frame, mag is not None)
+        if n:
+            dt[1:] = np.diff(t)
+            dt[0] = dt[1] if n > 1 else 0.0
+    if not isinstance(offline, bool):
+        raise TypeError(f"offline must be a bool, got {type(offline).__name__}")
     st = _initial_state(q0, frame)
+    if offline:
+        from .offline import smooth
+
+        return smooth(g, a, m, dt, params, frame, st)
+    return run_pass(g, a, m, dt, params, frame, st)
+
+
+def run_pass(g: FloatArray, a: FloatArray, m: FloatArray | None, dt: np.ndarray,
+             params: FilterParams, frame: Frame, st: np.ndarray) -> FusionResult:
+    """One causal pass of the compiled filter over validated arrays; ``st`` is updated in place."""
+    n = g.shape[0]
+    k = _measurement_weight(params, dt)
+    cf = _coefficients(params, frame, m is not None)
     out_q = np.empty((n, 4))
     out_flags = np.empty(n, dtype=np.uint8)
-    K.run(np.ascontiguousarray(g), np.ascontiguousarray(a), np.ascontiguousarray(m), dt, k, cf,
-          st, out_q, out_flags)
-    return FusionResult(quat=out_q, flags=out_flags, frame=frame)
+    out_bias = np.empty((n, 3))
+    out_gate = np.empty((n, 2))
+    mm = np.zeros((1, 3)) if m is None else np.ascontiguousarray(m)
+    K.run(np.ascontiguousarray(g), np.ascontiguousarray(a), mm, dt, k, cf, st, out_q,
+          out_flags, out_bias, out_gate)
+    return FusionResult(quat=out_q, flags=out_flags, frame=frame, bias=out_bias, gate=out_gate)
 
 
 class RotorFilter:
@@ -222,6 +275,8 @@ class RotorFilter:
         self._out = np.empty((1, 4))
         self._flags = np.zeros(1, dtype=np.uint8)
         self._nomag = np.zeros((1, 3))
+        self._nodiag = np.zeros((0, 3))
+        self._nogate = np.zeros((0, 2))
 
     @property
     def params(self) -> FilterParams:
@@ -282,7 +337,8 @@ class RotorFilter:
             if m.size != 3:
                 raise ValueError("mag must be one sample of shape (3,)")
             cf = self._cf[True]
-        K.run(g, a, m, np.array([dt]), self._weight(dt), cf, self._st, self._out, self._flags)
+        K.run(g, a, m, np.array([dt]), self._weight(dt), cf, self._st, self._out, self._flags,
+              self._nodiag, self._nogate)
         return self._out[0].copy()
 
     @property
@@ -293,6 +349,7 @@ class RotorFilter:
             "quat_nwu": [float(v) for v in self._st[K.S_QW:K.S_QZ + 1]],
             "gyr_bias": [float(v) for v in self._st[K.S_BX:K.S_BZ + 1]],
             "initialized": bool(self._st[K.S_INIT] != 0.0),
+            "internal": [float(v) for v in self._st],
             "params": self._params.to_dict(),
             "frame": self._frame.value,
         }
@@ -323,6 +380,11 @@ class RotorFilter:
             raise ValueError(f"state was saved in frame {state['frame']}, this filter uses "
                              f"{self._frame.value}")
         st = np.zeros(K.NSTATE)
+        if "internal" in state:
+            internal = np.asarray(state["internal"], dtype=float)
+            if internal.shape != (K.NSTATE,) or not np.isfinite(internal).all():
+                raise ValueError(f"state['internal'] must be {K.NSTATE} finite numbers")
+            st[:] = internal
         st[K.S_QW:K.S_QZ + 1] = q
         st[K.S_BX:K.S_BZ + 1] = b
         st[K.S_INIT] = 1.0 if state["initialized"] else 0.0

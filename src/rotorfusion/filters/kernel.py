@@ -23,7 +23,16 @@ from ..vectors.dcm import dcm_nwu
 S_QW, S_QX, S_QY, S_QZ = 0, 1, 2, 3  # orientation, sensor-to-NWU
 S_BX, S_BY, S_BZ = 4, 5, 6  # gyro bias estimate, rad/s
 S_INIT = 7  # 1.0 once initialised
-NSTATE = 8
+S_GLX, S_GLY, S_GLZ = 8, 9, 10  # low-passed gyro (rest detection), rad/s
+S_ALX, S_ALY, S_ALZ = 11, 12, 13  # low-passed acc (rest detection), m/s²
+S_REST_T = 14  # time the sensor has looked still, s
+S_GNORM = 15  # reference |acc| (learned at rest), m/s²
+S_MNORM = 16  # reference |mag| (learned while undisturbed), µT
+S_MDIP = 17  # reference sine of the dip: â·m̂ (learned while undisturbed)
+S_MREJ_T = 18  # time the magnetometer has been rejected, s
+S_GATE_I, S_GATE_H = 19, 20  # the last sample's inclination and heading gate, [0, 1]
+S_AEX, S_AEY, S_AEZ = 21, 22, 23  # acc low-passed in the earth frame (NWU), m/s²
+NSTATE = 24
 
 # coefficients
 C_ISQRT = 0  # _scalar.ISQRT_*
@@ -31,7 +40,22 @@ C_ROTOR = 1  # 1 first order, 3 third order, 0 exact
 C_STATEFUL = 2
 C_HAS_MAG = 3
 C_FW, C_FX, C_FY, C_FZ = 4, 5, 6, 7  # NWU → output frame rotor
-NCOEF = 8
+C_SPLIT = 8  # 1: separate inclination and heading corrections (three-way blend)
+C_REST = 9  # 1: gyro bias estimation at rest
+C_REST_LP = 10  # 1 / rest filter time constant, 1/s
+C_REST_GYR2 = 11  # rest threshold on the gyro, (rad/s)²
+C_REST_ACC2 = 12  # rest threshold on the acc, (m/s²)²
+C_REST_MIN_T = 13  # time still before rest is declared, s
+C_BIAS_REST = 14  # 1 / time constant of the bias update at rest, 1/s
+C_BIAS_KI = 15  # integral gain of the bias update in motion, 1/s
+C_BIAS_CLIP = 16  # largest bias magnitude, rad/s
+C_ACC_TOL = 17  # | |acc| − g | that closes the inclination gate, m/s² (0: no gate)
+C_MAG_TOL = 18  # relative deviation of |mag| that closes the heading gate (0: no gate)
+C_DIP_TOL = 19  # deviation of the dip sine that closes the heading gate (0: no gate)
+C_MAG_REF_LP = 20  # 1 / time constant of the magnetic reference, 1/s
+C_MAG_REJ_T = 21  # after this long rejected, the current field becomes the reference, s
+C_ACC_LP = 22  # 1 / time constant of the earth-frame acc low-pass, 1/s (0: off)
+NCOEF = 23
 
 # per-sample flags
 FLAG_GYR_INVALID = 1  # non-finite gyro: the state was held
@@ -39,6 +63,7 @@ FLAG_ACC_INVALID = 2  # non-finite or zero acc: no correction (gyro-only predict
 FLAG_MAG_INVALID = 4  # unusable mag (non-finite, zero, parallel to acc): inclination only
 FLAG_INITIALIZED = 8  # the state was (re)initialised from this sample's measurement
 FLAG_UNINITIALIZED = 16  # no valid measurement yet: the output is NaN
+FLAG_REST = 32  # rest detected: the gyro bias was updated from the gyro reading
 FLAGS_INVALID = FLAG_GYR_INVALID | FLAG_ACC_INVALID | FLAG_MAG_INVALID | FLAG_UNINITIALIZED
 
 ROTOR_FIRST, ROTOR_THIRD, ROTOR_EXACT = 1, 3, 0
@@ -79,10 +104,78 @@ def north_in_sensor(qw, qx, qy, qz):  # type: ignore[no-untyped-def]
 
 
 @kernel
-def step(st, cf, gx, gy, gz, ax, ay, az, mx, my, mz, dt, k):  # type: ignore[no-untyped-def]
+def up_in_sensor(qw, qx, qy, qz):  # type: ignore[no-untyped-def]
+    """NWU up (z axis) in sensor coordinates: the last row of the rotation matrix of q."""
+    return (
+        (qx * qz - qw * qy) * TWO,
+        (qy * qz + qw * qx) * TWO,
+        ONE - (qx * qx + qy * qy) * TWO,
+    )
+
+
+@kernel
+def gate(deviation, tolerance):  # type: ignore[no-untyped-def]
+    """1 − |deviation|/tolerance clipped to [0, 1]; always 1 when tolerance is 0 (no gate)."""
+    if tolerance == ZERO:
+        return ONE
+    g = ONE - abs(deviation) / tolerance
+    return g if g > ZERO else ZERO
+
+
+@kernel
+def error_vector(pw, px, py, pz, sw, sx, sy, sz):  # type: ignore[no-untyped-def]
+    """Vector part of p* ⊗ s: half the small rotation from p to s, in sensor coordinates."""
+    _, ex, ey, ez = _scalar.qmul(pw, -px, -py, -pz, sw, sx, sy, sz)
+    return ex, ey, ez
+
+
+@kernel
+def detect_rest(st, cf, gx, gy, gz, ax, ay, az, dt):  # type: ignore[no-untyped-def]
+    """Update the rest detector; True when the sensor has been still for long enough.
+
+    Still means: the gyro and the acc stay within the thresholds of their low-passed values,
+    and the low-passed gyro itself is small (a constant rotation is not rest).
+    """
+    k = dt * cf[C_REST_LP]
+    if k > ONE:
+        k = ONE
+    st[S_GLX] += k * (gx - st[S_GLX])
+    st[S_GLY] += k * (gy - st[S_GLY])
+    st[S_GLZ] += k * (gz - st[S_GLZ])
+    st[S_ALX] += k * (ax - st[S_ALX])
+    st[S_ALY] += k * (ay - st[S_ALY])
+    st[S_ALZ] += k * (az - st[S_ALZ])
+    dgx, dgy, dgz = gx - st[S_GLX], gy - st[S_GLY], gz - st[S_GLZ]
+    dax, day, daz = ax - st[S_ALX], ay - st[S_ALY], az - st[S_ALZ]
+    still = (dgx * dgx + dgy * dgy + dgz * dgz < cf[C_REST_GYR2]
+             and st[S_GLX] * st[S_GLX] + st[S_GLY] * st[S_GLY] + st[S_GLZ] * st[S_GLZ]
+             < cf[C_REST_GYR2]
+             and dax * dax + day * day + daz * daz < cf[C_REST_ACC2])
+    if still:
+        st[S_REST_T] += dt
+    else:
+        st[S_REST_T] = ZERO
+    return st[S_REST_T] >= cf[C_REST_MIN_T]
+
+
+@kernel
+def clip_bias(st, cf):  # type: ignore[no-untyped-def]
+    """Scale the bias estimate back to the largest magnitude allowed."""
+    b2 = st[S_BX] * st[S_BX] + st[S_BY] * st[S_BY] + st[S_BZ] * st[S_BZ]
+    lim = cf[C_BIAS_CLIP]
+    if b2 > lim * lim:
+        k = lim / np.sqrt(b2)
+        st[S_BX] *= k
+        st[S_BY] *= k
+        st[S_BZ] *= k
+
+
+@kernel
+def step(st, cf, gx, gy, gz, ax, ay, az, mx, my, mz, dt, k, kh):  # type: ignore[no-untyped-def]
     """Advance the state ``st`` (in place) by one sample; returns the sample's flags.
 
-    ``k = 1 − α`` is the weight of the measured rotor (eq. 16).
+    ``k = 1 − α`` is the weight of the measured rotor (eq. 16); with separate corrections
+    (``cf[C_SPLIT]``) ``k`` weighs the inclination rotor and ``kh`` the heading rotor.
     """
     flags = 0
     qw, qx, qy, qz = st[S_QW], st[S_QX], st[S_QY], st[S_QZ]
@@ -98,16 +191,29 @@ def step(st, cf, gx, gy, gz, ax, ay, az, mx, my, mz, dt, k):  # type: ignore[no-
         rw, rx, ry, rz = gyro_rotor(hx, hy, hz, int(cf[C_ROTOR]))
         # 2. prediction p = q ⊗ q_ω: body-frame rates act on the right (eq. (14) corrected)
         qw, qx, qy, qz = _scalar.qmul(qw, qx, qy, qz, rw, rx, ry, rz)
+    acc_ok = np.isfinite(ax) and np.isfinite(ay) and np.isfinite(az) and (
+        ax * ax + ay * ay + az * az) > ZERO
+    mag_ok = cf[C_HAS_MAG] != ZERO and np.isfinite(mx) and np.isfinite(my) and np.isfinite(mz)
+    if not acc_ok:
+        flags |= FLAG_ACC_INVALID
+    if acc_ok and cf[C_REST] != ZERO:
+        if detect_rest(st, cf, gx, gy, gz, ax, ay, az, dt):
+            flags |= FLAG_REST
+            kb = dt * cf[C_BIAS_REST]
+            st[S_BX] += kb * (st[S_GLX] - st[S_BX])
+            st[S_BY] += kb * (st[S_GLY] - st[S_BY])
+            st[S_BZ] += kb * (st[S_GLZ] - st[S_BZ])
+            clip_bias(st, cf)
+            st[S_GNORM] += kb * (np.sqrt(ax * ax + ay * ay + az * az) - st[S_GNORM])
     # 3. the measured rotor, eqs. (5)–(10)
     ok = False
     sw, sx, sy, sz = ONE, ZERO, ZERO, ZERO
-    if np.isfinite(ax) and np.isfinite(ay) and np.isfinite(az) and (
-            ax * ax + ay * ay + az * az) > ZERO:
-        if cf[C_HAS_MAG] != ZERO:
+    if acc_ok and (not init or cf[C_SPLIT] == ZERO):
+        if mag_ok:
             sw, sx, sy, sz, ok = dcm_nwu(ax, ay, az, mx, my, mz, isqrt)
-            if not ok:
-                flags |= FLAG_MAG_INVALID
         if not ok:
+            if cf[C_HAS_MAG] != ZERO:
+                flags |= FLAG_MAG_INVALID
             # inclination only: the heading of the prediction stands in for the magnetometer
             if init:
                 vx, vy, vz = north_in_sensor(qw, qx, qy, qz)
@@ -116,28 +222,125 @@ def step(st, cf, gx, gy, gz, ax, ay, az, mx, my, mz, dt, k):  # type: ignore[no-
             sw, sx, sy, sz, ok = dcm_nwu(ax, ay, az, vx, vy, vz, isqrt)
             if not ok:  # acc along the stand-in (only possible before initialisation)
                 sw, sx, sy, sz, ok = dcm_nwu(ax, ay, az, ZERO, ONE, ZERO, isqrt)
-    else:
-        flags |= FLAG_ACC_INVALID
-    if ok:
-        if not init:
-            qw, qx, qy, qz = sw, sx, sy, sz
-            init = True
-            flags |= FLAG_INITIALIZED
-        else:
+    if not init:
+        if not ok:
+            return flags | FLAG_UNINITIALIZED
+        qw, qx, qy, qz = sw, sx, sy, sz
+        flags |= FLAG_INITIALIZED
+        st[S_GNORM] = np.sqrt(ax * ax + ay * ay + az * az)
+        st[S_AEX], st[S_AEY], st[S_AEZ] = ZERO, ZERO, st[S_GNORM]
+        if mag_ok:
+            st[S_MNORM] = np.sqrt(mx * mx + my * my + mz * mz)
+            st[S_MDIP] = (ax * mx + ay * my + az * mz) / (st[S_GNORM] * st[S_MNORM])
+    elif cf[C_SPLIT] == ZERO:
+        if ok:
             if cf[C_STATEFUL] != ZERO:  # eqs. (3)–(4) against the prediction (Fig. 5)
                 sw, sx, sy, sz = stateful_scalar(sw, sx, sy, sz, qw, qx, qy, qz)
+            if cf[C_BIAS_KI] != ZERO:
+                ex, ey, ez = error_vector(qw, qx, qy, qz, sw, sx, sy, sz)
+                kb = TWO * dt * cf[C_BIAS_KI]
+                st[S_BX] -= kb * ex
+                st[S_BY] -= kb * ey
+                st[S_BZ] -= kb * ez
+                clip_bias(st, cf)
             a = ONE - k  # eq. (16): α p + (1 − α) s
             qw = a * qw + k * sw
             qx = a * qx + k * sx
             qy = a * qy + k * sy
             qz = a * qz + k * sz
-    if not init:
-        return flags | FLAG_UNINITIALIZED
+    elif acc_ok:
+        qw, qx, qy, qz = split_correction(st, cf, qw, qx, qy, qz, ax, ay, az, mx, my, mz,
+                                          mag_ok, dt, k, kh, isqrt)
+        if st[S_GATE_H] < ZERO:  # the heading rotor could not be formed
+            st[S_GATE_H] = ZERO
+            if cf[C_HAS_MAG] != ZERO:
+                flags |= FLAG_MAG_INVALID
     # 4. renormalise every step (without it |q| decays and eq. (19) returns NaN)
     n = _scalar.inv_sqrt(qw * qw + qx * qx + qy * qy + qz * qz, isqrt)
     st[S_QW], st[S_QX], st[S_QY], st[S_QZ] = qw * n, qx * n, qy * n, qz * n
     st[S_INIT] = ONE
     return flags
+
+
+@kernel
+def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, mag_ok, dt, k, kh,
+                     isqrt):  # type: ignore[no-untyped-def]
+    """Separate, gated inclination and heading corrections: a three-way stateful blend.
+
+    ``s_i = dcm(acc, north of p)`` differs from the prediction ``p`` only in inclination and
+    ``s_h = dcm(up of p, mag)`` only in heading; both are made stateful against ``p`` and
+    ``q = p + g_i k (s_i − p) + g_h kh (s_h − p)`` (eq. (16) with two measured rotors). The gates
+    ``g_i`` (|acc| against g) and ``g_h`` (also |mag| and the dip against their references)
+    shrink the corrections during disturbances. The residuals drive the gyro bias estimate.
+    """
+    an = np.sqrt(ax * ax + ay * ay + az * az)
+    gi = gate(an - st[S_GNORM], cf[C_ACC_TOL])
+    vx, vy, vz = north_in_sensor(pw, px, py, pz)
+    if cf[C_ACC_LP] != ZERO:
+        # low-pass the acc in the earth frame, where linear accelerations average out, and use
+        # the filtered vector, seen from the predicted sensor attitude, for the inclination
+        ex_, ey_, ez_ = _scalar.qrotate(pw, px, py, pz, ax, ay, az)
+        ka = dt * cf[C_ACC_LP]
+        st[S_AEX] += ka * (ex_ - st[S_AEX])
+        st[S_AEY] += ka * (ey_ - st[S_AEY])
+        st[S_AEZ] += ka * (ez_ - st[S_AEZ])
+        ax, ay, az = _scalar.qrotate(pw, -px, -py, -pz, st[S_AEX], st[S_AEY], st[S_AEZ])
+    sw, sx, sy, sz, ok = dcm_nwu(ax, ay, az, vx, vy, vz, isqrt)
+    qw, qx, qy, qz = pw, px, py, pz
+    ex, ey, ez = ZERO, ZERO, ZERO
+    if ok:
+        sw, sx, sy, sz = stateful_scalar(sw, sx, sy, sz, pw, px, py, pz)
+        w = gi * k
+        qw += w * (sw - pw)
+        qx += w * (sx - px)
+        qy += w * (sy - py)
+        qz += w * (sz - pz)
+        ex, ey, ez = error_vector(pw, px, py, pz, sw, sx, sy, sz)
+        ex, ey, ez = gi * ex, gi * ey, gi * ez
+    else:
+        gi = ZERO
+    gh = -ONE  # "no heading rotor"
+    if mag_ok:
+        mn = np.sqrt(mx * mx + my * my + mz * mz)
+        if mn > ZERO:
+            dip = (ax * mx + ay * my + az * mz) / (an * mn)
+            gh = gi * gate(mn / st[S_MNORM] - ONE, cf[C_MAG_TOL]) * gate(dip - st[S_MDIP],
+                                                                        cf[C_DIP_TOL])
+            if gh > HALF:  # undisturbed: follow slow changes of the field
+                km = dt * cf[C_MAG_REF_LP]
+                st[S_MNORM] += km * (mn - st[S_MNORM])
+                st[S_MDIP] += km * (dip - st[S_MDIP])
+                st[S_MREJ_T] = ZERO
+            else:
+                st[S_MREJ_T] += dt
+                if st[S_MREJ_T] > cf[C_MAG_REJ_T]:  # a lasting change: take the new field
+                    st[S_MNORM] = mn
+                    st[S_MDIP] = dip
+                    st[S_MREJ_T] = ZERO
+            ux, uy, uz = up_in_sensor(pw, px, py, pz)
+            hw, hx, hy, hz, okh = dcm_nwu(ux, uy, uz, mx, my, mz, isqrt)
+            if okh:
+                hw, hx, hy, hz = stateful_scalar(hw, hx, hy, hz, pw, px, py, pz)
+                w = gh * kh
+                qw += w * (hw - pw)
+                qx += w * (hx - px)
+                qy += w * (hy - py)
+                qz += w * (hz - pz)
+                fx, fy, fz = error_vector(pw, px, py, pz, hw, hx, hy, hz)
+                ex += gh * fx
+                ey += gh * fy
+                ez += gh * fz
+            else:
+                gh = -ONE
+    if cf[C_BIAS_KI] != ZERO:
+        kb = TWO * dt * cf[C_BIAS_KI]
+        st[S_BX] -= kb * ex
+        st[S_BY] -= kb * ey
+        st[S_BZ] -= kb * ez
+        clip_bias(st, cf)
+    st[S_GATE_I] = gi
+    st[S_GATE_H] = gh
+    return qw, qx, qy, qz
 
 
 @kernel
@@ -152,20 +355,26 @@ def write_output(st, cf, flags, out_q, i):  # type: ignore[no-untyped-def]
 
 
 @kernel
-def run(gyr, acc, mag, dt, k, cf, st, out_q, out_flags):  # type: ignore[no-untyped-def]
+def run(gyr, acc, mag, dt, k, cf, st, out_q, out_flags, out_bias, out_gate):  # type: ignore[no-untyped-def]
     """The batch loop: ``step`` over every sample.
 
-    ``dt`` and ``k`` have one entry (constant) or one per sample; ``mag`` has one row per sample
-    or, when ``cf[C_HAS_MAG]`` is 0, any number of rows (unused).
+    ``dt`` has one entry (constant) or one per sample, ``k`` one row ``(k, kh)`` or one per
+    sample; ``mag`` has one row per sample or, when ``cf[C_HAS_MAG]`` is 0, any number of rows
+    (unused). ``out_bias`` (N, 3) and ``out_gate`` (N, 2) receive the bias estimate and the
+    inclination/heading gates when they have N rows (pass 0-row arrays to skip them).
     """
     n = gyr.shape[0]
     var_dt = dt.shape[0] > 1
     var_k = k.shape[0] > 1
     has_mag = cf[C_HAS_MAG] != ZERO
+    diag = out_bias.shape[0] == n
     for i in range(n):
         j = i if has_mag else 0
+        ik = i if var_k else 0
         flags = step(st, cf, gyr[i, 0], gyr[i, 1], gyr[i, 2], acc[i, 0], acc[i, 1], acc[i, 2],
-                     mag[j, 0], mag[j, 1], mag[j, 2], dt[i if var_dt else 0],
-                     k[i if var_k else 0])
+                     mag[j, 0], mag[j, 1], mag[j, 2], dt[i if var_dt else 0], k[ik, 0], k[ik, 1])
         out_flags[i] = flags
         write_output(st, cf, flags, out_q, i)
+        if diag:
+            out_bias[i, 0], out_bias[i, 1], out_bias[i, 2] = st[S_BX], st[S_BY], st[S_BZ]
+            out_gate[i, 0], out_gate[i, 1] = st[S_GATE_I], st[S_GATE_H]

@@ -15,6 +15,20 @@ __all__ = ["GYRO_ROTORS", "FilterParams"]
 GYRO_ROTORS = {"first": 1, "third": 3, "exact": 0}
 
 
+def _check_number(name: str, value: Any, *, positive: bool) -> None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise TypeError(f"{name} must be a number, got {type(value).__name__}")
+    if math.isnan(value) or (value <= 0 if positive else value < 0):
+        raise ValueError(f"{name} must be {'positive' if positive else 'non-negative'}, got {value!r}")
+
+
+#: The extensions beyond the paper, switched off: what :meth:`FilterParams.paper` sets.
+_EXTENSIONS_OFF: dict[str, Any] = {
+    "tau_heading": None, "rest_bias": False, "bias_tau_motion": math.inf, "acc_tol": 0.0,
+    "mag_norm_tol": 0.0, "dip_tol": 0.0, "acc_lp_tau": 0.0,
+}
+
+
 @dataclass(frozen=True)
 class FilterParams:
     """Parameters of :class:`rotorfusion.RotorFilter` and :func:`rotorfusion.fuse`.
@@ -41,6 +55,53 @@ class FilterParams:
     inv_sqrt : {"exact", "quake", "moroz"}, default "exact"
         Inverse square root of the normalisations: ``1/sqrt`` or the fast bit-level
         approximations of :mod:`rotorfusion.fastmath` (relative error ≤ 1.8e-3 / 6.5e-4).
+
+    Extensions beyond the paper (off in :meth:`paper`):
+
+    tau_heading : float or None, default None
+        Time constant of the heading correction, s. ``None``: one blend of the full
+        accelerometer/magnetometer rotor (eq. 16). A number: separate corrections, the
+        inclination rotor ``dcm(acc, north of the prediction)`` with ``tau`` and the heading
+        rotor ``dcm(up of the prediction, mag)`` with ``tau_heading``, both stateful against the
+        prediction. Needed for the gates below to act on heading and inclination separately.
+    rest_bias : bool, default False
+        Estimate the gyro bias while the sensor is at rest.
+    rest_gyr_dps : float, default 2.0
+        Rest threshold on the gyro, °/s: the rate and its deviation from its low-pass must both
+        stay below it.
+    rest_acc : float, default 0.5
+        Rest threshold on the accelerometer's deviation from its low-pass, m/s².
+    rest_min_s : float, default 1.5
+        Time still before rest is declared, s.
+    rest_filter_tau : float, default 0.5
+        Time constant of the rest detector's low-pass filters, s.
+    bias_tau_rest : float, default 3.0
+        Time constant of the bias update at rest, s.
+    bias_tau_motion : float, default inf
+        Bias estimation in motion from the correction residuals (an integral term with gain
+        ``1/bias_tau_motion²``), s; ``inf`` turns it off.
+    bias_clip_dps : float, default 2.0
+        Largest bias magnitude the estimate may take, °/s.
+    acc_tol : float, default 0.0
+        Inclination gate: the correction weight falls linearly to zero as ``| |acc| − g |``
+        grows to ``acc_tol`` m/s² (``g`` is learned at rest, else the first sample); 0 disables
+        it. The heading gate includes it, since a disturbed acc also tilts the heading rotor.
+    mag_norm_tol : float, default 0.0
+        Heading gate on ``|mag|`` relative to its reference (a fraction, e.g. 0.1); 0 disables.
+    dip_tol : float, default 0.0
+        Heading gate on the sine of the dip angle (``â·m̂``) against its reference; 0 disables.
+    mag_ref_tau : float, default 10.0
+        Time constant with which the magnetic reference (norm and dip) follows the field while
+        the heading gate is open, s.
+    mag_reject_s : float, default 60.0
+        After the magnetometer has been rejected this long, the current field becomes the new
+        reference (a lasting change, not a passing disturbance), s.
+    acc_lp_tau : float, default 0.0
+        Time constant of a low-pass filter applied to the accelerometer in the earth frame
+        (rotated by the prediction), s, before it forms the inclination rotor. Linear
+        accelerations average out there (their integral is a bounded velocity), so this rejects
+        them with a second-order roll-off together with ``tau``. 0 disables it. Needs
+        ``tau_heading``.
     """
 
     tau: float = 1.0
@@ -48,6 +109,22 @@ class FilterParams:
     stateful: bool = True
     gyro_rotor: str = "third"
     inv_sqrt: str = "exact"
+    # ---- extensions beyond the paper (all off in FilterParams.paper()) ----
+    tau_heading: float | None = None
+    rest_bias: bool = False
+    rest_gyr_dps: float = 2.0
+    rest_acc: float = 0.5
+    rest_min_s: float = 1.5
+    rest_filter_tau: float = 0.5
+    bias_tau_rest: float = 3.0
+    bias_tau_motion: float = math.inf
+    bias_clip_dps: float = 2.0
+    acc_tol: float = 0.0
+    mag_norm_tol: float = 0.0
+    dip_tol: float = 0.0
+    mag_ref_tau: float = 10.0
+    mag_reject_s: float = 60.0
+    acc_lp_tau: float = 0.0
 
     def __post_init__(self) -> None:
         if isinstance(self.tau, bool) or not isinstance(self.tau, (int, float)):
@@ -65,6 +142,15 @@ class FilterParams:
             raise ValueError(
                 f"gyro_rotor must be one of {sorted(GYRO_ROTORS)}, got {self.gyro_rotor!r}"
             )
+        for name in ("rest_gyr_dps", "rest_acc", "rest_min_s", "rest_filter_tau", "bias_tau_rest",
+                     "bias_tau_motion", "bias_clip_dps", "mag_ref_tau", "mag_reject_s"):
+            _check_number(name, getattr(self, name), positive=True)
+        for name in ("acc_tol", "mag_norm_tol", "dip_tol", "acc_lp_tau"):
+            _check_number(name, getattr(self, name), positive=False)
+        if self.tau_heading is not None:
+            _check_number("tau_heading", self.tau_heading, positive=True)
+        if not isinstance(self.rest_bias, bool):
+            raise TypeError(f"rest_bias must be a bool, got {type(self.rest_bias).__name__}")
         if self.inv_sqrt not in ISQRT_METHODS:
             raise ValueError(f"inv_sqrt must be one of {sorted(ISQRT_METHODS)}, got {self.inv_sqrt!r}")
 
@@ -74,7 +160,8 @@ class FilterParams:
 
         Any field can be overridden, e.g. ``FilterParams.paper(alpha=0.9, stateful=False)``.
         """
-        fields = {"gyro_rotor": "first", "inv_sqrt": "quake", "stateful": True}
+        fields: dict[str, Any] = {"gyro_rotor": "first", "inv_sqrt": "quake", "stateful": True}
+        fields.update(_EXTENSIONS_OFF)
         fields.update(overrides)
         return cls(**fields)
 
