@@ -75,7 +75,7 @@ class FilterParams:
         Time still before rest is declared, s.
     rest_filter_tau : float, default 0.5
         Time constant of the rest detector's low-pass filters, s.
-    bias_tau_rest : float, default 3.0
+    bias_tau_rest : float, default 1.0
         Time constant of the bias update at rest, s.
     bias_tau_motion : float, default inf
         Bias estimation in motion from the correction residuals (an integral term with gain
@@ -116,7 +116,7 @@ class FilterParams:
     rest_acc: float = 0.5
     rest_min_s: float = 1.5
     rest_filter_tau: float = 0.5
-    bias_tau_rest: float = 3.0
+    bias_tau_rest: float = 1.0
     bias_tau_motion: float = math.inf
     bias_clip_dps: float = 2.0
     acc_tol: float = 0.0

@@ -1,0 +1,479 @@
+"""The stateful rotor filter against simulated motions with known truth."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+import rotorfusion as rf
+from rotorfusion import quaternion as quat
+from rotorfusion import simulate as sim
+from rotorfusion._jit import rebuild
+from rotorfusion.filters import kernel as K
+
+FRAMES = ["ENU", "NED", "NWU"]
+
+
+def err_deg(q_est, q_true):
+    return np.degrees(quat.angle_between(q_est, q_true))
+
+
+def rms(x):
+    return float(np.sqrt(np.mean(np.square(x))))
+
+
+def motion(duration=30.0, rate=100.0, seed=3, noise=None, frame="ENU", max_rate_dps=200.0):
+    q = sim.random_motion(duration, rate, seed=seed, max_rate_dps=max_rate_dps)
+    return sim.imu_from_trajectory(q, rate, noise=noise, frame=frame, seed=seed)
+
+
+def q_before(rec):
+    """The orientation one step before sample 0, so that fuse(q0=...) starts exactly on truth."""
+    back = quat.quaternion_from_rotation_vector(-rec.gyr[0] / rec.rate)
+    return quat.multiply(rec.quat[0], back)
+
+
+EXTENDED = rf.FilterParams(tau=1.0, tau_heading=8.0, rest_bias=True, mag_norm_tol=0.1,
+                           dip_tol=0.1, acc_lp_tau=3.0, bias_tau_motion=100.0, acc_tol=3.0)
+PARAMS = {
+    "default": rf.FilterParams(),
+    "paper": rf.FilterParams.paper(tau=2.0),
+    "extended": EXTENDED,
+}
+
+
+# --- the step against known truth -----------------------------------------------------------
+
+
+def test_fuse_noise_free_3d_motion_follows_truth():
+    rec = motion()
+    res = rf.fuse(rec.gyr, rec.acc, rec.mag, rate=rec.rate)
+    e = err_deg(res.quat, rec.quat)
+    assert res.valid.all()
+    assert rms(e) < 0.01
+    assert e.max() < 0.05
+
+
+@pytest.mark.parametrize("name", ["default", "paper", "extended"])
+def test_fuse_realistic_noise_3d_motion_error_bounded(name):
+    rec = motion(duration=60.0, noise=sim.SensorNoise.mpu9250(100.0, bias_dps=(0.0, 0.0, 0.0)))
+    res = rf.fuse(rec.gyr, rec.acc, rec.mag, rate=rec.rate, params=PARAMS[name])
+    e = err_deg(res.quat, rec.quat)[100:]
+    assert rms(e) < 1.0, rms(e)
+
+
+def test_pure_integration_right_product_matches_truth():
+    rec = motion(duration=20.0)
+    res = rf.fuse(rec.gyr, rec.acc, rec.mag, rate=rec.rate, q0=q_before(rec),
+                  params=rf.FilterParams(tau=math.inf, gyro_rotor="exact"))
+    assert err_deg(res.quat, rec.quat).max() < 1e-6
+
+
+def test_left_product_of_eq14_fails_on_changing_axes():
+    """Eq. (14) as printed, q_ω ⊗ q, drifts away on a motion about changing axes."""
+    rec = motion(duration=20.0)
+    dt = 1.0 / rec.rate
+    q = q_before(rec)
+    left = np.empty_like(rec.quat)
+    for i in range(len(rec.gyr)):
+        q = quat.multiply(quat.quaternion_from_rotation_vector(rec.gyr[i] * dt), q)
+        left[i] = q
+    right = rf.fuse(rec.gyr, rec.acc, rec.mag, rate=rec.rate, q0=q_before(rec),
+                    params=rf.FilterParams(tau=math.inf, gyro_rotor="exact")).quat
+    assert err_deg(left, rec.quat).max() > 30.0
+    assert err_deg(right, rec.quat).max() < 1e-6
+
+
+def test_left_product_passes_single_axis_test():
+    """Why single-axis tests cannot catch the wrong product: a fixed axis commutes."""
+    angles = np.radians(np.linspace(0, 360, 401))
+    q = sim.rotation_about([0.0, 0.0, 1.0], angles)
+    rec = sim.imu_from_trajectory(q, 100.0)
+    a = quat.multiply(q[0], quat.quaternion_from_rotation_vector(rec.gyr[5] / 100.0))
+    b = quat.multiply(quat.quaternion_from_rotation_vector(rec.gyr[5] / 100.0), q[0])
+    assert np.allclose(a, b)
+
+
+@pytest.mark.parametrize(("order", "drift_dps", "tol"),
+                         [("first", 5.7, 0.3), ("third", 0.12, 0.02), ("exact", 0.0, 1e-6)])
+def test_gyro_rotor_order_drift_at_10hz_360dps(order, drift_dps, tol):
+    rate, seconds = 10.0, 10.0
+    t = np.arange(int(rate * seconds) + 1) / rate
+    axis = np.array([1.0, 2.0, 3.0]) / math.sqrt(14.0)
+    q = sim.rotation_about(axis, np.radians(360.0) * t)
+    rec = sim.imu_from_trajectory(q, rate)
+    res = rf.fuse(rec.gyr, rec.acc, rec.mag, rate=rate, q0=q_before(rec),
+                  params=rf.FilterParams(tau=math.inf, gyro_rotor=order))
+    drift = err_deg(res.quat[-1], rec.quat[-1]) / seconds
+    assert abs(drift - drift_dps) <= tol, drift
+
+
+def test_paper_hand_experiment_stateful_follows_stateless_fails():
+    rate = 10.0
+    rec = sim.imu_from_trajectory(sim.hand_experiment(rate), rate,
+                                  noise=sim.SensorNoise.mpu9250(rate, bias_dps=(0.0, 0.0, 0.0)))
+    good = rf.fuse(rec.gyr, rec.acc, rec.mag, rate=rate,
+                   params=rf.FilterParams.paper(alpha=0.9)).quat
+    bad = rf.fuse(rec.gyr, rec.acc, rec.mag, rate=rate,
+                  params=rf.FilterParams.paper(alpha=0.9, stateful=False)).quat
+    e_good, e_bad = err_deg(good, rec.quat), err_deg(bad, rec.quat)
+    assert rms(e_good) < 1.5
+    assert e_bad.max() > 90.0
+    assert rms(e_bad) > 10.0
+
+
+def test_tau_is_time_constant_of_the_correction():
+    """A 10° heading error decays like exp(-t/τ) (small-angle), whatever the rate."""
+    for rate in (50.0, 400.0):
+        n = int(rate * 4) + 1
+        q = np.tile([1.0, 0.0, 0.0, 0.0], (n, 1))
+        rec = sim.imu_from_trajectory(q, rate)
+        q0 = quat.quaternion_from_axis_angle([0.0, 0.0, 1.0], np.radians(10.0))
+        res = rf.fuse(rec.gyr, rec.acc, rec.mag, rate=rate, q0=q0,
+                      params=rf.FilterParams(tau=2.0))
+        e = err_deg(res.quat, rec.quat)
+        i = int(rate * 2.0) - 1  # after 2 s = one time constant
+        assert e[i] == pytest.approx(10.0 * math.exp(-1.0), rel=0.02)
+
+
+def test_alpha_overrides_tau_per_sample():
+    n = 11
+    rec = sim.imu_from_trajectory(np.tile([1.0, 0, 0, 0], (n, 1)), 10.0)
+    q0 = quat.quaternion_from_axis_angle([0.0, 0.0, 1.0], np.radians(1.0))
+    res = rf.fuse(rec.gyr, rec.acc, rec.mag, rate=10.0, q0=q0,
+                  params=rf.FilterParams.paper(alpha=0.5, inv_sqrt="exact"))
+    e = err_deg(res.quat, rec.quat)
+    assert e[0] == pytest.approx(0.5, rel=1e-3)  # half-way (small angle) after one step
+    assert e[1] == pytest.approx(0.25, rel=1e-3)
+
+
+def test_six_axis_mode_keeps_heading_and_corrects_inclination():
+    rec = motion(duration=30.0)
+    q0 = quat.multiply(quat.quaternion_from_axis_angle([1.0, 0.0, 0.0], np.radians(5.0)),
+                       q_before(rec))
+    res = rf.fuse(rec.gyr, rec.acc, rate=rec.rate, q0=q0,
+                  params=rf.FilterParams(tau=1.0, gyro_rotor="exact"))
+    e = quat.multiply(res.quat, quat.conjugate(rec.quat))
+    heading = np.degrees(2 * np.arctan(np.abs(e[:, 3] / e[:, 0])))
+    incl = np.degrees(2 * np.arccos(np.clip(np.sqrt(e[:, 0] ** 2 + e[:, 3] ** 2), 0, 1)))
+    assert incl[-100:].max() < 0.05  # the 5° tilt error is corrected
+    assert incl[0] > 4.0
+    assert heading.max() < 5.5  # heading is never pulled towards zero
+
+
+@pytest.mark.parametrize("frame", FRAMES)
+def test_fuse_frames_differ_by_fixed_rotation(frame):
+    rec = motion(duration=10.0, noise=sim.SensorNoise.mpu9250(100.0))
+    enu = rf.fuse(rec.gyr, rec.acc, rec.mag, rate=rec.rate, params=EXTENDED).quat
+    other = rf.fuse(rec.gyr, rec.acc, rec.mag, rate=rec.rate, params=EXTENDED, frame=frame).quat
+    expected = rf.conventions.change_frame(enu, "ENU", frame)
+    assert np.abs(other - expected).max() < 1e-12
+
+
+@pytest.mark.parametrize("frame", FRAMES)
+def test_fuse_follows_truth_in_every_frame(frame):
+    rec = motion(duration=10.0, frame=frame)
+    res = rf.fuse(rec.gyr, rec.acc, rec.mag, rate=rec.rate, frame=frame)
+    assert err_deg(res.quat, rec.quat).max() < 0.05
+
+
+# --- batch, stream, resume ----------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", ["default", "paper", "extended"])
+@pytest.mark.parametrize("with_mag", [True, False])
+def test_fuse_equals_loop_of_update(name, with_mag):
+    rec = motion(duration=5.0, noise=sim.SensorNoise.mpu9250(100.0))
+    mag = rec.mag if with_mag else None
+    batch = rf.fuse(rec.gyr, rec.acc, mag, rate=rec.rate, params=PARAMS[name], frame="NED")
+    f = rf.RotorFilter(PARAMS[name], rate=rec.rate, frame="NED")
+    loop = np.array([f.update(g, a, None if mag is None else m)
+                     for g, a, m in zip(rec.gyr, rec.acc, rec.mag, strict=True)])
+    assert np.abs(loop - batch.quat).max() < 1e-12
+
+
+def test_split_and_resume_equals_unbroken_through_json():
+    rec = motion(duration=8.0, noise=sim.SensorNoise.mpu9250(100.0))
+    full = rf.fuse(rec.gyr, rec.acc, rec.mag, rate=rec.rate, params=EXTENDED).quat
+    f = rf.RotorFilter(EXTENDED, rate=rec.rate)
+    first = [f.update(g, a, m) for g, a, m in zip(rec.gyr[:400], rec.acc[:400], rec.mag[:400],
+                                                  strict=True)]
+    saved = json.loads(json.dumps(f.state))
+    g2 = rf.RotorFilter(EXTENDED, rate=rec.rate)
+    g2.set_state(saved)
+    second = [g2.update(g, a, m) for g, a, m in zip(rec.gyr[400:], rec.acc[400:], rec.mag[400:],
+                                                    strict=True)]
+    assert np.array_equal(np.array(first + second), full)
+
+
+def test_timestamps_uniform_equal_rate():
+    rec = motion(duration=5.0)
+    a = rf.fuse(rec.gyr, rec.acc, rec.mag, rate=rec.rate, params=EXTENDED).quat
+    b = rf.fuse(rec.gyr, rec.acc, rec.mag, timestamps=np.arange(len(rec.gyr)) / rec.rate,
+                params=EXTENDED).quat
+    assert np.abs(a - b).max() < 1e-12
+
+
+def test_variable_dt_follows_truth():
+    fine = motion(duration=20.0, rate=1000.0)
+    rng = np.random.default_rng(4)
+    idx = np.cumsum(rng.integers(5, 15, size=2000))
+    idx = idx[idx < len(fine.gyr)]
+    t = idx / 1000.0
+    q = fine.quat[idx]
+    # body rate over each irregular interval, as a real gyro averaged over it would give
+    step = quat.multiply(quat.conjugate(q[:-1]), q[1:])
+    gyr = np.vstack([np.zeros((1, 3)), quat.rotation_vector_from_quaternion(step)
+                     / np.diff(t)[:, None]])
+    res = rf.fuse(gyr, fine.acc[idx], fine.mag[idx], timestamps=t,
+                  params=rf.FilterParams(gyro_rotor="exact"))
+    assert err_deg(res.quat, q).max() < 0.05
+
+
+def test_pure_python_step_equals_compiled():
+    rec = motion(duration=1.0, noise=sim.SensorNoise.mpu9250(100.0))
+    n = len(rec.gyr)
+    for params in PARAMS.values():
+        outs = []
+        for runner in (K.run, rebuild(K.run)):
+            res = rf.fuse(rec.gyr[:1], rec.acc[:1], rec.mag[:1], rate=100.0, params=params)
+            del res
+            from rotorfusion.filters.complementary import _coefficients, _measurement_weight
+            cf = _coefficients(params, rf.Frame.ENU, True)
+            k = _measurement_weight(params, np.array([0.01]))
+            st = np.zeros(K.NSTATE)
+            q = np.empty((n, 4))
+            fl = np.empty(n, np.uint8)
+            b = np.empty((n, 3))
+            gt = np.empty((n, 2))
+            runner(rec.gyr, rec.acc, rec.mag, np.array([0.01]), k, cf, st, q, fl, b, gt)
+            outs.append(q)
+        assert np.abs(outs[0] - outs[1]).max() < 1e-12
+
+
+# --- bad samples ---------------------------------------------------------------------------
+
+
+def test_nan_gyro_holds_state_and_is_flagged():
+    rec = motion(duration=3.0)
+    g = rec.gyr.copy()
+    g[100, 1] = np.nan
+    res = rf.fuse(g, rec.acc, rec.mag, rate=rec.rate, params=EXTENDED)
+    assert np.array_equal(res.quat[100], res.quat[99])
+    assert res.flags[100] & K.FLAG_GYR_INVALID
+    assert not res.valid[100]
+    assert np.isfinite(res.quat).all()
+    assert res.valid[101:].all()
+
+
+@pytest.mark.parametrize("bad", [np.nan, np.inf, 0.0])
+def test_bad_acc_skips_correction_without_poisoning(bad):
+    rec = motion(duration=3.0)
+    a = rec.acc.copy()
+    a[50:60] = bad
+    res = rf.fuse(rec.gyr, a, rec.mag, rate=rec.rate, params=EXTENDED)
+    assert np.isfinite(res.quat).all()
+    assert (res.flags[50:60] & K.FLAG_ACC_INVALID).all()
+    assert err_deg(res.quat, rec.quat).max() < 0.1
+
+
+def test_bad_mag_falls_back_to_inclination_only():
+    rec = motion(duration=3.0)
+    m = rec.mag.copy()
+    m[20:40] = np.nan
+    m[60] = 0.0
+    m[70] = rec.acc[70]  # parallel to acc
+    res = rf.fuse(rec.gyr, rec.acc, m, rate=rec.rate)
+    assert np.isfinite(res.quat).all()
+    for i in (25, 60, 70):
+        assert res.flags[i] & K.FLAG_MAG_INVALID
+    assert err_deg(res.quat, rec.quat).max() < 0.1
+
+
+def test_output_nan_until_first_valid_measurement():
+    rec = motion(duration=1.0)
+    a = rec.acc.copy()
+    a[:5] = np.nan
+    res = rf.fuse(rec.gyr, a, rec.mag, rate=rec.rate)
+    assert np.isnan(res.quat[:5]).all()
+    assert (res.flags[:5] & K.FLAG_UNINITIALIZED).all()
+    assert res.flags[5] & K.FLAG_INITIALIZED
+    assert err_deg(res.quat[5], rec.quat[5]) < 1e-6
+
+
+# --- beyond the paper ------------------------------------------------------------------
+
+
+def rest_then_motion(bias_dps=(1.0, -0.8, 0.6), rest_s=5.0, seed=5):
+    rate = 100.0
+    n_rest = int(rest_s * rate)
+    moving = sim.random_motion(40.0, rate, seed=seed, max_rate_dps=120.0)
+    still = np.tile(moving[0], (n_rest, 1))
+    q = np.vstack([still, moving, np.tile(moving[-1], (n_rest, 1))])
+    noise = sim.SensorNoise.mpu9250(rate, bias_dps=bias_dps)
+    return sim.imu_from_trajectory(q, rate, noise=noise, seed=seed), np.radians(bias_dps)
+
+
+def test_rest_bias_estimation_converges():
+    rec, bias = rest_then_motion(rest_s=10.0)
+    res = rf.fuse(rec.gyr, rec.acc, rec.mag, rate=rec.rate,
+                  params=rf.FilterParams(tau=1.0, rest_bias=True))
+    rest = (res.flags & K.FLAG_REST) != 0
+    assert rest[300:1000].all() and not rest[1200:4500].any()
+    assert np.degrees(np.abs(res.bias[999] - bias)).max() < 0.05
+    plain = rf.fuse(rec.gyr, rec.acc, rec.mag, rate=rec.rate,
+                    params=rf.FilterParams(tau=math.inf, rest_bias=False), q0=rec.quat[0])
+    fixed = rf.fuse(rec.gyr, rec.acc, rec.mag, rate=rec.rate,
+                    params=rf.FilterParams(tau=math.inf, rest_bias=True), q0=rec.quat[0])
+    # with pure integration, removing the bias found at rest cuts the drift by far
+    assert err_deg(fixed.quat, rec.quat)[-1] < 0.2 * err_deg(plain.quat, rec.quat)[-1]
+
+
+def test_motion_bias_estimation_without_rest():
+    rate = 100.0
+    q = sim.random_motion(120.0, rate, seed=6, max_rate_dps=100.0)
+    bias = np.radians([0.8, -0.5, 0.6])
+    rec = sim.imu_from_trajectory(q, rate, noise=sim.SensorNoise(gyr_bias=tuple(bias)))
+    res = rf.fuse(rec.gyr, rec.acc, rec.mag, rate=rate,
+                  params=rf.FilterParams(tau=1.0, tau_heading=4.0, bias_tau_motion=5.0))
+    assert np.degrees(np.abs(res.bias[-1000:] - bias)).max() < 0.1
+
+
+def test_magnetic_disturbance_gated_out_of_heading():
+    rate = 100.0
+    q = sim.random_motion(60.0, rate, seed=7, max_rate_dps=60.0)
+    rec = sim.imu_from_trajectory(q, rate)
+    mag = rec.mag.copy()
+    mag[2000:3000] += np.array([30.0, -20.0, 10.0])  # a magnet near the sensor for 10 s
+    plain = rf.FilterParams(tau=1.0, tau_heading=4.0)
+    gated = plain.replace(mag_norm_tol=0.1, dip_tol=0.1)
+    e_plain = err_deg(rf.fuse(rec.gyr, rec.acc, mag, rate=rate, params=plain).quat, rec.quat)
+    res = rf.fuse(rec.gyr, rec.acc, mag, rate=rate, params=gated)
+    e_gated = err_deg(res.quat, rec.quat)
+    assert e_plain[2000:3000].max() > 10.0
+    assert e_gated.max() < 0.5
+    assert (res.gate[2050:2950, 1] < 0.5).mean() > 0.9  # the heading gate closed
+    assert (res.gate[1000:1900, 1] > 0.9).all()
+
+
+def test_earth_frame_acc_lowpass_rejects_linear_acceleration():
+    rate = 100.0
+    q = sim.random_motion(60.0, rate, seed=8, max_rate_dps=90.0)
+    t = np.arange(len(q)) / rate
+    lin = 3.0 * np.stack([np.sin(2 * np.pi * 0.7 * t), np.cos(2 * np.pi * 0.5 * t),
+                          np.sin(2 * np.pi * 1.1 * t)], axis=1)  # ±3 m/s², earth frame
+    rec = sim.imu_from_trajectory(q, rate, lin_acc=lin)
+    base = rf.FilterParams(tau=1.0, tau_heading=8.0)
+    e0 = err_deg(rf.fuse(rec.gyr, rec.acc, rec.mag, rate=rate, params=base).quat, rec.quat)
+    e1 = err_deg(rf.fuse(rec.gyr, rec.acc, rec.mag, rate=rate,
+                         params=base.replace(acc_lp_tau=3.0)).quat, rec.quat)
+    assert rms(e1[3000:]) < 0.5 * rms(e0[3000:])  # after the start-up transient
+
+
+def test_offline_beats_online_without_initial_rest():
+    rate = 100.0
+    q = sim.random_motion(90.0, rate, seed=9, max_rate_dps=100.0)
+    n_rest = 500
+    q = np.vstack([q, np.tile(q[-1], (n_rest, 1))])  # rest only at the end
+    rec = sim.imu_from_trajectory(q, rate, noise=sim.SensorNoise.mpu9250(rate, bias_dps=(1.0, -1.0, 0.5)))
+    online = rf.fuse(rec.gyr, rec.acc, rec.mag, rate=rate, params=EXTENDED)
+    offline = rf.fuse(rec.gyr, rec.acc, rec.mag, rate=rate, params=EXTENDED, offline=True)
+    e_on, e_off = err_deg(online.quat, rec.quat), err_deg(offline.quat, rec.quat)
+    assert rms(e_off) < 0.8 * rms(e_on)
+    assert offline.quat.shape == rec.quat.shape
+    assert np.allclose(np.linalg.norm(offline.quat, axis=1), 1.0)
+
+
+def test_paper_preset_switches_extensions_off():
+    p = rf.FilterParams.paper()
+    assert p.gyro_rotor == "first" and p.inv_sqrt == "quake" and p.stateful
+    assert p.tau_heading is None and not p.rest_bias and p.acc_tol == 0 and p.acc_lp_tau == 0
+    assert math.isinf(p.bias_tau_motion)
+    q = rf.FilterParams.paper(alpha=0.9, stateful=False)
+    assert q.alpha == 0.9 and not q.stateful
+
+
+# --- argument checks -----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(("kwargs", "match"), [
+    ({"tau": 0.0}, "tau"), ({"tau": -1.0}, "tau"), ({"alpha": 1.5}, "alpha"),
+    ({"gyro_rotor": "second"}, "gyro_rotor"), ({"inv_sqrt": "fast"}, "inv_sqrt"),
+    ({"acc_tol": -1.0}, "acc_tol"), ({"tau_heading": 0.0}, "tau_heading"),
+])
+def test_params_reject_bad_values(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        rf.FilterParams(**kwargs)
+
+
+def test_params_reject_bad_types():
+    with pytest.raises(TypeError, match="stateful"):
+        rf.FilterParams(stateful=1)
+    with pytest.raises(TypeError, match="tau"):
+        rf.FilterParams(tau="1")
+
+
+def test_params_dict_round_trip():
+    p = EXTENDED.replace(tau=math.inf)
+    assert rf.FilterParams.from_dict(json.loads(json.dumps(p.to_dict()))) == p
+    with pytest.raises(ValueError, match="unknown"):
+        rf.FilterParams.from_dict({"taux": 1.0})
+
+
+@pytest.mark.parametrize(("kwargs", "match"), [
+    ({"rate": None}, "exactly one"),
+    ({"rate": 0.0}, "rate"),
+    ({"rate": float("nan")}, "rate"),
+    ({"rate": 100.0, "timestamps": np.arange(10.0)}, "exactly one"),
+    ({"rate": None, "timestamps": np.array([0.0, 1.0, 1.0, 2, 3, 4, 5, 6, 7, 8])}, r"timestamps\[2\]"),
+    ({"rate": None, "timestamps": np.arange(9.0)}, "timestamps"),
+])
+def test_fuse_rejects_bad_time_arguments(kwargs, match):
+    g = np.zeros((10, 3))
+    a = np.tile([0.0, 0.0, 9.81], (10, 1))
+    with pytest.raises(ValueError, match=match):
+        rf.fuse(g, a, **kwargs)
+
+
+def test_fuse_rejects_bad_shapes_naming_argument():
+    g = np.zeros((10, 3))
+    with pytest.raises(ValueError, match="acc"):
+        rf.fuse(g, np.zeros((9, 3)), rate=10.0)
+    with pytest.raises(ValueError, match="mag"):
+        rf.fuse(g, np.zeros((10, 3)), np.zeros((10, 2)), rate=10.0)
+    with pytest.raises(ValueError, match="gyr"):
+        rf.fuse(np.zeros(3), np.zeros(3), rate=10.0)
+    with pytest.raises(TypeError, match="gyr"):
+        rf.fuse(np.zeros((10, 3), dtype=complex), np.zeros((10, 3)), rate=10.0)
+    with pytest.raises(TypeError, match="params"):
+        rf.fuse(g, np.zeros((10, 3)), rate=10.0, params={"tau": 1})
+
+
+def test_rotor_filter_argument_errors():
+    f = rf.RotorFilter()
+    with pytest.raises(ValueError, match="dt"):
+        f.update([0, 0, 0], [0, 0, 9.81])
+    with pytest.raises(ValueError, match="dt"):
+        f.update([0, 0, 0], [0, 0, 9.81], dt=-0.1)
+    with pytest.raises(ValueError, match="gyr"):
+        f.update([0, 0], [0, 0, 9.81], dt=0.1)
+    assert np.isnan(f.quat).all()
+
+
+@pytest.mark.parametrize("bad", [
+    {"version": 1}, {"version": 2, "quat_nwu": [1, 0, 0, 0], "gyr_bias": [0, 0, 0], "initialized": True},
+    {"version": 1, "quat_nwu": [1, 0, 0], "gyr_bias": [0, 0, 0], "initialized": True},
+    {"version": 1, "quat_nwu": [1, 0, 0, float("nan")], "gyr_bias": [0, 0, 0], "initialized": True},
+    {"version": 1, "quat_nwu": [1, 0, 0, 0], "gyr_bias": [0, 0, 0], "initialized": "yes"},
+    "not a dict",
+])
+def test_set_state_rejects_malformed_and_leaves_filter_unchanged(bad):
+    f = rf.RotorFilter(rate=100.0)
+    f.update([0.1, 0.0, 0.0], [0.0, 0.0, 9.81], [0.0, 20.0, -40.0])
+    before = json.dumps(f.state)
+    with pytest.raises((ValueError, TypeError)):
+        f.set_state(bad)
+    assert json.dumps(f.state) == before
