@@ -52,5 +52,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 130
 
 
+from . import evaluation  # noqa: E402  (the `evaluate` sub-command; it imports CliError)
+
+_COMMAND_MODULES.append(evaluation)
+
+
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(main())
