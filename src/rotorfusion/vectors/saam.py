@@ -1,12 +1,15 @@
 """Super-fast attitude from accelerometer and magnetometer (Wu et al. 2018), with its singularity.
 
 SAAM writes the quaternion in closed form from the normalised readings ``a`` and ``m``
-(``m_D = a·m``, ``m_N = sqrt(1 − m_D²)``). Its four unnormalised components all vanish when the
-sensor's z axis points along the reference vertical: with the accelerometer reading specific
-force (+up, as here and in the paper's simulation) that is ``a = (0, 0, 1)``, i.e. the sensor
-level and right way up, at every heading — the paper's "(0, 0, 0, 0) near axis (0, 0, 1)". With
-the opposite sign convention (gravity read as −up) the same singularity sits at upside-down.
-There the result is 0/0 and this function returns NaN; it is not patched into another method.
+(``m_D = a·m``, ``m_N = sqrt(1 − m_D²)``). That closed form equals ``−4 m_N x q``, where
+``q = (w, x, y, z)`` is the true sensor-to-NWU rotor, so its four components all vanish wherever
+``x``, the north component of the rotor, is zero. That is a whole surface of attitudes: those
+reached from "level, x axis north" by a rotation about any axis perpendicular to north. It holds
+the sensor level and right way up (``a = (0, 0, 1)`` with specific force, as here and in the
+paper's simulation) at every heading — the paper's "(0, 0, 0, 0) near axis (0, 0, 1)" — and
+also, e.g., the sensor's x axis pointing north at any pitch. There the result is 0/0 and this
+function returns NaN; near it the precision degrades like ``eps / (4 m_N |x|)``. It is not
+patched into another method.
 """
 
 from __future__ import annotations
@@ -38,7 +41,8 @@ def saam(acc: Any, mag: Any, *, frame: Any = "ENU") -> FloatArray:
     -------
     ndarray, shape (..., 4)
         NaN where a vector is zero or non-finite and at SAAM's singularity, where the
-        unnormalised quaternion is shorter than :data:`SINGULAR_EPS` (the sensor's z axis up).
+        unnormalised quaternion is shorter than :data:`SINGULAR_EPS` (the rotor's north
+        component is zero, e.g. the sensor's z axis up; see the module docstring).
     """
     a, m, shape, frame_q = prepare(acc, mag, frame)
     with np.errstate(invalid="ignore", divide="ignore"):
