@@ -36,11 +36,15 @@ def q_before(rec):
     return quat.multiply(rec.quat[0], back)
 
 
+#: The paper's single blend with the accurate rotor and square root: the base of the tests
+#: that switch one extension on at a time.
+PLAIN = rf.FilterParams.paper(gyro_rotor="third", inv_sqrt="exact", tau=1.0)
 EXTENDED = rf.FilterParams(tau=1.0, tau_heading=8.0, rest_bias=True, mag_norm_tol=0.1,
                            dip_tol=0.1, acc_lp_tau=3.0, bias_tau_motion=100.0, acc_tol=3.0)
 PARAMS = {
     "default": rf.FilterParams(),
     "paper": rf.FilterParams.paper(tau=2.0),
+    "plain": PLAIN,
     "extended": EXTENDED,
 }
 
@@ -57,7 +61,7 @@ def test_fuse_noise_free_3d_motion_follows_truth():
     assert e.max() < 0.05
 
 
-@pytest.mark.parametrize("name", ["default", "paper", "extended"])
+@pytest.mark.parametrize("name", ["default", "paper", "plain", "extended"])
 def test_fuse_realistic_noise_3d_motion_error_bounded(name):
     rec = motion(duration=60.0, noise=sim.SensorNoise.mpu9250(100.0, bias_dps=(0.0, 0.0, 0.0)))
     res = rf.fuse(rec.gyr, rec.acc, rec.mag, rate=rec.rate, params=PARAMS[name])
@@ -68,7 +72,7 @@ def test_fuse_realistic_noise_3d_motion_error_bounded(name):
 def test_pure_integration_right_product_matches_truth():
     rec = motion(duration=20.0)
     res = rf.fuse(rec.gyr, rec.acc, rec.mag, rate=rec.rate, q0=q_before(rec),
-                  params=rf.FilterParams(tau=math.inf, gyro_rotor="exact"))
+                  params=PLAIN.replace(tau=math.inf, gyro_rotor="exact"))
     assert err_deg(res.quat, rec.quat).max() < 1e-6
 
 
@@ -82,7 +86,7 @@ def test_left_product_of_eq14_fails_on_changing_axes():
         q = quat.multiply(quat.quaternion_from_rotation_vector(rec.gyr[i] * dt), q)
         left[i] = q
     right = rf.fuse(rec.gyr, rec.acc, rec.mag, rate=rec.rate, q0=q_before(rec),
-                    params=rf.FilterParams(tau=math.inf, gyro_rotor="exact")).quat
+                    params=PLAIN.replace(tau=math.inf, gyro_rotor="exact")).quat
     assert err_deg(left, rec.quat).max() > 30.0
     assert err_deg(right, rec.quat).max() < 1e-6
 
@@ -106,7 +110,7 @@ def test_gyro_rotor_order_drift_at_10hz_360dps(order, drift_dps, tol):
     q = sim.rotation_about(axis, np.radians(360.0) * t)
     rec = sim.imu_from_trajectory(q, rate)
     res = rf.fuse(rec.gyr, rec.acc, rec.mag, rate=rate, q0=q_before(rec),
-                  params=rf.FilterParams(tau=math.inf, gyro_rotor=order))
+                  params=PLAIN.replace(tau=math.inf, gyro_rotor=order))
     drift = err_deg(res.quat[-1], rec.quat[-1]) / seconds
     assert abs(drift - drift_dps) <= tol, drift
 
@@ -133,7 +137,7 @@ def test_tau_is_time_constant_of_the_correction():
         rec = sim.imu_from_trajectory(q, rate)
         q0 = quat.quaternion_from_axis_angle([0.0, 0.0, 1.0], np.radians(10.0))
         res = rf.fuse(rec.gyr, rec.acc, rec.mag, rate=rate, q0=q0,
-                      params=rf.FilterParams(tau=2.0))
+                      params=PLAIN.replace(tau=2.0))
         e = err_deg(res.quat, rec.quat)
         i = int(rate * 2.0) - 1  # after 2 s = one time constant
         assert e[i] == pytest.approx(10.0 * math.exp(-1.0), rel=0.02)
@@ -155,7 +159,7 @@ def test_six_axis_mode_keeps_heading_and_corrects_inclination():
     q0 = quat.multiply(quat.quaternion_from_axis_angle([1.0, 0.0, 0.0], np.radians(5.0)),
                        q_before(rec))
     res = rf.fuse(rec.gyr, rec.acc, rate=rec.rate, q0=q0,
-                  params=rf.FilterParams(tau=1.0, gyro_rotor="exact"))
+                  params=PLAIN.replace(gyro_rotor="exact"))
     e = quat.multiply(res.quat, quat.conjugate(rec.quat))
     heading = np.degrees(2 * np.arctan(np.abs(e[:, 3] / e[:, 0])))
     incl = np.degrees(2 * np.arccos(np.clip(np.sqrt(e[:, 0] ** 2 + e[:, 3] ** 2), 0, 1)))
@@ -229,7 +233,7 @@ def test_variable_dt_follows_truth():
     gyr = np.vstack([np.zeros((1, 3)), quat.rotation_vector_from_quaternion(step)
                      / np.diff(t)[:, None]])
     res = rf.fuse(gyr, fine.acc[idx], fine.mag[idx], timestamps=t,
-                  params=rf.FilterParams(gyro_rotor="exact"))
+                  params=PLAIN.replace(gyro_rotor="exact"))
     assert err_deg(res.quat, q).max() < 0.05
 
 
@@ -320,14 +324,15 @@ def rest_then_motion(bias_dps=(1.0, -0.8, 0.6), rest_s=5.0, seed=5):
 def test_rest_bias_estimation_converges():
     rec, bias = rest_then_motion(rest_s=10.0)
     res = rf.fuse(rec.gyr, rec.acc, rec.mag, rate=rec.rate,
-                  params=rf.FilterParams(tau=1.0, rest_bias=True))
+                  params=PLAIN.replace(rest_bias=True))
     rest = (res.flags & K.FLAG_REST) != 0
-    assert rest[300:1000].all() and not rest[1200:4500].any()
+    assert rest[300:1000].all()
+    assert not rest[1200:4500].any()
     assert np.degrees(np.abs(res.bias[999] - bias)).max() < 0.05
     plain = rf.fuse(rec.gyr, rec.acc, rec.mag, rate=rec.rate,
-                    params=rf.FilterParams(tau=math.inf, rest_bias=False), q0=rec.quat[0])
+                    params=PLAIN.replace(tau=math.inf), q0=rec.quat[0])
     fixed = rf.fuse(rec.gyr, rec.acc, rec.mag, rate=rec.rate,
-                    params=rf.FilterParams(tau=math.inf, rest_bias=True), q0=rec.quat[0])
+                    params=PLAIN.replace(tau=math.inf, rest_bias=True), q0=rec.quat[0])
     # with pure integration, removing the bias found at rest cuts the drift by far
     assert err_deg(fixed.quat, rec.quat)[-1] < 0.2 * err_deg(plain.quat, rec.quat)[-1]
 
@@ -338,7 +343,7 @@ def test_motion_bias_estimation_without_rest():
     bias = np.radians([0.8, -0.5, 0.6])
     rec = sim.imu_from_trajectory(q, rate, noise=sim.SensorNoise(gyr_bias=tuple(bias)))
     res = rf.fuse(rec.gyr, rec.acc, rec.mag, rate=rate,
-                  params=rf.FilterParams(tau=1.0, tau_heading=4.0, bias_tau_motion=5.0))
+                  params=PLAIN.replace(tau_heading=4.0, bias_tau_motion=5.0))
     assert np.degrees(np.abs(res.bias[-1000:] - bias)).max() < 0.1
 
 
@@ -348,7 +353,7 @@ def test_magnetic_disturbance_gated_out_of_heading():
     rec = sim.imu_from_trajectory(q, rate)
     mag = rec.mag.copy()
     mag[2000:3000] += np.array([30.0, -20.0, 10.0])  # a magnet near the sensor for 10 s
-    plain = rf.FilterParams(tau=1.0, tau_heading=4.0)
+    plain = PLAIN.replace(tau_heading=4.0)
     gated = plain.replace(mag_norm_tol=0.1, dip_tol=0.1)
     e_plain = err_deg(rf.fuse(rec.gyr, rec.acc, mag, rate=rate, params=plain).quat, rec.quat)
     res = rf.fuse(rec.gyr, rec.acc, mag, rate=rate, params=gated)
@@ -366,7 +371,7 @@ def test_earth_frame_acc_lowpass_rejects_linear_acceleration():
     lin = 3.0 * np.stack([np.sin(2 * np.pi * 0.7 * t), np.cos(2 * np.pi * 0.5 * t),
                           np.sin(2 * np.pi * 1.1 * t)], axis=1)  # ±3 m/s², earth frame
     rec = sim.imu_from_trajectory(q, rate, lin_acc=lin)
-    base = rf.FilterParams(tau=1.0, tau_heading=8.0)
+    base = PLAIN.replace(tau_heading=8.0)
     e0 = err_deg(rf.fuse(rec.gyr, rec.acc, rec.mag, rate=rate, params=base).quat, rec.quat)
     e1 = err_deg(rf.fuse(rec.gyr, rec.acc, rec.mag, rate=rate,
                          params=base.replace(acc_lp_tau=3.0)).quat, rec.quat)
@@ -389,11 +394,17 @@ def test_offline_beats_online_without_initial_rest():
 
 def test_paper_preset_switches_extensions_off():
     p = rf.FilterParams.paper()
-    assert p.gyro_rotor == "first" and p.inv_sqrt == "quake" and p.stateful
-    assert p.tau_heading is None and not p.rest_bias and p.acc_tol == 0 and p.acc_lp_tau == 0
+    assert p.gyro_rotor == "first"
+    assert p.inv_sqrt == "quake"
+    assert p.stateful
+    assert p.tau_heading is None
+    assert not p.rest_bias
+    assert p.acc_tol == 0
+    assert p.acc_lp_tau == 0
     assert math.isinf(p.bias_tau_motion)
     q = rf.FilterParams.paper(alpha=0.9, stateful=False)
-    assert q.alpha == 0.9 and not q.stateful
+    assert q.alpha == 0.9
+    assert not q.stateful
 
 
 # --- argument checks -----------------------------------------------------------------------
@@ -477,3 +488,14 @@ def test_set_state_rejects_malformed_and_leaves_filter_unchanged(bad):
     with pytest.raises((ValueError, TypeError)):
         f.set_state(bad)
     assert json.dumps(f.state) == before
+
+
+def test_offline_without_params_uses_offline_default():
+    rec = motion(duration=5.0, noise=sim.SensorNoise.mpu9250(100.0))
+    a = rf.fuse(rec.gyr, rec.acc, rec.mag, rate=rec.rate, offline=True).quat
+    b = rf.fuse(rec.gyr, rec.acc, rec.mag, rate=rec.rate, offline=True,
+                params=rf.FilterParams.offline_default()).quat
+    c = rf.fuse(rec.gyr, rec.acc, rec.mag, rate=rec.rate, offline=True,
+                params=rf.FilterParams()).quat
+    assert np.array_equal(a, b)
+    assert not np.array_equal(a, c)

@@ -34,12 +34,16 @@ def kernel(fn: Callable[..., Any] | None = None, *, python: Callable[..., Any] |
            parallel: bool = False) -> Any:
     """Compile ``fn`` with ``numba.njit`` (cached, no GIL, safe fast-math).
 
+    ``error_model="numpy"``: a division by zero gives inf/NaN as in numpy instead of raising,
+    so a degenerate sample can never abort a batch.
+
     ``python`` gives the plain-Python implementation to use when the kernel is rebuilt (only
     needed for numba intrinsics, which have no Python body).
     """
 
     def wrap(f: Callable[..., Any]) -> Any:
-        compiled = numba.njit(cache=True, nogil=True, fastmath=FASTMATH, parallel=parallel)(f)
+        compiled = numba.njit(cache=True, nogil=True, fastmath=FASTMATH, parallel=parallel,
+                              error_model="numpy")(f)
         _KERNELS[id(compiled)] = compiled
         if python is not None:
             _PYTHON_TWIN[id(compiled)] = python
@@ -134,7 +138,7 @@ def _compile_tree(fn: Any, overrides: dict[str, Any], _memo: dict[int, Any] | No
         elif name in new_globals and isinstance(new_globals[name],
                                                  numba.core.registry.CPUDispatcher):
             new_globals[name] = _compile_tree(new_globals[name], overrides, memo)
-    compiled = numba.njit(nogil=True, fastmath=FASTMATH,
+    compiled = numba.njit(nogil=True, fastmath=FASTMATH, error_model="numpy",
                           parallel=fn.targetoptions.get("parallel", False))(clone)
     memo[id(fn)] = compiled
     return compiled

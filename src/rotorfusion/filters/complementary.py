@@ -166,7 +166,8 @@ def fuse(
         Sample times, s, strictly increasing; the step of sample ``i > 0`` is
         ``t[i] − t[i−1]`` and that of sample 0 is ``t[1] − t[0]``.
     params : FilterParams, optional
-        Filter settings; ``FilterParams()`` by default.
+        Filter settings; ``FilterParams()`` by default (``FilterParams.offline_default()``
+        with ``offline=True``).
     frame : Frame or str, default ENU
         Earth frame of the output (and of ``q0``).
     q0 : array_like, shape (4,), optional
@@ -198,7 +199,8 @@ def fuse(
     >>> bool(np.degrees(rf.quaternion.angle_between(res.quat, sim.quat)).max() < 1.0)
     True
     """
-    params = _check_params(params)
+    params = _check_params(FilterParams.offline_default() if offline is True and params is None
+                           else params)
     frame = Frame.parse(frame)
     g = check_samples(gyr, "gyr")
     n = g.shape[0]

@@ -274,6 +274,9 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, mag_ok, dt,
     shrink the corrections during disturbances. The residuals drive the gyro bias estimate.
     """
     an = np.sqrt(ax * ax + ay * ay + az * az)
+    if st[S_GNORM] == ZERO:  # started from q0: the references come from the first sample
+        st[S_GNORM] = an
+        st[S_AEX], st[S_AEY], st[S_AEZ] = ZERO, ZERO, an
     gi = gate(an - st[S_GNORM], cf[C_ACC_TOL])
     vx, vy, vz = north_in_sensor(pw, px, py, pz)
     if cf[C_ACC_LP] != ZERO:
@@ -304,6 +307,9 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, mag_ok, dt,
         mn = np.sqrt(mx * mx + my * my + mz * mz)
         if mn > ZERO:
             dip = (ax * mx + ay * my + az * mz) / (an * mn)
+            if st[S_MNORM] == ZERO:
+                st[S_MNORM] = mn
+                st[S_MDIP] = dip
             gh = gi * gate(mn / st[S_MNORM] - ONE, cf[C_MAG_TOL]) * gate(dip - st[S_MDIP],
                                                                         cf[C_DIP_TOL])
             if gh > HALF:  # undisturbed: follow slow changes of the field

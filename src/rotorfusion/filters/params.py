@@ -33,9 +33,13 @@ _EXTENSIONS_OFF: dict[str, Any] = {
 class FilterParams:
     """Parameters of :class:`rotorfusion.RotorFilter` and :func:`rotorfusion.fuse`.
 
+    The defaults are the configuration tuned on the ten BROAD trials of the developer subset
+    (one parameter set for all trials; ``benchmarks/tuning.py`` records the grid search and the
+    leave-one-out check). :meth:`paper` gives the paper's method without extensions.
+
     Attributes
     ----------
-    tau : float, default 1.0
+    tau : float, default 2.0
         Time constant of the complementary filter, s. Each sample blends the gyro prediction
         and the accelerometer/magnetometer rotor with ``α = exp(−dt/τ)`` (eq. 16), so the
         measurement corrects errors over about ``τ`` seconds whatever the sampling rate.
@@ -58,13 +62,13 @@ class FilterParams:
 
     Extensions beyond the paper (off in :meth:`paper`):
 
-    tau_heading : float or None, default None
+    tau_heading : float or None, default 4.0
         Time constant of the heading correction, s. ``None``: one blend of the full
         accelerometer/magnetometer rotor (eq. 16). A number: separate corrections, the
         inclination rotor ``dcm(acc, north of the prediction)`` with ``tau`` and the heading
         rotor ``dcm(up of the prediction, mag)`` with ``tau_heading``, both stateful against the
         prediction. Needed for the gates below to act on heading and inclination separately.
-    rest_bias : bool, default False
+    rest_bias : bool, default True
         Estimate the gyro bias while the sensor is at rest.
     rest_gyr_dps : float, default 2.0
         Rest threshold on the gyro, °/s: the rate and its deviation from its low-pass must both
@@ -86,9 +90,9 @@ class FilterParams:
         Inclination gate: the correction weight falls linearly to zero as ``| |acc| − g |``
         grows to ``acc_tol`` m/s² (``g`` is learned at rest, else the first sample); 0 disables
         it. The heading gate includes it, since a disturbed acc also tilts the heading rotor.
-    mag_norm_tol : float, default 0.0
+    mag_norm_tol : float, default 0.1
         Heading gate on ``|mag|`` relative to its reference (a fraction, e.g. 0.1); 0 disables.
-    dip_tol : float, default 0.0
+    dip_tol : float, default 0.1
         Heading gate on the sine of the dip angle (``â·m̂``) against its reference; 0 disables.
     mag_ref_tau : float, default 10.0
         Time constant with which the magnetic reference (norm and dip) follows the field while
@@ -96,7 +100,7 @@ class FilterParams:
     mag_reject_s : float, default 60.0
         After the magnetometer has been rejected this long, the current field becomes the new
         reference (a lasting change, not a passing disturbance), s.
-    acc_lp_tau : float, default 0.0
+    acc_lp_tau : float, default 1.5
         Time constant of a low-pass filter applied to the accelerometer in the earth frame
         (rotated by the prediction), s, before it forms the inclination rotor. Linear
         accelerations average out there (their integral is a bounded velocity), so this rejects
@@ -104,14 +108,14 @@ class FilterParams:
         ``tau_heading``.
     """
 
-    tau: float = 1.0
+    tau: float = 2.0
     alpha: float | None = None
     stateful: bool = True
     gyro_rotor: str = "third"
     inv_sqrt: str = "exact"
     # ---- extensions beyond the paper (all off in FilterParams.paper()) ----
-    tau_heading: float | None = None
-    rest_bias: bool = False
+    tau_heading: float | None = 4.0
+    rest_bias: bool = True
     rest_gyr_dps: float = 2.0
     rest_acc: float = 0.5
     rest_min_s: float = 1.5
@@ -120,11 +124,11 @@ class FilterParams:
     bias_tau_motion: float = math.inf
     bias_clip_dps: float = 2.0
     acc_tol: float = 0.0
-    mag_norm_tol: float = 0.0
-    dip_tol: float = 0.0
+    mag_norm_tol: float = 0.1
+    dip_tol: float = 0.1
     mag_ref_tau: float = 10.0
     mag_reject_s: float = 60.0
-    acc_lp_tau: float = 0.0
+    acc_lp_tau: float = 1.5
 
     def __post_init__(self) -> None:
         if isinstance(self.tau, bool) or not isinstance(self.tau, (int, float)):
@@ -162,6 +166,19 @@ class FilterParams:
         """
         fields: dict[str, Any] = {"gyro_rotor": "first", "inv_sqrt": "quake", "stateful": True}
         fields.update(_EXTENSIONS_OFF)
+        fields.update(overrides)
+        return cls(**fields)
+
+    @classmethod
+    def offline_default(cls, **overrides: Any) -> FilterParams:
+        """The configuration tuned for ``fuse(..., offline=True)`` on the BROAD subset.
+
+        The smoother averages a forward and a backward pass, so it affords longer time
+        constants than the causal filter. ``fuse(offline=True)`` uses it when ``params`` is
+        omitted; ``benchmarks/tuning.py`` records its grid search.
+        """
+        fields: dict[str, Any] = {"tau": 2.0, "tau_heading": 8.0, "acc_lp_tau": 3.0,
+                                  "mag_norm_tol": 0.1, "dip_tol": 0.1}
         fields.update(overrides)
         return cls(**fields)
 
