@@ -55,6 +55,9 @@ def main(argv: Sequence[str] | None = None) -> int:
 from . import evaluation  # noqa: E402  (the `evaluate` sub-command; it imports CliError)
 
 _COMMAND_MODULES.append(evaluation)
+from . import run_cli  # noqa: E402  (the `run` and `stream` sub-commands; it imports CliError)
+
+_COMMAND_MODULES.append(run_cli)
 
 
 if __name__ == "__main__":  # pragma: no cover

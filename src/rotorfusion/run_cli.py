@@ -1,0 +1,473 @@
+"""The ``rotorfusion run`` and ``rotorfusion stream`` commands: a recording in, orientations out.
+
+``run INPUT`` reads a CSV, NPZ or BROAD HDF5 recording (:func:`rotorfusion.io.read_recording`),
+fuses it with :func:`rotorfusion.fuse` and writes one row per input row, in order: ``time`` (s),
+``qw, qx, qy, qz`` (sensor-to-earth, scalar first), with ``--euler`` ``roll, pitch, yaw`` (degrees,
+z-y'-x''), and ``valid`` (1 when the row's sensors were usable and the filter initialised,
+:attr:`rotorfusion.FusionResult.valid`). Invalid rows are flagged, never dropped. The output and
+the plot are written to a temporary file and renamed, so a failure never leaves a partial file;
+the input is only read.
+
+``stream`` does the same row by row from stdin to stdout (with :class:`rotorfusion.RotorFilter`,
+the state carried from row to row), flushing every row, for live pipelines. A line that cannot
+be read there is reported on stderr and answered with the held orientation and ``valid`` 0, so a
+glitch on a serial line does not end the stream.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import inspect
+import math
+import os
+import sys
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .cli import CliError
+
+__all__ = ["DEG_S_SUSPECT_RAD_S", "DEG_S_SUSPECT_SAMPLES", "PROGRESS_MIN_ROWS", "add_parser",
+           "looks_like_deg_s"]
+
+#: Inputs with more rows than this get a progress bar on stderr (unless ``-q``).
+PROGRESS_MIN_ROWS = 1_000_000
+#: A gyroscope whose rate stays above this (rad/s; ≈ 2000 °/s, the usual MEMS full scale) …
+DEG_S_SUSPECT_RAD_S = 35.0
+#: … for at least this many consecutive samples is probably in deg/s.
+DEG_S_SUSPECT_SAMPLES = 10
+
+_QUAT_FORMAT = "%.9f"
+_EULER_FORMAT = "%.6f"
+_OUTPUT_SUFFIXES = (".csv", ".npz")
+_PLOT_SUFFIXES = (".png", ".pdf", ".svg")
+
+
+def _warn(msg: str) -> None:
+    print(f"rotorfusion: warning: {msg}", file=sys.stderr)
+
+
+def _note(msg: str, quiet: bool) -> None:
+    if not quiet:
+        print(f"rotorfusion: {msg}", file=sys.stderr)
+
+
+def looks_like_deg_s(gyr: Any) -> bool:
+    """Whether a gyroscope said to be in rad/s is probably in deg/s.
+
+    True when ``|gyr|`` exceeds :data:`DEG_S_SUSPECT_RAD_S` for at least
+    :data:`DEG_S_SUSPECT_SAMPLES` consecutive samples: faster than the full scale of common
+    MEMS gyroscopes (2000 °/s ≈ 34.9 rad/s), but an ordinary rate in deg/s. Single spikes do not
+    count.
+
+    Parameters
+    ----------
+    gyr : array_like (N, 3)
+        Angular rate as read, taken to be rad/s; NaN rows break a run.
+
+    Returns
+    -------
+    bool
+    """
+    g = np.asarray(gyr, dtype=float)
+    with np.errstate(invalid="ignore"):
+        over = np.linalg.norm(g, axis=-1) > DEG_S_SUSPECT_RAD_S
+    edges = np.diff(np.concatenate(([0], over.astype(np.int8), [0])))
+    starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
+    return bool(starts.size and (stops - starts).max() >= DEG_S_SUSPECT_SAMPLES)
+
+
+def _deg_s_warning(unit_flag: str = "--gyr-unit deg/s") -> str:
+    return (f"the gyroscope reads above {DEG_S_SUSPECT_RAD_S:g} rad/s for "
+            f"{DEG_S_SUSPECT_SAMPLES}+ consecutive samples, which looks like deg/s; if it is, pass "
+            f"{unit_flag}")
+
+
+def _six_axis_note(no_mag: bool) -> str:
+    why = "--no-mag" if no_mag else "no magnetometer columns"
+    return (f"6-axis mode ({why}): the inclination is corrected by the accelerometer, the heading "
+            "comes from the gyroscope alone and drifts")
+
+
+# --- arguments ------------------------------------------------------------------------------
+
+def _add_common(p: argparse.ArgumentParser) -> None:
+    cols = p.add_argument_group("columns (CSV; found by name when not given)")
+    cols.add_argument("--gyr", metavar="COLS", help="gyroscope x,y,z column names, comma-separated")
+    cols.add_argument("--acc", metavar="COLS", help="accelerometer x,y,z column names")
+    cols.add_argument("--mag", metavar="COLS", help="magnetometer x,y,z column names")
+    cols.add_argument("--time", metavar="COL", help="time column name")
+    cols.add_argument("--ref", metavar="COLS", help="reference quaternion w,x,y,z column names")
+    cols.add_argument("--no-mag", action="store_true", help="ignore the magnetometer (6-axis mode)")
+    cols.add_argument("--delimiter", metavar="CHAR",
+                      help="field delimiter: one character, or tab, space (default: guessed)")
+    units = p.add_argument_group("units")
+    units.add_argument("--gyr-unit", choices=("rad/s", "deg/s"),
+                       help="gyroscope unit (default: from the column names, else rad/s)")
+    units.add_argument("--acc-unit", choices=("m/s2", "g"),
+                       help="accelerometer unit (default: from the column names, else m/s2)")
+    units.add_argument("--time-unit", choices=("s", "ms", "us", "ns"),
+                       help="time unit (default: from the column name, else s)")
+    units.add_argument("--rate", type=float, metavar="HZ",
+                       help="sampling rate; the time column is then ignored")
+    filt = p.add_argument_group("filter")
+    filt.add_argument("--frame", choices=("ENU", "NED", "NWU"), type=str.upper, default="ENU",
+                      help="earth frame of the output (default ENU)")
+    filt.add_argument("--preset", choices=("default", "paper"), default="default",
+                      help="FilterParams() or FilterParams.paper() (default: default)")
+    filt.add_argument("--tau", type=float, metavar="S", help="time constant of the filter, s")
+    out = p.add_argument_group("output")
+    out.add_argument("--euler", action="store_true", help="add roll, pitch, yaw columns (degrees)")
+
+
+def add_parser(subparsers: Any) -> None:
+    """Add the ``run`` and ``stream`` sub-commands to the ``rotorfusion`` parser."""
+    run = subparsers.add_parser(
+        "run", help="orientation of a recording (CSV, NPZ, BROAD HDF5) to a CSV or NPZ file",
+        description="Fuse a recording and write one orientation row per input row.")
+    run.add_argument("input", metavar="INPUT", help="recording: .csv, .npz, .hdf5/.h5 (BROAD)")
+    run.add_argument("-o", "--output", metavar="OUT",
+                     help="output .csv or .npz (default: INPUT's name + _orientation.csv)")
+    _add_common(run)
+    run.add_argument("--offline", action="store_true",
+                     help="non-causal processing of the whole recording (fuse(offline=True))")
+    run.add_argument("--plot", metavar="FILE", help="also draw roll/pitch/yaw to FILE (.png/.pdf/.svg)")
+    run.add_argument("-q", "--quiet", action="store_true", help="no progress bar and no notes")
+    run.set_defaults(func=_run)
+    stream = subparsers.add_parser(
+        "stream", help="orientation of CSV rows from stdin, one row out per row in",
+        description="Read CSV rows (header first) from stdin and write one orientation row per "
+                    "row to stdout, flushed, with the filter state carried across rows.")
+    _add_common(stream)
+    stream.add_argument("-q", "--quiet", action="store_true", help="no notes on stderr")
+    stream.set_defaults(func=_stream)
+
+
+def _params(args: argparse.Namespace) -> Any:
+    from .filters import FilterParams
+
+    try:
+        params = FilterParams.paper() if args.preset == "paper" else FilterParams()
+        if args.tau is not None:
+            params = params.replace(tau=args.tau)
+    except (TypeError, ValueError) as exc:
+        raise CliError(f"--tau: {exc}") from None
+    return params
+
+
+_DELIMITER_NAMES = {"tab": "\t", "\\t": "\t", "space": " ", "comma": ",", "semicolon": ";"}
+
+
+def _reader_options(args: argparse.Namespace) -> dict[str, Any]:
+    if args.delimiter is not None:
+        args.delimiter = _DELIMITER_NAMES.get(args.delimiter.lower(), args.delimiter)
+        if len(args.delimiter) != 1:
+            raise CliError(f"--delimiter must be one character (or tab, space), got {args.delimiter!r}")
+    if args.rate is not None and not (math.isfinite(args.rate) and args.rate > 0):
+        raise CliError(f"--rate must be a positive number of Hz, got {args.rate!r}")
+    return {"gyr": args.gyr, "acc": args.acc, "mag": args.mag, "time": args.time, "ref": args.ref,
+            "no_mag": args.no_mag, "gyr_unit": args.gyr_unit, "acc_unit": args.acc_unit,
+            "time_unit": args.time_unit, "rate": args.rate, "delimiter": args.delimiter}
+
+
+# --- progress -------------------------------------------------------------------------------
+
+@contextmanager
+def _progress(total: int, desc: str, enabled: bool) -> Iterator[Callable[[int], object] | None]:
+    """A tqdm bar on stderr when enabled and tqdm is installed; yields its update or None."""
+    if not enabled:
+        yield None
+        return
+    try:
+        from tqdm import tqdm
+    except ModuleNotFoundError:  # the bar is a nicety: without tqdm, run silently
+        yield None
+        return
+    bar = tqdm(total=total, desc=desc, unit="rows", unit_scale=True, file=sys.stderr, leave=False)
+    try:
+        yield bar.update
+    finally:
+        bar.close()
+
+
+def _count_lines(path: Path) -> int:
+    n = 0
+    with open(path, "rb") as f:
+        while chunk := f.read(1 << 20):
+            n += chunk.count(b"\n")
+    return n
+
+
+# --- run --------------------------------------------------------------------------------------
+
+def _paths(args: argparse.Namespace) -> tuple[Path, Path, Path | None]:
+    src = Path(args.input)
+    if not src.exists():
+        raise CliError(f"{src}: no such file")
+    if not src.is_file():
+        raise CliError(f"{src}: not a file")
+    out = Path(args.output) if args.output else src.with_name(f"{src.stem}_orientation.csv")
+    if out.suffix.lower() not in _OUTPUT_SUFFIXES:
+        raise CliError(f"output {out.name!r}: must end in .csv or .npz")
+    plot = Path(args.plot) if args.plot else None
+    if plot is not None and plot.suffix.lower() not in _PLOT_SUFFIXES:
+        raise CliError(f"--plot {plot.name!r}: must end in {', '.join(_PLOT_SUFFIXES)}")
+    for p, what in ((out, "output"), (plot, "--plot")):
+        if p is not None and p.resolve() == src.resolve():
+            raise CliError(f"{what} {p} is the input file; choose another name")
+    if plot is not None and plot.resolve() == out.resolve():
+        raise CliError("--plot and the output are the same file")
+    for p in (out, plot):
+        if p is not None and not p.parent.is_dir():
+            raise CliError(f"cannot write {p}: the folder {p.parent} does not exist")
+    return src, out, plot
+
+
+def _fuse(rec: Any, params: Any, frame: str, offline: bool) -> Any:
+    import rotorfusion
+
+    kwargs: dict[str, Any] = {}
+    if offline:
+        if "offline" not in inspect.signature(rotorfusion.fuse).parameters:
+            raise CliError("--offline: this version of rotorfusion.fuse has no offline mode")
+        kwargs["offline"] = True
+    try:
+        return rotorfusion.fuse(rec.gyr, rec.acc, rec.mag, **rec.fuse_kwargs(), params=params,
+                                frame=frame, **kwargs)
+    except ValueError as exc:
+        raise CliError(f"{rec.meta.get('source', rec.name)}: {exc}") from None
+
+
+def _reference_error(rec: Any, q: np.ndarray, frame: str) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """The reference in ``frame`` and the total error (deg) on the rows that count, else NaN."""
+    if rec.ref_quat is None:
+        return None, None
+    from .conventions import change_frame
+    from .quaternion import angle_between
+
+    with np.errstate(invalid="ignore"):
+        ref = change_frame(rec.ref_quat, rec.frame, frame)
+        err = np.degrees(angle_between(q, ref))
+    counted = np.isfinite(err)
+    if rec.movement is not None:
+        counted &= rec.movement
+    return ref, np.where(counted, err, np.nan)
+
+
+def _run(args: argparse.Namespace) -> int:
+    from .io import read_recording
+    from .io.csv import write_csv
+    from .io.npz import write_npz
+    from .quaternion import euler_from_quaternion
+
+    src, out, plot = _paths(args)
+    if plot is not None:
+        import importlib.util
+
+        if importlib.util.find_spec("matplotlib") is None:
+            raise CliError("--plot needs matplotlib: pip install rotorfusion[plot]")
+    params = _params(args)
+    options = _reader_options(args)
+    is_csv = src.suffix.lower() in (".csv", ".tsv", ".txt")
+    bar_ok = not args.quiet
+    lines = _count_lines(src) if bar_ok and is_csv else 0
+    try:
+        with _progress(lines, "reading", bar_ok and lines > PROGRESS_MIN_ROWS) as update:
+            rec = read_recording(src, **options, frame=args.frame, progress=update)
+    except FileNotFoundError:
+        raise CliError(f"{src}: no such file") from None
+    except (ModuleNotFoundError, ValueError) as exc:
+        raise CliError(str(exc)) from None
+    except OSError as exc:
+        raise CliError(f"cannot read {src}: {exc.strerror or exc}") from None
+    if rec.mag is None:
+        _note(_six_axis_note(args.no_mag), args.quiet)
+    gyr_unit = rec.meta.get("units", {}).get("gyr", "rad/s")
+    if gyr_unit == "rad/s" and looks_like_deg_s(rec.gyr):
+        _warn(_deg_s_warning())
+    result = _fuse(rec, params, args.frame, args.offline)
+    q = result.quat
+    valid = result.valid
+    t = rec.time
+    table: dict[str, Any] = {"time": t, "qw": q[:, 0], "qx": q[:, 1], "qy": q[:, 2], "qz": q[:, 3]}
+    if args.euler:
+        with np.errstate(invalid="ignore"):
+            eul = euler_from_quaternion(q, degrees=True)
+        table.update(roll=eul[:, 0], pitch=eul[:, 1], yaw=eul[:, 2])
+    table["valid"] = valid
+    n = len(rec)
+    try:
+        if out.suffix.lower() == ".npz":
+            arrays: dict[str, Any] = {"time": t, "quat": q, "valid": valid, "flags": result.flags,
+                                      "frame": np.array(args.frame)}
+            if args.euler:
+                arrays["euler_deg"] = eul
+            write_npz(out, arrays)
+        else:
+            formats = {k: _QUAT_FORMAT for k in ("qw", "qx", "qy", "qz")}
+            formats.update({k: _EULER_FORMAT for k in ("roll", "pitch", "yaw") if k in table})
+            with _progress(n, "writing", bar_ok and n > PROGRESS_MIN_ROWS) as update:
+                write_csv(out, table, formats=formats, progress=update)
+    except OSError as exc:
+        raise CliError(f"cannot write {out}: {exc.strerror or exc}") from None
+    ref, err = _reference_error(rec, q, args.frame)
+    _note(f"wrote {out}: {n} rows, {int(valid.sum())} valid", args.quiet)
+    label = "total error"
+    if err is not None and np.isfinite(err).any():
+        counted = np.isfinite(err)
+        rows = "movement rows" if rec.movement is not None else "rows"
+        rmse = float(np.sqrt(np.mean(err[counted] ** 2)))
+        label = f"total error, RMSE {rmse:.2f}° over the {rows} with a reference"
+        _note(f"total error against the reference: RMSE {rmse:.2f}° over {int(counted.sum())} "
+              f"{rows}", args.quiet)
+    if plot is not None:
+        from .plot import plot_orientation
+
+        try:
+            plot_orientation(plot, t, q, ref_quat=ref, error_deg=err, error_label=label,
+                             title=f"{rec.name} ({args.frame})")
+        except OSError as exc:
+            raise CliError(f"cannot write {plot}: {exc.strerror or exc}") from None
+        _note(f"wrote {plot}", args.quiet)
+    return 0
+
+
+# --- stream -----------------------------------------------------------------------------------
+
+class _StreamRows:
+    """Turns the text lines of a stream into samples, remembering the time of the last good row."""
+
+    def __init__(self, names: list[str], cols: Any, units: dict[str, str], delimiter: str,
+                 rate: float | None) -> None:
+        from .io.csv import ACC_UNITS, GYR_UNITS, TIME_UNITS
+
+        self.names, self.cols, self.delimiter, self.rate = names, cols, delimiter, rate
+        self.g_scale, self.a_scale = GYR_UNITS[units["gyr"]], ACC_UNITS[units["acc"]]
+        self.t_scale = TIME_UNITS[units["time"]]
+        self.picks = [*cols.gyr, *cols.acc, *(cols.mag or ())]
+        self.t_prev: float | None = None
+        self.index = 0
+
+    def parse(self, raw: str) -> tuple[float, list[float] | None, str | None]:
+        """``(time s, [gyr, acc, mag] in SI, None)`` or ``(time or NaN, None, what is wrong)``."""
+        from .io.csv import parse_float
+
+        fields = next(csv.reader([raw], delimiter=self.delimiter,
+                                 skipinitialspace=self.delimiter == " "))
+        index, self.index = self.index, self.index + 1
+        t = math.nan if self.rate is None else index / self.rate
+        if len(fields) != len(self.names):
+            return t, None, f"{len(fields)} fields, but the header has {len(self.names)}"
+        tc = self.cols.time if self.rate is None else None
+        needed = [*(() if tc is None else (tc,)), *self.picks]
+        bad = next((i for i in needed if not _is_number(fields[i])), None)
+        if tc is not None and bad != tc:
+            t = parse_float(fields[tc]) * self.t_scale
+        if bad is not None:
+            return t, None, f"column {self.names[bad]!r}: {fields[bad]!r} is not a number"
+        if tc is not None:
+            if not math.isfinite(t):
+                return t, None, f"the time ({self.names[tc]!r}) is not a finite number"
+            if self.t_prev is not None and t <= self.t_prev:
+                return t, None, (f"the time ({self.names[tc]!r}) does not increase: {t!r} after "
+                                 f"{self.t_prev!r}")
+        v = [parse_float(fields[i]) for i in self.picks]
+        scaled = ([x * self.g_scale for x in v[0:3]] + [x * self.a_scale for x in v[3:6]] + v[6:])
+        return t, scaled, None
+
+    def step(self, t: float) -> float:
+        """The time step to the good row at ``t`` (and remember ``t``)."""
+        if self.rate is not None:
+            return 1.0 / self.rate
+        # The first row only initialises the filter (the step is not used before that).
+        dt = 1.0 if self.t_prev is None else t - self.t_prev
+        self.t_prev = t
+        return dt
+
+
+def _stream_header(inp: Any, args: argparse.Namespace, delimiter: str | None) -> tuple[int, _StreamRows]:
+    from .io.csv import find_columns, guess_delimiter, resolve_units
+
+    line_no = 0
+    for raw in inp:
+        line_no += 1
+        if raw.strip() and not raw.lstrip().startswith("#"):
+            break
+    else:
+        raise CliError("stdin: no header row")
+    try:
+        delim = delimiter or guess_delimiter([raw.rstrip("\r\n")])
+        names = next(csv.reader([raw], delimiter=delim, skipinitialspace=delim == " "))
+        cols = find_columns(names, gyr=args.gyr, acc=args.acc, mag=args.mag, time=args.time,
+                            ref=args.ref, no_mag=args.no_mag)
+        units = resolve_units(cols, gyr_unit=args.gyr_unit, acc_unit=args.acc_unit,
+                              time_unit=args.time_unit)
+    except ValueError as exc:
+        raise CliError(f"stdin, line {line_no}: {exc}") from None
+    if cols.time is None and args.rate is None:
+        raise CliError(f"stdin, line {line_no}: no time column (looked for time, timestamp, t) and "
+                       f"no --rate; the columns are {', '.join(map(repr, names))}")
+    return line_no, _StreamRows(names, cols, units, delim, args.rate)
+
+
+def _stream(args: argparse.Namespace) -> int:
+    from .filters import RotorFilter
+    from .filters.kernel import FLAGS_INVALID
+    from .quaternion import euler_from_quaternion
+
+    options = _reader_options(args)
+    params = _params(args)
+    inp, out = sys.stdin, sys.stdout
+    line_no, rows = _stream_header(inp, args, options["delimiter"])
+    has_mag = rows.cols.mag is not None
+    if not has_mag:
+        _note(_six_axis_note(args.no_mag), args.quiet)
+    filt = RotorFilter(params, frame=args.frame)
+    euler = ["roll", "pitch", "yaw"] if args.euler else []
+    row_format = ",".join(["%r", *[_QUAT_FORMAT] * 4, *[_EULER_FORMAT] * len(euler), "%d"]) + "\n"
+    over_run = 0
+    warned_deg = rows.g_scale != 1.0  # deg/s was given or stated by the names
+    try:
+        out.write(",".join(["time", "qw", "qx", "qy", "qz", *euler, "valid"]) + "\n")
+        out.flush()
+        for raw in inp:
+            line_no += 1
+            if not raw.strip():
+                continue
+            t, v, problem = rows.parse(raw)
+            if v is None:
+                _warn(f"stdin, line {line_no}: {problem}; the orientation is held, valid = 0")
+                q, ok = filt.quat, False
+            else:
+                dt = rows.step(t)
+                q = np.array(filt.update(v[0:3], v[3:6], v[6:9] if has_mag else None, dt=dt))
+                ok = (filt.flags & FLAGS_INVALID) == 0
+                if not warned_deg:
+                    over_run = over_run + 1 if math.hypot(*v[0:3]) > DEG_S_SUSPECT_RAD_S else 0
+                    if over_run >= DEG_S_SUSPECT_SAMPLES:
+                        _warn(_deg_s_warning())
+                        warned_deg = True
+            row: list[Any] = [float(t), *q.tolist()]
+            if euler:
+                with np.errstate(invalid="ignore"):
+                    row.extend(euler_from_quaternion(q, degrees=True).tolist())
+            row.append(int(ok))
+            out.write(row_format % tuple(row))
+            out.flush()
+    except BrokenPipeError:
+        # the reader went away (`| head`): stop quietly, and keep Python from complaining
+        # about the unflushable stdout at exit
+        os.dup2(os.open(os.devnull, os.O_WRONLY), out.fileno())
+    return 0
+
+
+def _is_number(text: str) -> bool:
+    try:
+        float(text.strip() or "nan")
+    except ValueError:
+        return False
+    return True
