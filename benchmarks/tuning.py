@@ -41,7 +41,12 @@ GRID: dict[str, Sequence[float]] = {
 }
 
 #: Fixed parts of the tuned configuration (the rest are FilterParams defaults).
-BASE: dict[str, Any] = {"rest_bias": True}
+BASE: dict[str, Any] = {"rest_bias": True, "bias_tau_motion": 50.0}
+
+#: Candidates for the time constant of the bias estimation in motion, s: too weak on BROAD to
+#: rank them there alone, so they are also scored on an hour of simulated continuous rotation
+#: without rest (see :func:`motion_bias_check`).
+BIAS_TAU_MOTION = (float("inf"), 100.0, 50.0, 30.0, 15.0)
 
 
 def params_from(point: dict[str, float], **extra: Any) -> rf.FilterParams:
@@ -127,7 +132,7 @@ ABLATIONS: dict[str, dict[str, Any]] = {
     "no magnetic gating": {"mag_norm_tol": 0.0, "dip_tol": 0.0},
     "single blend (no split, no gates, no low-pass)": {
         "tau_heading": None, "acc_lp_tau": 0.0, "mag_norm_tol": 0.0, "dip_tol": 0.0},
-    "+ motion bias estimation (bias_tau_motion=100 s)": {"bias_tau_motion": 100.0},
+    "no motion bias estimation": {"bias_tau_motion": float("inf")},
     "+ acc gate (acc_tol=2 m/s²)": {"acc_tol": 2.0},
 }
 
@@ -137,6 +142,21 @@ def ablation(trials: Sequence[Recording], tuned: rf.FilterParams) -> dict[str, E
     rows = {"tuned": mean_rmse(evaluate(tuned, trials))}
     for name, change in ABLATIONS.items():
         rows[name] = mean_rmse(evaluate(tuned.replace(**change), trials))
+    return rows
+
+
+def motion_bias_check(trials: Sequence[Recording], tuned: rf.FilterParams,
+                      samples: int = 360_000) -> list[dict[str, float]]:
+    """Each :data:`BIAS_TAU_MOTION` on BROAD and on simulated continuous rotation (90 °/s)."""
+    from robustness import rotating_truth, run_case
+
+    rows = []
+    for tau_b in BIAS_TAU_MOTION:
+        p = tuned.replace(bias_tau_motion=tau_b)
+        sim_row = run_case("rotating", rotating_truth(samples), p)
+        rows.append({"bias_tau_motion": tau_b,
+                     "broad_total_deg": mean_rmse(evaluate(p, trials)).total_deg,
+                     "rotation_rms_last_tenth_deg": sim_row["error_rms_last_tenth_deg"]})
     return rows
 
 
@@ -155,6 +175,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     tuned = params_from(grid.points[b])
     for name, row in ablation(trials, tuned).items():
         print(f"  {name:50s} {row.total_deg:6.2f} {row.heading_deg:6.2f} {row.inclination_deg:6.2f}")
+    for row in motion_bias_check(trials, tuned):
+        print("  bias_tau_motion", row)
     print(json.dumps({"seconds": grid.seconds}))
     return 0
 
