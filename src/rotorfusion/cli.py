@@ -58,6 +58,9 @@ _COMMAND_MODULES.append(evaluation)
 from . import run_cli  # noqa: E402  (the `run` and `stream` sub-commands; it imports CliError)
 
 _COMMAND_MODULES.append(run_cli)
+from . import reproduce  # noqa: E402  (the `reproduce` sub-command)
+
+_COMMAND_MODULES.append(reproduce)
 
 
 if __name__ == "__main__":  # pragma: no cover
