@@ -127,3 +127,13 @@ def test_plot_trial_writes_png(tmp_path: Path, recs: list[Recording]) -> None:
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     with pytest.raises(ValueError, match="keep_errors"):
         evaluation.plot_trial(evaluation.evaluate_trials(recs[:1]).trials[0], tmp_path / "x.png")
+
+
+def test_evaluate_trials_accepts_callable_methods(recs: list[Recording]) -> None:
+    ev = evaluation.evaluate_trials(recs, {"truth": lambda rec: rec.ref_quat,
+                                           "ours": rf.FilterParams()})
+    assert ev.methods == ("truth", "ours")
+    assert ev.mean("truth").total_deg == pytest.approx(0.0, abs=1e-5)
+    assert list(ev.params) == ["ours"]
+    with pytest.raises(ValueError, match="q_est"):
+        evaluation.evaluate_trials(recs, {"bad": lambda rec: rec.ref_quat[:-1]})

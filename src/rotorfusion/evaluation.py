@@ -18,7 +18,7 @@ import json
 import math
 import sys
 import time
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -158,7 +158,7 @@ class Evaluation:
     methods : tuple of str
         Method labels in table order: our parameter sets, then the peers that ran.
     params : dict of str to FilterParams
-        Our parameter sets by label.
+        Our parameter sets by label (the methods given as callables are not listed).
     unavailable : dict of str to str
         Requested peers that could not run → why.
     """
@@ -201,16 +201,17 @@ class Evaluation:
         }
 
 
-def _param_sets(params: Any, label: str) -> dict[str, FilterParams]:
+def _param_sets(params: Any, label: str) -> dict[str, FilterParams | Callable[[Recording], Any]]:
     if params is None:
         return {label: FilterParams()}
     if isinstance(params, FilterParams):
         return {label: params}
     if isinstance(params, Mapping):
-        out = {}
+        out: dict[str, FilterParams | Callable[[Recording], Any]] = {}
         for k, p in params.items():
-            if not isinstance(k, str) or not isinstance(p, FilterParams):
-                raise TypeError("params must map str labels to FilterParams")
+            if not isinstance(k, str) or not (isinstance(p, FilterParams) or callable(p)):
+                raise TypeError("params must map str labels to FilterParams or to callables "
+                                "recording -> (N, 4) quaternions")
             out[k] = p
         if not out:
             raise ValueError("params is an empty mapping")
@@ -263,7 +264,9 @@ def _progress(items: list[Any], enabled: bool) -> Any:
     return tqdm(items, desc="evaluate", unit="trial", file=sys.stderr, disable=None)
 
 
-def evaluate_trials(trials: Any, params: FilterParams | Mapping[str, FilterParams] | None = None, *,
+def evaluate_trials(trials: Any,
+                    params: FilterParams | Mapping[str, FilterParams | Callable[[Recording], Any]]
+                    | None = None, *,
                     peers: bool | str | Iterable[str] = False, offline: bool = False,
                     keep_errors: bool = False, progress: bool = False,
                     label: str = OURS) -> Evaluation:
@@ -274,9 +277,11 @@ def evaluate_trials(trials: Any, params: FilterParams | Mapping[str, FilterParam
     trials : path, Recording, or iterable of them
         BROAD ``.hdf5`` files, folders of them, or preloaded Recordings (with ``ref_quat``).
         Paths are loaded one at a time; pass Recordings to reuse loaded data across calls.
-    params : FilterParams or mapping of str to FilterParams, optional
+    params : FilterParams or mapping of str to (FilterParams or callable), optional
         One parameter set (labelled ``label``) or several, each a row in the tables.
-        ``FilterParams()`` by default.
+        ``FilterParams()`` by default. A mapping value may also be any callable
+        ``recording -> (N, 4)`` sensor-to-earth quaternions in ``recording.frame`` (an offline
+        variant, an ablation, another filter), scored the same way.
     peers : bool, str or iterable of str, default False
         ``True`` runs every peer of :data:`rotorfusion.peers.PEERS`; names select some. Peers
         whose package is missing are skipped and listed in :attr:`Evaluation.unavailable`.
@@ -315,7 +320,7 @@ def evaluate_trials(trials: Any, params: FilterParams | Mapping[str, FilterParam
         seconds: dict[str, float] = {}
         for name, p in sets.items():
             t0 = time.perf_counter()
-            quats[name] = estimate(rec, p, offline=offline)
+            quats[name] = estimate(rec, p, offline=offline) if isinstance(p, FilterParams) else p(rec)
             seconds[name] = time.perf_counter() - t0
         for peer in runnable:
             t0 = time.perf_counter()
@@ -327,7 +332,8 @@ def evaluate_trials(trials: Any, params: FilterParams | Mapping[str, FilterParam
             name=rec.name, group=str(rec.meta.get("group", "")), n_samples=len(rec), results=results,
             errors=errors if keep_errors else None, time=rec.time if keep_errors else None,
             movement=rec.movement if keep_errors else None, seconds=seconds))
-    return Evaluation(trials=tuple(out), methods=methods, params=sets, unavailable=unavailable)
+    fixed = {k: p for k, p in sets.items() if isinstance(p, FilterParams)}
+    return Evaluation(trials=tuple(out), methods=methods, params=fixed, unavailable=unavailable)
 
 
 def format_table(ev: Evaluation) -> str:
