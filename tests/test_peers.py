@@ -18,7 +18,8 @@ NAMES = [p.name for p in peers.PEERS]
 
 @pytest.fixture(scope="module")
 def sim() -> tuple[Recording, np.ndarray]:
-    return simulated_recording(duration=16.0, rate=100.0, seed=11)
+    # not 100 Hz: imufusion's default sample rate, which would hide a missing sample period
+    return simulated_recording(duration=12.0, rate=250.0, seed=11)
 
 
 def _angles_deg(q: np.ndarray, truth: np.ndarray) -> np.ndarray:

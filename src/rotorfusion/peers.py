@@ -190,7 +190,7 @@ def mahony_ahrs(gyr: Any, acc: Any, mag: Any = None, *, rate: float, k_p: float 
     """Mahony's explicit complementary filter from the ``ahrs`` package, sensor-to-ENU (N, 4).
 
     ahrs' Mahony aligns gravity with +z and the horizontal field with +y, i.e. ENU. Its gains
-    have the same meaning as in the Madgwick C code used by BROAD (correction ``k_p e + k_i ∫e``
+    have the same meaning as in the C code of Mahony's filter used by BROAD (correction ``k_p e + k_i ∫e``
     with ``e`` the cross product of measured and estimated directions).
 
     Parameters
