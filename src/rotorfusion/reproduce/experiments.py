@@ -412,9 +412,10 @@ def gyro_update_order(duration: float = 60.0, rate: float = 100.0, seed: int = 0
     """Integration error of the two product orders on ``random_motion`` (changing axes).
 
     The library's own filter (``FilterParams.paper(alpha=1.0)``: pure integration with the
-    first-order rotor) is computed beside them. The same comparison on the hand experiment,
-    whose two turns each keep one body axis, shows why the paper's experiment could not tell the
-    orders apart.
+    first-order rotor) is computed beside them. The same comparison on the hand experiment
+    shows why the paper's test could not tell the orders apart: each of its turns keeps one axis
+    and starts from the identity attitude (the first ends after a full 360°), so there every
+    rotor commutes with the state.
     """
     truth = simulate.random_motion(duration, rate, seed=seed)
     rec = simulate.imu_from_trajectory(truth, rate)

@@ -174,6 +174,10 @@ def hand_figures(h: HandRun, out: Path) -> list[str]:
         ang = np.degrees(fastmath.rotation_angle(h.series[name][:, 0]))
         ax[0, 0].plot(h.time, ang, style, label=label)
         ax[1, 0].plot(h.time, ang - true_angle, style, label=label)
+    q = h.series["cf_stateful"]
+    unit = np.degrees(fastmath.rotation_angle(q[:, 0] / np.linalg.norm(q, axis=1)))
+    ax[1, 0].plot(h.time, unit - true_angle, "-", color="k", lw=0.8,
+                  label="stateful filter, w of the unit rotor")
     ax[0, 0].set(ylabel="θ by eq. (19) (deg)", title="Fig. 13: fast angle estimation")
     ax[1, 0].set(ylabel="error (deg)", xlabel="t (s)", ylim=(-20, 20))
     for a in ax[:, 0]:

@@ -232,9 +232,11 @@ def _table_claims(t: dict[str, Any]) -> list[Claim]:
         f"{_counts(fa, T1_KEYS)} + {fa.get('int_add', 0)} integer − and "
         f"{fa.get('int_shift', 0)} shift",
         REPRODUCED if same_fa else DIFFERS,
-        f"fast 1/√ adds {d_add} +, {d_mul} ×, {fa.get('int_add', 0)} integer −, "
-        f"{fa.get('int_shift', 0)} shift (paper: +{pd_add}, +{pd_mul}: its integer − counted "
-        "as +); rest as the exact row"))
+        f"the fast 1/√ adds {d_add} +, {d_mul} ×, {fa.get('int_add', 0)} integer −, "
+        f"{fa.get('int_shift', 0)} shift to the exact row (paper: +{pd_add} +, +{pd_mul} ×"
+        + ("; it counts the integer − as an addition)"
+           if (d_add + fa.get("int_add", 0), d_mul) == (pd_add, pd_mul) else ")")
+        + "; the rest differs as in the exact row"))
     cmp_range = sorted({c.get("cmp", 0) for c in t["dcm_paths"]["exact"].values()})
     br_range = sorted({c.get("branch", 0) for c in t["dcm_paths"]["exact"].values()})
     out.append(Claim(
@@ -280,18 +282,12 @@ def _table_claims(t: dict[str, Any]) -> list[Claim]:
         "the validity checks add comparisons and branches, not arithmetic"))
     paper_sum = {k: p1["dcm_fast"][k] + p2["integration"][k] + pc[k] for k in ("add", "mul")}
     tot = t2["sample_total"]
-    full = t["table1"]["dcm_full_fast"]
-    renorm = {k: sum(ln["counts"].get(k, 0) for ln in step_lines
-                     if "renormalis" in ln["section"].lower()) for k in ("add", "mul")}
+    same_tot = (tot.get("add", 0), tot.get("mul", 0)) == (paper_sum["add"], paper_sum["mul"])
     out.append(Claim(
         "Tables 1–2", "one filter sample (paper configuration) in total",
         f"{paper_sum['add']}/{paper_sum['mul']} (sum of the rows)",
-        f"{tot.get('add', 0)}/{tot.get('mul', 0)}",
-        REPRODUCED if (tot.get("add", 0), tot.get("mul", 0)) == (paper_sum["add"],
-                                                                 paper_sum["mul"]) else DIFFERS,
-        f"TRIAD and normalisation of acc/mag {full.get('add', 0) - fa.get('add', 0)} + / "
-        f"{full.get('mul', 0) - fa.get('mul', 0)} ×, renormalisation {renorm['add']}/"
-        f"{renorm['mul']}, output-frame product {_counts(t2['output'], ('add', 'mul'))}"))
+        f"{tot.get('add', 0)}/{tot.get('mul', 0)}", REPRODUCED if same_tot else DIFFERS,
+        "; ".join(f"{part} {_counts(c, ('add', 'mul'))}" for part, c in t["breakdown"].items())))
     return out
 
 
@@ -304,8 +300,8 @@ def _gyro_claims(g: dict[str, Any]) -> list[Claim]:
         f"product {_g(g['right_max_deg'], 2)}°; hand experiment: left {_g(g['hand_left_max_deg'], 2)}°, "
         f"right {_g(g['hand_right_max_deg'], 2)}°",
         DIFFERS if wrong else REPRODUCED,
-        "body-frame rates act on the right (q ⊗ q_ω); the fixed-axis turns of the paper's test "
-        "cannot tell the two apart" if wrong else "both orders agree")]
+        "body-frame rates act on the right (q ⊗ q_ω); the paper's test (one axis per turn, each "
+        "from the identity attitude) cannot tell the two apart" if wrong else "both orders agree")]
 
 
 def claims(res: dict[str, Any]) -> list[Claim]:
@@ -452,6 +448,12 @@ def render(res: dict[str, Any], figures: dict[str, str]) -> str:
                                    ("output", "output-frame product"),
                                    ("sample_total", "step + output"),
                                    ("default_step", "step + output, FilterParams() defaults"))]),
+        "",
+        "One sample of the filter (paper configuration), part by part:",
+        "",
+        *_table(("part", *CATEGORIES.values()),
+                [(part, *[c.get(cat, 0) for cat in CATEGORIES])
+                 for part, c in t["breakdown"].items()]),
         "",
         "The four branches of eq. (9) (exact 1/√):",
         "",

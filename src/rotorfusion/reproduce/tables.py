@@ -9,6 +9,7 @@ numbers are kept here, as printed, only to be shown beside the measured ones.
 from __future__ import annotations
 
 import inspect
+import re
 import sys
 from collections import Counter
 from collections.abc import Iterable
@@ -194,6 +195,46 @@ def lines_total(sc: StepCount, linenos: Iterable[int]) -> dict[str, int]:
     return _sum(c for n, c in sc.step.by_root_line.items() if n in wanted)
 
 
+#: The parts of one filter step, in order, as :func:`step_breakdown` names them.
+STEP_PARTS = ("validity checks", "gyro integration", "prediction product", "measured rotor q_rs",
+              "stateful sign", "blend, eq. (16)", "renormalisation", "other")
+
+
+def step_breakdown(sc: StepCount, product_lines: set[int]) -> dict[str, dict[str, int]]:
+    """The step's counts split into :data:`STEP_PARTS`, by the line each operation comes from.
+
+    A line belongs to the gyro integration or the renormalisation by the numbered comment it
+    falls under, to the product or the blend by :func:`count_step`'s line sets, to ``q_rs``
+    or the stateful sign by the kernel it calls, and otherwise to the validity checks (lines
+    before the first numbered comment, or testing finiteness and zero norms) or "other".
+    """
+    parts: dict[str, Counter] = {name: Counter() for name in STEP_PARTS}
+    for ln in sc.lines:
+        counts = sc.step.by_root_line.get(ln.lineno)
+        if not counts:
+            continue
+        section = ln.section.lower()
+        if "gyro rotor" in section:
+            part = "gyro integration"
+        elif ln.lineno in product_lines:
+            part = "prediction product"
+        elif "dcm_nwu(" in ln.text:
+            part = "measured rotor q_rs"
+        elif "stateful_scalar(" in ln.text:
+            part = "stateful sign"
+        elif ln.lineno in sc.blend_lines:
+            part = "blend, eq. (16)"
+        elif "renormalis" in section:
+            part = "renormalisation"
+        elif ln.section == "(start)" or "isfinite" in ln.text or "> ZERO" in ln.text or re.match(
+                r"\s*if (not )?\w+_ok\b|\s*if \w+_ok and", ln.text):
+            part = "validity checks"
+        else:
+            part = "other"
+        parts[part].update(counts)
+    return {k: dict(v) for k, v in parts.items() if v}
+
+
 def _lines_json(lines: list[SourceLine], counts: dict[int, dict[str, int]]) -> list[dict[str, Any]]:
     return [{"lineno": ln.lineno, "section": ln.section, "text": ln.text.strip(),
              "counts": counts[ln.lineno]} for ln in lines if ln.lineno in counts]
@@ -263,7 +304,10 @@ def operation_tables(params: Any = None) -> dict[str, Any]:
         "sample_total": _sum([sc.step.total, sc.output.total]),
         "default_step": _sum([default.step.total, default.output.total]),
     }
+    breakdown = step_breakdown(sc, product_lines)
+    breakdown["output conversion"] = sc.output.total
     return {
+        "breakdown": breakdown,
         "sample": dict(SAMPLE),
         "config": params.to_dict(),
         "table1": {k: v.total for k, v in dcm_rows.items()},
