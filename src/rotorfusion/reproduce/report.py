@@ -8,6 +8,7 @@ a test can rebuild the claim table from ``results.json`` and find it in the repo
 
 from __future__ import annotations
 
+import math
 import re
 from dataclasses import dataclass
 from typing import Any
@@ -312,10 +313,22 @@ def claims(res: dict[str, Any]) -> list[Claim]:
             + _gyro_claims(res["gyro_order"]))
 
 
+def _cells(row: tuple[Any, ...]) -> str:
+    return "| " + " | ".join(str(c).replace("|", "\\|") for c in row) + " |"
+
+
 def _table(header: tuple[str, ...], rows: list[tuple[Any, ...]]) -> list[str]:
-    out = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
-    out += ["| " + " | ".join(str(c).replace("|", "\\|") for c in r) + " |" for r in rows]
-    return out
+    return [_cells(header), "|" + "---|" * len(header), *[_cells(r) for r in rows]]
+
+
+def _step_rows(step_lines: list[dict[str, Any]], categories: Any) -> list[tuple[Any, ...]]:
+    rows, last = [], None
+    for ln in step_lines:
+        section = ln["section"] if ln["section"] != last else ""
+        last = ln["section"]
+        rows.append((ln["lineno"], section, f"`{ln['text']}`",
+                     *[ln["counts"].get(c, 0) for c in categories]))
+    return rows
 
 
 def _img(figs: dict[str, str], key: str, alt: str) -> str:
@@ -332,6 +345,7 @@ def render(res: dict[str, Any], figures: dict[str, str]) -> str:
     t = res["opcount"]
     h = res["hand"]
     s = res["sweep"]
+    g = res["gyro_order"]
     lines = [
         "# Reproduction of Kusaka & Tanaka (2022), *Stateful Rotor for Continuity of Quaternion "
         "and Fast Sensor Fusion Algorithm Using 9-Axis Sensors*",
@@ -406,12 +420,18 @@ def render(res: dict[str, Any], figures: dict[str, str]) -> str:
                 [(_g(a), _d(e)) for a, e in res["hand_alpha_search"]]),
         "",
         *_table(("estimate", "sign jumps", "angle RMSE", "angle max", "angle RMSE, unit w",
-                 "orientation RMSE", "orientation max", "max ||q| − 1|"),
+                 "orientation RMSE", "orientation max", "max deviation of the norm from 1"),
                 [(name, h[f"{name}_jumps"], _d(h[f"{name}_angle_rmse_deg"]),
                   _d(h[f"{name}_angle_max_deg"]), _d(h[f"{name}_unit_angle_rmse_deg"]),
                   _d(h[f"{name}_orientation_rmse_deg"]), _d(h[f"{name}_orientation_max_deg"]),
                   _g(h[f"{name}_norm_max_deviation"], 2))
                  for name in ("q_rs", "q_rs_stateful", "gyro", "cf_stateless", "cf_stateful")]),
+        "",
+        f"The filter's norm deviates from 1 by up to {_g(h['cf_stateful_norm_max_deviation'], 2)}: "
+        "the renormalisation uses the fast inverse square root (one Newton step), whose error "
+        "near 1 stays in the output. Near θ = 0, eq. (19) turns it into "
+        f"{_d(math.degrees(2 * math.acos(1 - h['cf_stateful_norm_max_deviation'])))} "
+        "(2 arccos(1 − ε)); the \"unit w\" column divides w by the exact norm first.",
         "",
         _img(figures, "fig11", "Fig. 11"), _img(figures, "fig12", "Fig. 12"),
         _img(figures, "fig13", "Fig. 13"),
@@ -464,8 +484,7 @@ def render(res: dict[str, Any], figures: dict[str, str]) -> str:
         "Per line of `step` (paper configuration, with the kernels each line calls):",
         "",
         *_table(("line", "section", "code", *CATEGORIES.values()),
-                [(ln["lineno"], ln["section"][:40], f"`{ln['text'][:70]}`",
-                  *[ln["counts"].get(c, 0) for c in CATEGORIES]) for ln in t["step_lines"]]),
+                _step_rows(t["step_lines"], CATEGORIES)),
         "",
         "## The gyro update, eq. (14)",
         "",
@@ -473,6 +492,11 @@ def render(res: dict[str, Any], figures: dict[str, str]) -> str:
         "`rotorfusion.simulate.random_motion` (axes change all the time): eq. (14) as printed "
         "(q_ω ⊗ q) against q ⊗ q_ω, and the library's filter with α = 1 (paper configuration, "
         "first-order rotor).",
+        "",
+        *_table(("integration", "max error", "final error"),
+                [("q_ω ⊗ q, eq. (14) as printed", _d(g["left_max_deg"]), _d(g["left_final_deg"])),
+                 ("q ⊗ q_ω", f"{_g(g['right_max_deg'], 2)}°", f"{_g(g['right_final_deg'], 2)}°"),
+                 ("library, α = 1, paper configuration", f"{_g(g['library_max_deg'], 2)}°", "")]),
         "",
         _img(figures, "gyro_update", "gyro update order"),
         "",
