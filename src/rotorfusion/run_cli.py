@@ -118,7 +118,8 @@ def _add_common(p: argparse.ArgumentParser) -> None:
     filt.add_argument("--frame", choices=("ENU", "NED", "NWU"), type=str.upper, default="ENU",
                       help="earth frame of the output (default ENU)")
     filt.add_argument("--preset", choices=("default", "paper"), default="default",
-                      help="FilterParams() or FilterParams.paper() (default: default)")
+                      help="the library's default parameters (for --offline: its offline "
+                           "default) or FilterParams.paper() (default: default)")
     filt.add_argument("--tau", type=float, metavar="S", help="time constant of the filter, s")
     out = p.add_argument_group("output")
     out.add_argument("--euler", action="store_true", help="add roll, pitch, yaw columns (degrees)")
@@ -147,16 +148,22 @@ def add_parser(subparsers: Any) -> None:
     stream.set_defaults(func=_stream)
 
 
-def _params(args: argparse.Namespace) -> Any:
+def _params(args: argparse.Namespace, offline: bool = False) -> Any:
+    """The FilterParams of ``--preset`` and ``--tau``; None (fuse's own default) without them."""
     from .filters import FilterParams
 
+    if args.preset == "default" and args.tau is None:
+        return None  # fuse picks its default, which may differ between online and offline
+    if args.preset == "paper":
+        params = FilterParams.paper()
+    elif offline and hasattr(FilterParams, "offline_default"):
+        params = FilterParams.offline_default()
+    else:
+        params = FilterParams()
     try:
-        params = FilterParams.paper() if args.preset == "paper" else FilterParams()
-        if args.tau is not None:
-            params = params.replace(tau=args.tau)
+        return params if args.tau is None else params.replace(tau=args.tau)
     except (TypeError, ValueError) as exc:
         raise CliError(f"--tau: {exc}") from None
-    return params
 
 
 _DELIMITER_NAMES = {"tab": "\t", "\\t": "\t", "space": " ", "comma": ",", "semicolon": ";"}
@@ -270,7 +277,7 @@ def _run(args: argparse.Namespace) -> int:
 
         if importlib.util.find_spec("matplotlib") is None:
             raise CliError("--plot needs matplotlib: pip install rotorfusion[plot]")
-    params = _params(args)
+    params = _params(args, offline=args.offline)
     options = _reader_options(args)
     is_csv = src.suffix.lower() in (".csv", ".tsv", ".txt")
     bar_ok = not args.quiet

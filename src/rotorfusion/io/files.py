@@ -76,7 +76,7 @@ def read_recording(
     def refuse(allowed: Sequence[str], kind: str) -> None:
         bad = [k for k, v in given.items() if v is not None and k not in allowed]
         if bad:
-            raise ValueError(f"{', '.join(bad)} do(es) not apply to {kind} files ({p.name})")
+            raise ValueError(f"{p.name}: the option(s) {', '.join(bad)} do not apply to {kind} files")
 
     if suffix in CSV_SUFFIXES:
         return read_csv(p, gyr=gyr, acc=acc, mag=mag, time=time, ref=ref, no_mag=no_mag,
