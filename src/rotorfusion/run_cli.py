@@ -95,13 +95,15 @@ def _six_axis_note(no_mag: bool) -> str:
 
 # --- arguments ------------------------------------------------------------------------------
 
-def _add_common(p: argparse.ArgumentParser) -> None:
+def _add_common(p: argparse.ArgumentParser, *, with_ref: bool) -> None:
     cols = p.add_argument_group("columns (CSV; found by name when not given)")
     cols.add_argument("--gyr", metavar="COLS", help="gyroscope x,y,z column names, comma-separated")
     cols.add_argument("--acc", metavar="COLS", help="accelerometer x,y,z column names")
     cols.add_argument("--mag", metavar="COLS", help="magnetometer x,y,z column names")
     cols.add_argument("--time", metavar="COL", help="time column name")
-    cols.add_argument("--ref", metavar="COLS", help="reference quaternion w,x,y,z column names")
+    if with_ref:
+        cols.add_argument("--ref", metavar="COLS",
+                          help="reference quaternion w,x,y,z column names (in the --frame frame)")
     cols.add_argument("--no-mag", action="store_true", help="ignore the magnetometer (6-axis mode)")
     cols.add_argument("--delimiter", metavar="CHAR",
                       help="field delimiter: one character, or tab, space (default: guessed)")
@@ -133,7 +135,7 @@ def add_parser(subparsers: Any) -> None:
     run.add_argument("input", metavar="INPUT", help="recording: .csv, .npz, .hdf5/.h5 (BROAD)")
     run.add_argument("-o", "--output", metavar="OUT",
                      help="output .csv or .npz (default: INPUT's name + _orientation.csv)")
-    _add_common(run)
+    _add_common(run, with_ref=True)
     run.add_argument("--offline", action="store_true",
                      help="non-causal processing of the whole recording (fuse(offline=True))")
     run.add_argument("--plot", metavar="FILE", help="also draw roll/pitch/yaw to FILE (.png/.pdf/.svg)")
@@ -143,7 +145,7 @@ def add_parser(subparsers: Any) -> None:
         "stream", help="orientation of CSV rows from stdin, one row out per row in",
         description="Read CSV rows (header first) from stdin and write one orientation row per "
                     "row to stdout, flushed, with the filter state carried across rows.")
-    _add_common(stream)
+    _add_common(stream, with_ref=False)
     stream.add_argument("-q", "--quiet", action="store_true", help="no notes on stderr")
     stream.set_defaults(func=_stream)
 
@@ -176,7 +178,8 @@ def _reader_options(args: argparse.Namespace) -> dict[str, Any]:
             raise CliError(f"--delimiter must be one character (or tab, space), got {args.delimiter!r}")
     if args.rate is not None and not (math.isfinite(args.rate) and args.rate > 0):
         raise CliError(f"--rate must be a positive number of Hz, got {args.rate!r}")
-    return {"gyr": args.gyr, "acc": args.acc, "mag": args.mag, "time": args.time, "ref": args.ref,
+    return {"gyr": args.gyr, "acc": args.acc, "mag": args.mag, "time": args.time,
+            "ref": getattr(args, "ref", None),
             "no_mag": args.no_mag, "gyr_unit": args.gyr_unit, "acc_unit": args.acc_unit,
             "time_unit": args.time_unit, "rate": args.rate, "delimiter": args.delimiter}
 
@@ -410,7 +413,7 @@ def _stream_header(inp: Any, args: argparse.Namespace, delimiter: str | None) ->
         delim = delimiter or guess_delimiter([raw.rstrip("\r\n")])
         names = next(csv.reader([raw], delimiter=delim, skipinitialspace=delim == " "))
         cols = find_columns(names, gyr=args.gyr, acc=args.acc, mag=args.mag, time=args.time,
-                            ref=args.ref, no_mag=args.no_mag)
+                            no_mag=args.no_mag)
         units = resolve_units(cols, gyr_unit=args.gyr_unit, acc_unit=args.acc_unit,
                               time_unit=args.time_unit)
     except ValueError as exc:

@@ -265,10 +265,11 @@ def find_columns(
                 raise ValueError("give either mag columns or no_mag, not both")
             out["mag"] = None
             continue
+        idx: tuple[int, ...] | None
         if wanted is not None:
             idx = _explicit(names, wanted, quantity, 3)
-            m = [_VECTOR_RE[quantity].match(norm[i]) for i in idx]
-            unit = _suffix_unit(quantity, (x.group(2) if x else None for x in m))
+            matches = [_VECTOR_RE[quantity].match(norm[i]) for i in idx]
+            unit = _suffix_unit(quantity, (x.group(2) if x else None for x in matches))
         else:
             idx, unit = _detect_vector(names, norm, quantity, required=quantity != "mag")
         out[quantity] = idx
@@ -279,7 +280,7 @@ def find_columns(
         tm = _TIME_RE.match(norm[t_idx])  # type: ignore[index]
         t_suffixes = [tm.group(1) if tm else None]
     else:
-        hits = [(i, m.group(1)) for i, n in enumerate(norm) if (m := _TIME_RE.match(n))]
+        hits = [(i, tm.group(1)) for i, n in enumerate(norm) if (tm := _TIME_RE.match(n))]
         if len(hits) > 1:
             raise ValueError(f"several columns could be the time: {_listing([names[i] for i, _ in hits])}; "
                              "name it explicitly (time=..., --time on the command line)")
@@ -293,8 +294,8 @@ def find_columns(
     else:
         found: dict[str, list[int]] = {c: [] for c in "wxyz"}
         for i, n in enumerate(norm):
-            if m := _REF_RE.match(n):
-                found[m.group(1)].append(i)
+            if rm := _REF_RE.match(n):
+                found[rm.group(1)].append(i)
         complete = all(len(v) == 1 for v in found.values())
         if any(found.values()) and not complete:
             raise ValueError(f"the reference quaternion columns are incomplete or ambiguous: "

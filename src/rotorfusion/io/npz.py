@@ -104,8 +104,8 @@ def read_npz(
     except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
         raise ValueError(f"{src}: not a readable NPZ file ({exc})") from None
     gyr, acc = _get(data, "gyr", src), _get(data, "acc", src)
-    missing = [k for k, v in (("gyr", gyr), ("acc", acc)) if v is None]
-    if missing:
+    if gyr is None or acc is None:
+        missing = [k for k, v in (("gyr", gyr), ("acc", acc)) if v is None]
         raise ValueError(f"{src}: no {' or '.join(map(repr, missing))} array; the file holds "
                          f"{sorted(data) or '(nothing)'}")
     mag = None if no_mag else _get(data, "mag", src)
@@ -182,6 +182,8 @@ def write_npz(path: str | os.PathLike[str], arrays: Mapping[str, Any], *, compre
         if arr.dtype.kind == "O":
             raise ValueError(f"array {name!r} has dtype object, which NPZ cannot store without pickle")
         out[name] = arr
-    save = np.savez_compressed if compress else np.savez
     with atomic_output(path, "wb") as f:
-        save(f, **out)
+        if compress:
+            np.savez_compressed(f, **out)  # type: ignore[arg-type]
+        else:
+            np.savez(f, **out)  # type: ignore[arg-type]
