@@ -240,6 +240,52 @@ def test_reproduce_numbers_recomputed_independently(results: dict) -> None:
     assert h["alpha"] == min(results["hand_alpha_search"], key=lambda r: r[1])[0]
 
 
+def test_reproduce_rotor_and_gyro_order_recomputed_independently(results: dict) -> None:
+    # Fig. 1: eq. (1) from its closed form, read with w >= 0, flips twice (at ±180°)
+    theta = np.linspace(-2 * np.pi, 2 * np.pi, QUICK["rotor_n"])
+    axis = np.array([1.0, 2.0, 3.0]) / np.sqrt(14.0)
+    q = np.concatenate([np.cos(theta / 2)[:, None], np.sin(theta / 2)[:, None] * axis], axis=1)
+    canonical = q * np.where(q[:, :1] < 0, -1.0, 1.0)
+    flips = np.flatnonzero(np.sum(canonical[1:] * canonical[:-1], axis=1) < 0)
+    r = results["rotors"]
+    assert r["canonical_jumps"] == len(flips) == 2
+    assert np.allclose(np.abs(r["canonical_jump_theta_deg"]), 180.0, atol=720 / (QUICK["rotor_n"] - 1))
+    assert r["close_jumps"] == r["far_jumps"] == 0
+    # eq. (14) as printed, integrated with scipy: the rotor composed on the left
+    g = results["gyro_order"]
+    truth = rf.simulate.random_motion(g["duration_s"], g["rate"], seed=g["seed"])
+    rec = rf.simulate.imu_from_trajectory(truth, g["rate"])
+    est = Rotation.from_quat(truth[0], scalar_first=True)
+    worst = 0.0
+    for i in range(1, len(truth)):
+        est = Rotation.from_rotvec(rec.gyr[i] / g["rate"]) * est
+        worst = max(worst, (est.inv() * Rotation.from_quat(truth[i], scalar_first=True)).magnitude())
+    assert g["left_max_deg"] == pytest.approx(math.degrees(worst), rel=1e-9)
+    assert g["right_max_deg"] < 1e-9
+
+
+def test_fast_arccos_best_beta_is_the_grid_minimum() -> None:
+    a = E.fast_arccos(2001)
+    w = a.w
+    betas = np.linspace(0.34, 0.36, 2001)
+    worst = [np.max(np.abs(np.where(w >= 0, (np.pi - b * w) * np.sqrt(1 - w),
+                                    2 * np.pi - (np.pi + b * w) * np.sqrt(1 + w))
+                           - 2 * np.arccos(w))) for b in betas]
+    assert a.metrics["beta_best"] == pytest.approx(betas[int(np.argmin(worst))], abs=2e-5)
+    assert math.radians(a.metrics["max_error_best_deg"]) <= min(worst) + 1e-12
+
+
+def test_experiments_reject_bad_sizes() -> None:
+    with pytest.raises(ValueError, match="n must be at least 3"):
+        E.rotor_continuity(2)
+    with pytest.raises(TypeError, match="n must be an int"):
+        E.fast_arccos(100.0)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="n_heading"):
+        E.section31_sweep(241, 1)
+    with pytest.raises(ValueError, match="alphas"):
+        E.hand_run(alphas=())
+
+
 def test_reproduce_cli_rejects_a_file_as_out(tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     f = tmp_path / "file"
     f.write_text("x")

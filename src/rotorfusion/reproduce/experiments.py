@@ -66,7 +66,18 @@ def sign_jumps(q: Any) -> int:
 
 
 def largest_step(q: Any) -> float:
-    """Largest Euclidean distance ``|q_i − q_{i−1}|`` between consecutive finite samples (N, 4)."""
+    """Largest Euclidean distance ``|q_i − q_{i−1}|`` between consecutive finite samples.
+
+    Parameters
+    ----------
+    q : array_like, shape (N, 4)
+        A time series of quaternions; NaN rows are skipped.
+
+    Returns
+    -------
+    float
+        0 for fewer than two finite rows. A double-cover jump gives about 2.
+    """
     f = _finite_rows(q)
     if f.shape[0] < 2:
         return 0.0
@@ -74,7 +85,24 @@ def largest_step(q: Any) -> float:
 
 
 def nan_ranges(x: Any, mask: Any) -> list[tuple[float, float]]:
-    """The ranges ``[(x_first, x_last), …]`` of the runs of consecutive ``True`` in ``mask``."""
+    """The ranges ``[(x_first, x_last), …]`` of the runs of consecutive ``True`` in ``mask``.
+
+    Parameters
+    ----------
+    x : array_like, shape (N,)
+        The abscissa (e.g. the sweep angle, degrees).
+    mask : array_like of bool, shape (N,)
+
+    Returns
+    -------
+    list of (float, float)
+        First and last ``x`` of each run, in order.
+
+    Raises
+    ------
+    ValueError
+        If ``x`` and ``mask`` are not 1-D of the same shape.
+    """
     x = np.asarray(x, dtype=float)
     m = np.asarray(mask, dtype=bool)
     if x.shape != m.shape or x.ndim != 1:
@@ -90,6 +118,14 @@ def _signed_match(q: FloatArray, ref: FloatArray) -> tuple[float, int]:
     errs = {s: float(np.max(np.abs(q[ok] - s * ref[ok]))) for s in (1, -1)}
     best = min(errs, key=errs.__getitem__)
     return errs[best], best
+
+
+def _check_count(n: Any, name: str, minimum: int) -> int:
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)):
+        raise TypeError(f"{name} must be an int, got {type(n).__name__}")
+    if n < minimum:
+        raise ValueError(f"{name} must be at least {minimum}, got {n}")
+    return int(n)
 
 
 def _deg(x: Any) -> Any:
@@ -121,7 +157,21 @@ class RotorContinuity:
 
 
 def rotor_continuity(n: int = 1441) -> RotorContinuity:
-    """Compute Figs. 1, 3 and 4 with ``n`` angles from −2π to 2π."""
+    """Compute Figs. 1, 3 and 4 with ``n`` angles θ from −2π to 2π about n ∝ (1, 2, 3).
+
+    Parameters
+    ----------
+    n : int, >= 3
+        Number of angles (1441: steps of 0.5°).
+
+    Returns
+    -------
+    RotorContinuity
+        Arrays ``(n, 4)`` and ``metrics``: sign jumps and largest neighbour step of each series,
+        the angles (degrees) of the w ≥ 0 form's jumps, how far the stateful rotors are from
+        eq. (1) and from each other.
+    """
+    n = _check_count(n, "n", 3)
     theta = np.linspace(-2 * np.pi, 2 * np.pi, n)
     continuous = simulate.rotation_about(AXIS_123, theta)
     canonical = quat.quaternion_from_matrix(quat.matrix_from_quaternion(continuous))
@@ -188,7 +238,21 @@ def fast_arccos(n: int = 20001, beta: float = fastmath.BETA) -> FastArccos:
 
     For each ``w`` the error of eq. (19) is affine in β, so the maximum error is convex in β and
     a golden-section search finds its minimum.
+
+    Parameters
+    ----------
+    n : int, >= 3
+        Number of ``w`` values, evenly spaced.
+    beta : float
+        The β to evaluate (the paper's 0.351 by default).
+
+    Returns
+    -------
+    FastArccos
+        The grid, both angles (rad) and ``metrics``: the max error (degrees) and where, the
+        minimax β and its max error.
     """
+    n = _check_count(n, "n", 3)
     w = np.linspace(-1.0, 1.0, n)
     exact = 2.0 * np.arccos(w)
     approx = fastmath.rotation_angle(w, beta=beta)
@@ -239,7 +303,24 @@ def _nan_summary(x: FloatArray, q: FloatArray) -> dict[str, Any]:
 
 
 def section31_sweep(n: int = 1441, n_heading: int = 361) -> Sweep:
-    """Compute Figs. 7–9 with ``n`` sweep samples (``axis_sweep``) and the SAAM sign check."""
+    """Compute Figs. 7–9 on the Section 3.1 sweep, and where SAAM is singular under each sign.
+
+    Parameters
+    ----------
+    n : int, >= 3
+        Samples of :func:`rotorfusion.simulate.axis_sweep` (θ from −360° to 360°).
+    n_heading : int, >= 3
+        Headings from −180° to 180° of the level and upside-down SAAM check.
+
+    Returns
+    -------
+    Sweep
+        The rotors of every method (sensor-to-ENU) and ``metrics``: per method the sign jumps,
+        the largest neighbour step, the max error to the truth (degrees), the 0/0 samples and
+        their θ ranges; for SAAM the same under the gravity (−up) convention.
+    """
+    n = _check_count(n, "n", 3)
+    n_heading = _check_count(n_heading, "n_heading", 3)
     theta, truth = simulate.axis_sweep(n)
     rec = simulate.imu_from_trajectory(truth, 100.0)  # rate only matters for gyr (unused)
     stateless = {name: f(rec.acc, rec.mag) for name, f in METHODS.items()}
@@ -317,7 +398,26 @@ def hand_run(rate: float = 10.0, *, alphas: tuple[float, ...] = ALPHA_GRID,
 
     α is chosen on a second recording (noise seed ``tune_seed``) as the grid value with the
     smallest orientation RMSE of the stateful filter, then used on the recording ``seed``.
+
+    Parameters
+    ----------
+    rate : float
+        Sampling rate, Hz (the paper: 10 Hz).
+    alphas : tuple of float
+        Candidate α, each in [0, 1].
+    seed, tune_seed : int
+        Noise seeds of the evaluated and of the tuning recording.
+
+    Returns
+    -------
+    HandRun
+        The simulated data (rad/s, m/s², µT), the truth and every estimate (sensor-to-ENU), the
+        search and ``metrics``: per estimate the RMSE and max error (degrees) of the angle of
+        eq. (19) (on w as output and on the exactly normalised w), of the orientation, the
+        largest deviation of the norm from 1, and the sign jumps.
     """
+    if not alphas:
+        raise ValueError("alphas must hold at least one α")
     truth = simulate.hand_experiment(rate)
     noise = simulate.SensorNoise.mpu9250(rate)
     tune = simulate.imu_from_trajectory(truth, rate, noise=noise, seed=tune_seed)
@@ -416,6 +516,21 @@ def gyro_update_order(duration: float = 60.0, rate: float = 100.0, seed: int = 0
     shows why the paper's test could not tell the orders apart: each of its turns keeps one axis
     and starts from the identity attitude (the first ends after a full 360°), so there every
     rotor commutes with the state.
+
+    Parameters
+    ----------
+    duration : float
+        Length of the random motion, s.
+    rate : float
+        Sampling rate, Hz.
+    seed : int
+        Seed of :func:`rotorfusion.simulate.random_motion`.
+
+    Returns
+    -------
+    GyroOrder
+        Orientation errors over time (degrees) and ``metrics``: max and final errors, when the
+        left product first exceeds 1° and 10° (s), the hand-experiment errors.
     """
     truth = simulate.random_motion(duration, rate, seed=seed)
     rec = simulate.imu_from_trajectory(truth, rate)

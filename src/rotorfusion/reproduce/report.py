@@ -306,7 +306,19 @@ def _gyro_claims(g: dict[str, Any]) -> list[Claim]:
 
 
 def claims(res: dict[str, Any]) -> list[Claim]:
-    """Every claim of the paper covered, in paper order, from the results dict."""
+    """Every claim of the paper covered, in paper order, from the results dict.
+
+    Parameters
+    ----------
+    res : dict
+        The contents of ``results.json`` (:func:`rotorfusion.reproduce.compute`).
+
+    Returns
+    -------
+    list of Claim
+        Each with the paper's value, the measured value formatted from ``res`` and a verdict
+        decided by comparing numbers of ``res``.
+    """
     hand = dict(res["hand"], alpha_search=res["hand_alpha_search"])
     return (_rotor_claims(res["rotors"]) + _arccos_claims(res["arccos"])
             + _sweep_claims(res["sweep"]) + _hand_claims(hand) + _table_claims(res["opcount"])
@@ -336,7 +348,20 @@ def _img(figs: dict[str, str], key: str, alt: str) -> str:
 
 
 def render(res: dict[str, Any], figures: dict[str, str]) -> str:
-    """The whole ``report.md`` from the results dict and the figure file names."""
+    """The whole ``report.md`` from the results dict and the figure file names.
+
+    Parameters
+    ----------
+    res : dict
+        The contents of ``results.json``, with ``command``, ``version``, ``elapsed_s``.
+    figures : dict
+        Figure key → PNG file name, relative to the report.
+
+    Returns
+    -------
+    str
+        Markdown: the claim table, then one section per figure group and the operation counts.
+    """
     from .opcount import CATEGORIES
 
     cl = claims(res)
@@ -445,7 +470,9 @@ def render(res: dict[str, Any], figures: dict[str, str]) -> str:
         f"Sample: orientation (roll, pitch, yaw) = {tuple(t['sample']['euler_deg'])}°, gyro "
         f"{tuple(t['sample']['gyr'])} rad/s, dt = {t['sample']['dt']} s, noise-free acc/mag; "
         "configuration `FilterParams.paper()`. The counted step leaves the same state as the "
-        f"compiled one (max difference {_g(t['step_max_state_difference'], 2)}).",
+        f"compiled one (max difference {_g(t['step_max_state_difference'], 2)}). The paper's "
+        "SAAM and FQA rows (cited from its ref. [42]) are not measured: the library's SAAM and "
+        "FQA are array code for the comparison of Figs. 8–9, not scalar kernels.",
         "",
         *_table(("row", "paper + / × / / / √ / cos", *CATEGORIES.values()),
                 [(name, _counts(t["paper_table1"][key], T1_KEYS)

@@ -20,6 +20,21 @@ import numpy as np
 
 from .opcount import Counting, OpCounter, SourceLine, blend_lines, counting_kernel, source_sections, value_of
 
+__all__ = [
+    "PAPER_TABLE1",
+    "PAPER_TABLE2",
+    "SAMPLE",
+    "STEP_PARTS",
+    "OpCount",
+    "StepCount",
+    "count_dcm",
+    "count_dcm_rotor",
+    "count_gyro_rotor",
+    "count_step",
+    "operation_tables",
+    "step_breakdown",
+]
+
 # Tables 1 and 2: which kernels are counted, on which sample, beside the paper's numbers
 
 #: The paper's Table 1 (cost of q_rs) and Table 2 (gyro integration and complementary filter),
@@ -47,6 +62,7 @@ class OpCount:
 
     @classmethod
     def from_counter(cls, name: str, counter: OpCounter) -> OpCount:
+        """A frozen copy of the tallies of ``counter``, named ``name``."""
         return cls(name, dict(counter.total),
                    {k: dict(v) for k, v in counter.by_function.items()},
                    {k: dict(v) for k, v in counter.by_root_line.items()})
@@ -75,9 +91,18 @@ def _call_by_name(fn: Any, values: dict[str, Any]) -> Any:
 def count_dcm_rotor(q_nwu: Any, isqrt: int) -> OpCount:
     """Count eqs. (6)–(10) (:func:`~rotorfusion.vectors.dcm.dcm_rotor`) for one orientation.
 
-    The columns ``[m' c a]`` are the rows of the rotation matrix of ``q_nwu`` (sensor-to-NWU),
-    i.e. the sensor data after the orthogonalisation and normalisation of eq. (5), the scope of
-    the paper's Table 1.
+    Parameters
+    ----------
+    q_nwu : array_like (4,)
+        Sensor-to-NWU orientation. The columns ``[m' c a]`` of eq. (5) are the rows of its
+        rotation matrix, i.e. the sensor data after the orthogonalisation and normalisation of
+        eq. (5): the scope of the paper's Table 1. It decides which branch of eq. (9) is taken.
+    isqrt : int
+        ``rotorfusion._scalar.ISQRT_*``: exact or fast inverse square root.
+
+    Returns
+    -------
+    OpCount
     """
     from ..quaternion import matrix_from_quaternion
 
@@ -91,7 +116,19 @@ def count_dcm_rotor(q_nwu: Any, isqrt: int) -> OpCount:
 
 
 def count_dcm(acc: Any, mag: Any, isqrt: int) -> OpCount:
-    """Count the whole q_rs of the filter, TRIAD (eq. 5) and checks included (``dcm_nwu``)."""
+    """Count the whole q_rs of the filter, TRIAD (eq. 5) and checks included (``dcm_nwu``).
+
+    Parameters
+    ----------
+    acc, mag : array_like (3,)
+        Specific force (m/s²) and field (µT) in the sensor frame.
+    isqrt : int
+        ``rotorfusion._scalar.ISQRT_*``.
+
+    Returns
+    -------
+    OpCount
+    """
     dcm_module = sys.modules["rotorfusion.vectors.dcm"]
     counter = OpCounter()
     fn = counting_kernel(dcm_module.dcm_nwu, counter)
@@ -100,7 +137,19 @@ def count_dcm(acc: Any, mag: Any, isqrt: int) -> OpCount:
 
 
 def count_gyro_rotor(h: Any, order: int) -> OpCount:
-    """Count the gyro rotor of eq. (12) (``gyro_rotor``) for ``h = ω dt / 2``."""
+    """Count the gyro rotor of eqs. (11)–(12) (``gyro_rotor``).
+
+    Parameters
+    ----------
+    h : array_like (3,)
+        Half the rotation vector, ``ω dt / 2`` (rad).
+    order : int
+        The kernel's rotor code (``rotorfusion.filters.params.GYRO_ROTORS``).
+
+    Returns
+    -------
+    OpCount
+    """
     from ..filters import kernel as K
 
     counter = OpCounter()
@@ -143,6 +192,17 @@ def count_step(params: Any, *, q: Any, gyr: Any, acc: Any, mag: Any, dt: float,
         Time step, s.
     frame : str
         Output frame (decides the output conversion's rotor).
+
+    Returns
+    -------
+    StepCount
+
+    Raises
+    ------
+    RuntimeError
+        If the counting copy took another path than the compiled step (different flags).
+    ValueError
+        If the step takes a parameter this function does not know how to supply.
     """
     from ..conventions import Frame
     from ..filters import complementary as C
@@ -184,7 +244,10 @@ def count_step(params: Any, *, q: Any, gyr: Any, acc: Any, mag: Any, dt: float,
 
 
 def section_total(sc: StepCount, keyword: str) -> dict[str, int]:
-    """Counts of the step lines under the numbered comment whose title contains ``keyword``."""
+    """Counts of the step lines under the numbered comment whose title contains ``keyword``.
+
+    Returns an empty dict when no section title contains ``keyword`` (case-insensitive).
+    """
     linenos = {ln.lineno for ln in sc.lines if keyword.lower() in ln.section.lower()}
     return _sum(c for n, c in sc.step.by_root_line.items() if n in linenos)
 
