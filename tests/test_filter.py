@@ -499,3 +499,26 @@ def test_offline_without_params_uses_offline_default():
                 params=rf.FilterParams()).quat
     assert np.array_equal(a, b)
     assert not np.array_equal(a, c)
+
+
+def test_rebuild_reaches_kernels_called_through_a_module():
+    """``_scalar.qmul`` inside a kernel is rebuilt too: counting numbers flow through it."""
+    calls = []
+
+    def spy_sqrt(x):
+        calls.append(x)
+        return np.sqrt(x)
+
+    fake_np = type("FakeNp", (), {})()
+    for name in ("isfinite", "cos", "sin", "float32", "int32", "nan"):
+        setattr(fake_np, name, getattr(np, name))
+    fake_np.sqrt = spy_sqrt
+    pure = rebuild(K.step, {"np": fake_np})
+    from rotorfusion.filters.complementary import _coefficients
+    cf = _coefficients(rf.FilterParams(), rf.Frame.ENU, True)
+    st = np.zeros(K.NSTATE)
+    pure(st, cf, 0.1, 0.0, 0.0, 0.0, 0.0, 9.81, 0.0, 20.0, -40.0, 0.01, 0.1, 0.1)
+    before = len(calls)
+    pure(st, cf, 0.1, 0.0, 0.0, 0.0, 0.0, 9.81, 0.0, 20.0, -40.0, 0.01, 0.1, 0.1)
+    # the exact inverse square roots of dcm_nwu (called through _scalar.inv_sqrt) are seen
+    assert len(calls) - before >= 4

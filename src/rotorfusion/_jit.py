@@ -61,6 +61,28 @@ def _is_kernel(obj: Any) -> bool:
     return isinstance(obj, numba.core.registry.CPUDispatcher) or id(obj) in _PYTHON_TWIN
 
 
+def _module_copy(module: types.ModuleType, transform: Callable[[Any], Any],
+                 memo: dict[int, Any]) -> types.ModuleType:
+    """A copy of one of our modules whose kernels are replaced by ``transform(kernel)``.
+
+    Kernels reach each other as globals (``qmul``) or through a module (``_scalar.qmul``); the
+    copy makes the second form follow the rebuild too.
+    """
+    key = -id(module)
+    if key not in memo:
+        clone = types.ModuleType(module.__name__, module.__doc__)
+        clone.__dict__.update(module.__dict__)
+        memo[key] = clone
+        for attr, value in module.__dict__.items():
+            if _is_kernel(value):
+                clone.__dict__[attr] = transform(value)
+    return memo[key]
+
+
+def _ours(value: Any) -> bool:
+    return isinstance(value, types.ModuleType) and value.__name__.startswith("rotorfusion")
+
+
 def rebuild(fn: Any, overrides: dict[str, Any] | None = None,
             _memo: dict[int, Any] | None = None) -> Callable[..., Any]:
     """Uncompiled copy of kernel ``fn`` and of every kernel it calls, with globals replaced.
@@ -92,10 +114,13 @@ def rebuild(fn: Any, overrides: dict[str, Any] | None = None,
     clone.__kwdefaults__ = py.__kwdefaults__
     memo[id(fn)] = clone
     for name in py.__code__.co_names:
+        value = new_globals.get(name)
         if name in overrides:
             new_globals[name] = overrides[name]
-        elif name in new_globals and _is_kernel(new_globals[name]):
-            new_globals[name] = rebuild(new_globals[name], overrides, memo)
+        elif _is_kernel(value):
+            new_globals[name] = rebuild(value, overrides, memo)
+        elif _ours(value):
+            new_globals[name] = _module_copy(value, lambda k: rebuild(k, overrides, memo), memo)
     return clone
 
 
@@ -133,11 +158,14 @@ def _compile_tree(fn: Any, overrides: dict[str, Any], _memo: dict[int, Any] | No
     clone = types.FunctionType(py.__code__, new_globals, py.__name__, py.__defaults__,
                                py.__closure__)
     for name in py.__code__.co_names:
+        value = new_globals.get(name)
         if name in overrides:
             new_globals[name] = overrides[name]
-        elif name in new_globals and isinstance(new_globals[name],
-                                                 numba.core.registry.CPUDispatcher):
-            new_globals[name] = _compile_tree(new_globals[name], overrides, memo)
+        elif isinstance(value, numba.core.registry.CPUDispatcher):
+            new_globals[name] = _compile_tree(value, overrides, memo)
+        elif _ours(value):
+            new_globals[name] = _module_copy(
+                value, lambda k: _compile_tree(k, overrides, memo), memo)
     compiled = numba.njit(nogil=True, fastmath=FASTMATH, error_model="numpy",
                           parallel=fn.targetoptions.get("parallel", False))(clone)
     memo[id(fn)] = compiled
