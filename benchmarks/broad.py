@@ -38,6 +38,7 @@ from typing import Any
 
 import numba
 import numpy as np
+import tuning  # benchmarks/tuning.py, beside this script
 
 import rotorfusion as rf
 from rotorfusion import evaluation, metrics, peers, vectors
@@ -400,9 +401,119 @@ def md_cross_check(results: dict[str, Any], ev: evaluation.Evaluation) -> list[s
     return lines
 
 
+# ------------------------------------------------------------- tuning of the extensions
+
+
+def tuning_study(trials: Sequence[Recording]) -> dict[str, Any]:
+    """Grid search (online and offline), leave-one-out, ablation and the motion-bias check."""
+    online = tuning.grid_search(trials, tuning.GRID)
+    offline = tuning.grid_search(trials, tuning.OFFLINE_GRID, offline=True)
+    best_on, best_off = online.best(), offline.best()
+    tuned = tuning.params_from(online.points[best_on])
+    tuned_off = tuning.params_from(offline.points[best_off])
+    abl = tuning.ablation(trials, tuned)
+    return {
+        "grid": {k: list(v) for k, v in tuning.GRID.items()},
+        "offline_grid": {k: list(v) for k, v in tuning.OFFLINE_GRID.items()},
+        "base": {k: v for k, v in tuning.BASE.items()},
+        "online_best": online.points[best_on],
+        "online_best_total_deg": float(online.total[best_on].mean()),
+        "online_best_is_default": tuned == rf.FilterParams(),
+        "online_loo": online.leave_one_out(),
+        "offline_best": offline.points[best_off],
+        "offline_best_total_deg": float(offline.total[best_off].mean()),
+        "offline_best_is_default": tuned_off == rf.FilterParams.offline_default(),
+        "offline_loo": offline.leave_one_out(),
+        "n_points": len(online.points), "n_offline_points": len(offline.points),
+        "seconds": online.seconds + offline.seconds,
+        "ablation": {k: v.to_dict() for k, v in abl.items()},
+        "motion_bias": tuning.motion_bias_check(trials, tuned),
+    }
+
+
+def _loo_mean(rows: list[dict[str, Any]]) -> float:
+    return float(np.mean([r["total_deg"] for r in rows]))
+
+
+def md_tuning(results: dict[str, Any], ev: evaluation.Evaluation) -> list[str]:
+    t = results.get("tuning")
+    if not t:
+        return []
+    vqf = ev.mean("vqf").total_deg if "vqf" in ev.methods else None
+    ovqf = ev.mean("offlineVQF").total_deg if "offlineVQF" in ev.methods else None
+    grid = ", ".join(f"{k} ∈ {{{', '.join(f'{x:g}' for x in v)}}}" for k, v in t["grid"].items())
+    ogrid = ", ".join(f"{k} ∈ {{{', '.join(f'{x:g}' for x in v)}}}"
+                      for k, v in t["offline_grid"].items())
+    lines = [
+        "## Tuning of the extensions (grid search and leave-one-out)", "",
+        f"Online grid ({t['n_points']} points): {grid}; fixed: {t['base']}; `mag_tol` sets both "
+        "heading gates (relative |mag| and dip sine). "
+        f"Offline grid ({t['n_offline_points']} points): {ogrid}. "
+        f"Both grids took {t['seconds']:.0f} s (`benchmarks/tuning.py`).", "",
+        "| mode | best point | in-sample mean total ° | leave-one-out mean total ° | peer ° | "
+        "best == library default |",
+        "|---|---|---:|---:|---:|---|",
+        f"| online | {t['online_best']} | {t['online_best_total_deg']:.2f} | "
+        f"{_loo_mean(t['online_loo']):.2f} | vqf {_f(vqf)} | {t['online_best_is_default']} |",
+        f"| offline | {t['offline_best']} | {t['offline_best_total_deg']:.2f} | "
+        f"{_loo_mean(t['offline_loo']):.2f} | offlineVQF {_f(ovqf)} | "
+        f"{t['offline_best_is_default']} |", "",
+        "Leave-one-out: for each trial the grid point is chosen on the other nine and scored on "
+        "the tenth; the mean of those ten scores estimates the error on a trial not used for "
+        "tuning.", "",
+        "| trial | online LOO ° | online in-sample ° | offline LOO ° | offline in-sample ° |",
+        "|---|---:|---:|---:|---:|",
+    ]
+    for a, b in zip(t["online_loo"], t["offline_loo"], strict=True):
+        lines.append(f"| {a['trial']} | {a['total_deg']:.2f} | {a['in_sample_total_deg']:.2f} | "
+                     f"{b['total_deg']:.2f} | {b['in_sample_total_deg']:.2f} |")
+    lines += ["", "### Ablation (online, each change on its own from the tuned configuration)", "",
+              "| configuration | total ° | heading ° | inclination ° |", "|---|---:|---:|---:|"]
+    for name, row in t["ablation"].items():
+        lines.append(f"| {name} | {row['total_deg']:.2f} | {row['heading_deg']:.2f} | "
+                     f"{row['inclination_deg']:.2f} |")
+    lines += ["", "### Bias estimation in motion", "",
+              "Too weak on BROAD to rank alone (the trials rest often), so each candidate is also "
+              "scored on an hour of simulated continuous rotation at 90 °/s with no rest "
+              "(MPU-9250 noise, gyro bias (0.5, −0.3, 0.4) °/s; RMS error of the last tenth).", "",
+              "| bias_tau_motion s | BROAD mean total ° | rotation RMS ° |", "|---:|---:|---:|"]
+    for row in t["motion_bias"]:
+        lines.append(f"| {row['bias_tau_motion']:g} | {row['broad_total_deg']:.3f} | "
+                     f"{row['rotation_rms_last_tenth_deg']:.3f} |")
+    return lines
+
+
+def plot_totals(ev: evaluation.Evaluation, out: Path) -> None:
+    """Bar chart of the total RMSE per trial for our filter and the peers."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    methods = [m for m in ("rotorfusion default", "rotorfusion default offline", "vqf",
+                           "offlineVQF", "madgwick") if m in ev.methods]
+    names = [t.name.split("_", 1)[0] + " " + t.name.split("_", 2)[-1][:18] for t in ev.trials]
+    x = np.arange(len(ev.trials))
+    width = 0.8 / len(methods)
+    fig, ax = plt.subplots(figsize=(11, 4.2))
+    for i, m in enumerate(methods):
+        vals = [t.results[m].total_deg for t in ev.trials]
+        ax.bar(x + (i - (len(methods) - 1) / 2) * width, vals, width,
+               label=f"{m} (mean {ev.mean(m).total_deg:.2f}°)")
+    ax.set_xticks(x, names, rotation=30, ha="right", fontsize=8)
+    ax.set_ylabel("total RMSE (°)")
+    ax.set_title("BROAD developer subset: total orientation error per trial")
+    ax.legend(fontsize=8)
+    ax.set_ylim(0, None)
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    plt.close(fig)
+
+
 #: The report's sections in order; each ``section(results, ev) -> lines``. Add new ones here.
 MD_SECTIONS: list[Callable[[dict[str, Any], evaluation.Evaluation], list[str]]] = [
-    md_header, md_means, md_groups, md_trials, md_tau, md_cross_check]
+    md_header, md_means, md_groups, md_trials, md_tuning, md_tau, md_cross_check]
 
 
 def markdown(results: dict[str, Any], ev: evaluation.Evaluation) -> str:
@@ -463,7 +574,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     ahrs_rmse = {t.name: t.results["madgwick"] for t in ev.trials if "madgwick" in t.results}
     cc = cross_check(trials, ahrs_rmse)
 
+    study = tuning_study(trials)
+    plot_totals(ev, RESULTS / "broad_totals.png")
+
     results = {
+        "tuning": study,
         "command": "python benchmarks/broad.py" + (f" {args[0]}" if args else ""),
         "data_dir": str(folder.resolve().relative_to(ROOT.parent)) if folder.resolve().is_relative_to(
             ROOT.parent) else str(folder),

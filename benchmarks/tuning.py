@@ -40,8 +40,16 @@ GRID: dict[str, Sequence[float]] = {
     "mag_tol": (0.05, 0.1, 0.2, 0.4),
 }
 
+#: The offline smoother's grid: the same parameters, longer time constants.
+OFFLINE_GRID: dict[str, Sequence[float]] = {
+    "tau": (2.0, 4.0, 8.0),
+    "tau_heading": (4.0, 8.0, 16.0),
+    "acc_lp_tau": (1.5, 3.0),
+    "mag_tol": (0.1, 0.2),
+}
+
 #: Fixed parts of the tuned configuration (the rest are FilterParams defaults).
-BASE: dict[str, Any] = {"rest_bias": True, "bias_tau_motion": 50.0}
+BASE: dict[str, Any] = {"rest_bias": True, "bias_tau_motion": 100.0}
 
 #: Candidates for the time constant of the bias estimation in motion, s: too weak on BROAD to
 #: rank them there alone, so they are also scored on an hour of simulated continuous rotation

@@ -81,7 +81,7 @@ class FilterParams:
         Time constant of the rest detector's low-pass filters, s.
     bias_tau_rest : float, default 1.0
         Time constant of the bias update at rest, s.
-    bias_tau_motion : float, default 50.0
+    bias_tau_motion : float, default 100.0
         Bias estimation in motion from the correction residuals (an integral term with gain
         ``1/bias_tau_motion²``), s; ``inf`` turns it off. Chosen among inf, 100, 50, 30 and
         15 s on BROAD and on a simulated hour of continuous rotation without rest
@@ -123,7 +123,7 @@ class FilterParams:
     rest_min_s: float = 1.5
     rest_filter_tau: float = 0.5
     bias_tau_rest: float = 1.0
-    bias_tau_motion: float = 50.0
+    bias_tau_motion: float = 100.0
     bias_clip_dps: float = 2.0
     acc_tol: float = 0.0
     mag_norm_tol: float = 0.1
