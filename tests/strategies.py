@@ -59,3 +59,13 @@ def batches(draw: st.DrawFn, *kinds: str) -> tuple[np.ndarray, ...]:
     """
     shape = draw(batch_shapes())
     return tuple(draw(_KINDS[kind](shape)) for kind in kinds)
+
+
+#: Any float64, including NaN, ±inf, subnormals and huge values: for bad-input fuzzing.
+any_float = st.floats(allow_nan=True, allow_infinity=True, allow_subnormal=True, width=64)
+
+
+def wild_arrays(shape: tuple[int, ...]) -> st.SearchStrategy[np.ndarray]:
+    """Float arrays of ``shape`` mixing ordinary values with NaN, inf, subnormals and huge ones."""
+    ordinary = st.floats(-50.0, 50.0, allow_nan=False, width=64)
+    return hnp.arrays(np.float64, shape, elements=st.one_of(ordinary, any_float))

@@ -522,3 +522,101 @@ def test_rebuild_reaches_kernels_called_through_a_module():
     pure(st, cf, 0.1, 0.0, 0.0, 0.0, 0.0, 9.81, 0.0, 20.0, -40.0, 0.01, 0.1, 0.1)
     # the exact inverse square roots of dcm_nwu (called through _scalar.inv_sqrt) are seen
     assert len(calls) - before >= 4
+
+
+# --- robustness of the step ------------------------------------------------------------------
+
+
+def test_gap_in_timestamps_reinitialises_instead_of_integrating():
+    rec = motion(duration=10.0)
+    t = np.arange(len(rec.gyr)) / rec.rate
+    t[500:] += 3.0  # a 3 s dropout: the sensor turned while nothing was logged
+    q_true = rec.quat.copy()
+    turn = quat.quaternion_from_axis_angle([0.0, 0.0, 1.0], np.radians(40.0))
+    q_true[500:] = quat.multiply(turn, q_true[500:])
+    acc = quat.rotate(quat.conjugate(q_true), np.broadcast_to([0, 0, 9.81], (len(t), 3)))
+    mag = quat.rotate(quat.conjugate(q_true), np.broadcast_to(sim.earth_field(), (len(t), 3)))
+    res = rf.fuse(rec.gyr, acc, mag, timestamps=t, params=rf.FilterParams(gap_s=1.0))
+    assert res.flags[500] & K.FLAG_GAP
+    assert res.flags[500] & K.FLAG_INITIALIZED
+    assert (res.flags[501:] & K.FLAG_GAP == 0).all()
+    assert err_deg(res.quat[500:], q_true[500:]).max() < 0.5
+    off = rf.fuse(rec.gyr, acc, mag, timestamps=t, params=rf.FilterParams(gap_s=math.inf))
+    assert err_deg(off.quat[500:600], q_true[500:600]).max() > 5.0  # integrated across the gap
+
+
+def test_gap_in_streaming_update_reinitialises():
+    f = rf.RotorFilter(rf.FilterParams(gap_s=0.5), rate=100.0)
+    f.update([0.0, 0.0, 0.0], [0.0, 0.0, 9.81], [0.0, 20.0, -40.0])
+    f.update([0.0, 0.0, 0.0], [0.0, 0.0, 9.81], [0.0, 20.0, -40.0], dt=2.0)
+    assert f.flags & K.FLAG_GAP
+
+
+def test_saturated_samples_are_flagged():
+    rec = motion(duration=2.0, max_rate_dps=300.0)
+    params = rf.FilterParams(gyr_range_dps=250.0, acc_range=12.0)
+    acc = rec.acc.copy()
+    acc[40] = [0.0, 0.0, 12.0]
+    res = rf.fuse(rec.gyr, acc, rec.mag, rate=rec.rate, params=params)
+    sat_gyr = (np.abs(rec.gyr) >= np.radians(250.0)).any(axis=1)
+    assert sat_gyr.any()
+    assert (res.flags[sat_gyr] & K.FLAG_SATURATED).all()
+    assert res.flags[40] & K.FLAG_SATURATED
+    assert res.flags[40] & K.FLAG_ACC_INVALID
+    assert not res.valid[40]
+
+
+@pytest.mark.parametrize("scale", [0.01, 50.0])
+def test_implausible_acc_norm_gives_no_correction(scale):
+    """Free fall (|acc| ≪ g) and shocks (|acc| ≫ g) are not gravity."""
+    rec = motion(duration=3.0)
+    acc = rec.acc.copy()
+    acc[100:110] *= scale
+    res = rf.fuse(rec.gyr, acc, rec.mag, rate=rec.rate)
+    assert (res.flags[100:110] & K.FLAG_ACC_INVALID).all()
+    assert err_deg(res.quat, rec.quat).max() < 0.1
+
+
+def test_glitched_first_sample_cannot_lock_out_corrections():
+    rec = motion(duration=10.0)
+    acc = rec.acc.copy()
+    acc[0] *= 1e6
+    res = rf.fuse(rec.gyr, acc, rec.mag, rate=rec.rate)
+    assert err_deg(res.quat[-100:], rec.quat[-100:]).max() < 0.5
+
+
+def test_huge_gyro_sample_holds_the_state():
+    rec = motion(duration=2.0)
+    g = rec.gyr.copy()
+    g[50] = 1e30
+    res = rf.fuse(g, rec.acc, rec.mag, rate=rec.rate)
+    assert res.flags[50] & K.FLAG_GYR_INVALID
+    assert np.array_equal(res.quat[50], res.quat[49])
+    assert np.isfinite(res.quat).all()
+
+
+def test_initial_orientation_on_positive_hemisphere():
+    for seed in range(5):
+        rec = motion(duration=0.1, seed=seed)
+        f = rf.RotorFilter(rate=rec.rate, frame="NWU")
+        assert f.update(rec.gyr[0], rec.acc[0], rec.mag[0])[0] >= 0.0
+
+
+def test_paper_preset_fast_renormalisation_keeps_unit_norm():
+    rec = motion(duration=30.0, noise=sim.SensorNoise.mpu9250(100.0))
+    res = rf.fuse(rec.gyr, rec.acc, rec.mag, rate=rec.rate, params=rf.FilterParams.paper())
+    # one Newton step from 1, not the bit trick's 1.8e-3 bias: |q| stays 1 to ~1e-6
+    assert np.abs(np.linalg.norm(res.quat, axis=1) - 1.0).max() < 1e-5
+
+
+def test_rotor_filter_valid_matches_fusion_result():
+    rec = motion(duration=1.0)
+    a = rec.acc.copy()
+    a[10] = np.nan
+    res = rf.fuse(rec.gyr, a, rec.mag, rate=rec.rate)
+    f = rf.RotorFilter(rate=rec.rate)
+    valid = []
+    for g, ai, m in zip(rec.gyr, a, rec.mag, strict=True):
+        f.update(g, ai, m)
+        valid.append(f.valid)
+    assert np.array_equal(np.array(valid), res.valid)

@@ -40,6 +40,10 @@ ISQRT_QUAKE = 1
 ISQRT_MOROZ = 2
 ISQRT_METHODS = {"exact": ISQRT_EXACT, "quake": ISQRT_QUAKE, "moroz": ISQRT_MOROZ}
 
+#: The float32 normal range: the bit-level inverse square roots only work inside it.
+F32_MIN = 1.1754944e-38
+F32_MAX = 3.4028235e38
+
 QUAKE_MAGIC = 0x5F3759DF
 MOROZ_MAGIC = 0x5F1FFFF9
 

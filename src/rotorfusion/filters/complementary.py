@@ -96,6 +96,9 @@ def _coefficients(params: FilterParams, frame: Frame, has_mag: bool) -> np.ndarr
     cf[K.C_MAG_REF_LP] = 1.0 / params.mag_ref_tau
     cf[K.C_MAG_REJ_T] = params.mag_reject_s
     cf[K.C_ACC_LP] = 0.0 if params.acc_lp_tau == 0 else 1.0 / params.acc_lp_tau
+    cf[K.C_GAP] = params.gap_s
+    cf[K.C_GYR_RANGE] = np.radians(params.gyr_range_dps)
+    cf[K.C_ACC_RANGE] = params.acc_range
     return cf
 
 
@@ -296,6 +299,11 @@ class RotorFilter:
         if self._st[K.S_INIT] == 0.0:
             return np.full(4, np.nan)
         return change_frame(self._st[:4], Frame.NWU, self._frame)
+
+    @property
+    def valid(self) -> bool:
+        """Whether the last update's sensors were all usable (as ``FusionResult.valid``)."""
+        return (int(self._flags[0]) & K.FLAGS_INVALID) == 0
 
     @property
     def flags(self) -> int:

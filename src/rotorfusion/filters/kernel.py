@@ -15,7 +15,7 @@ import numpy as np
 
 from .. import _scalar
 from .._jit import kernel
-from .._scalar import HALF, ONE, SIXTH, TWO, ZERO
+from .._scalar import HALF, ONE, ONE_HALF, SIXTH, TWO, ZERO
 from ..stateful import stateful_scalar
 from ..vectors.dcm import dcm_nwu
 
@@ -32,7 +32,12 @@ S_MDIP = 17  # reference sine of the dip: â·m̂ (learned while undisturbed)
 S_MREJ_T = 18  # time the magnetometer has been rejected, s
 S_GATE_I, S_GATE_H = 19, 20  # the last sample's inclination and heading gate, [0, 1]
 S_AEX, S_AEY, S_AEZ = 21, 22, 23  # acc low-passed in the earth frame (NWU), m/s²
-NSTATE = 24
+S_AREJ_T = 24  # time the acc has been implausible against its reference norm, s
+NSTATE = 25
+
+#: After this long implausible, the current acc (mag) norm becomes the reference, s: a first
+#: sample that was a glitch cannot lock the corrections out for ever.
+REFERENCE_RESET_S = 2.0
 
 # coefficients
 C_ISQRT = 0  # _scalar.ISQRT_*
@@ -55,7 +60,17 @@ C_DIP_TOL = 19  # deviation of the dip sine that closes the heading gate (0: no 
 C_MAG_REF_LP = 20  # 1 / time constant of the magnetic reference, 1/s
 C_MAG_REJ_T = 21  # after this long rejected, the current field becomes the reference, s
 C_ACC_LP = 22  # 1 / time constant of the earth-frame acc low-pass, 1/s (0: off)
-NCOEF = 23
+C_GAP = 23  # a time step longer than this re-initialises the filter, s
+C_GYR_RANGE = 24  # gyro full scale, rad/s: a component at or beyond it is saturated
+C_ACC_RANGE = 25  # accelerometer full scale, m/s²
+NCOEF = 26
+
+#: |acc| and |mag| outside [1/PLAUSIBLE, PLAUSIBLE] times their reference are not measurements
+#: of gravity or of the earth field (free fall, a shock, a magnet on the sensor, a glitch).
+PLAUSIBLE = 8.0
+
+#: The fast renormalisation takes one Newton step from 1 while | |q|² − 1 | is below this.
+RENORM_NEWTON = 0.0625
 
 # per-sample flags
 FLAG_GYR_INVALID = 1  # non-finite gyro: the state was held
@@ -64,7 +79,10 @@ FLAG_MAG_INVALID = 4  # unusable mag (non-finite, zero, parallel to acc): inclin
 FLAG_INITIALIZED = 8  # the state was (re)initialised from this sample's measurement
 FLAG_UNINITIALIZED = 16  # no valid measurement yet: the output is NaN
 FLAG_REST = 32  # rest detected: the gyro bias was updated from the gyro reading
-FLAGS_INVALID = FLAG_GYR_INVALID | FLAG_ACC_INVALID | FLAG_MAG_INVALID | FLAG_UNINITIALIZED
+FLAG_GAP = 64  # the time step exceeded the gap threshold: re-initialised from the measurement
+FLAG_SATURATED = 128  # a gyro or acc component reached its full scale (acc: no correction)
+FLAGS_INVALID = (FLAG_GYR_INVALID | FLAG_ACC_INVALID | FLAG_MAG_INVALID | FLAG_UNINITIALIZED
+                 | FLAG_SATURATED)
 
 ROTOR_FIRST, ROTOR_THIRD, ROTOR_EXACT = 1, 3, 0
 
@@ -181,19 +199,54 @@ def step(st, cf, gx, gy, gz, ax, ay, az, mx, my, mz, dt, k, kh):  # type: ignore
     qw, qx, qy, qz = st[S_QW], st[S_QX], st[S_QY], st[S_QZ]
     init = st[S_INIT] != ZERO
     isqrt = int(cf[C_ISQRT])
+    if init and dt > cf[C_GAP]:  # do not integrate across a gap: start again from the measurement
+        init = False
+        flags |= FLAG_GAP
     if not (np.isfinite(gx) and np.isfinite(gy) and np.isfinite(gz)):
         return flags | FLAG_GYR_INVALID | (0 if init else FLAG_UNINITIALIZED)  # hold the state
+    if abs(gx) >= cf[C_GYR_RANGE] or abs(gy) >= cf[C_GYR_RANGE] or abs(gz) >= cf[C_GYR_RANGE]:
+        flags |= FLAG_SATURATED  # integrated as read: the best there is, but flagged
     if init:
         # 1. gyro rotor from the bias-corrected rate, eqs. (11)–(12)
         hx = (gx - st[S_BX]) * dt * HALF
         hy = (gy - st[S_BY]) * dt * HALF
         hz = (gz - st[S_BZ]) * dt * HALF
+        if not hx * hx + hy * hy + hz * hz < ONE:  # over 2 rad in one step: not a rotation rate
+            return flags | FLAG_GYR_INVALID  # hold the state
         rw, rx, ry, rz = gyro_rotor(hx, hy, hz, int(cf[C_ROTOR]))
         # 2. prediction p = q ⊗ q_ω: body-frame rates act on the right (eq. (14) corrected)
         qw, qx, qy, qz = _scalar.qmul(qw, qx, qy, qz, rw, rx, ry, rz)
-    acc_ok = np.isfinite(ax) and np.isfinite(ay) and np.isfinite(az) and (
-        ax * ax + ay * ay + az * az) > ZERO
-    mag_ok = cf[C_HAS_MAG] != ZERO and np.isfinite(mx) and np.isfinite(my) and np.isfinite(mz)
+    na = ax * ax + ay * ay + az * az
+    acc_ok = np.isfinite(na) and na > ZERO
+    if acc_ok and st[S_GNORM] == ZERO:  # no reference yet (e.g. started from q0): this one
+        st[S_GNORM] = np.sqrt(na)
+        st[S_AEX], st[S_AEY], st[S_AEZ] = ZERO, ZERO, st[S_GNORM]
+    if acc_ok:  # plausible against the reference norm
+        g2 = st[S_GNORM] * st[S_GNORM]
+        acc_ok = g2 < PLAUSIBLE * PLAUSIBLE * na and na < PLAUSIBLE * PLAUSIBLE * g2
+        if acc_ok:
+            st[S_AREJ_T] = ZERO
+        else:
+            st[S_AREJ_T] += dt
+            if st[S_AREJ_T] > REFERENCE_RESET_S:
+                st[S_GNORM] = np.sqrt(na)
+                st[S_AREJ_T] = ZERO
+    if abs(ax) >= cf[C_ACC_RANGE] or abs(ay) >= cf[C_ACC_RANGE] or abs(az) >= cf[C_ACC_RANGE]:
+        flags |= FLAG_SATURATED
+        acc_ok = False
+    nm = mx * mx + my * my + mz * mz
+    mag_ok = cf[C_HAS_MAG] != ZERO and np.isfinite(nm) and nm > ZERO
+    if mag_ok and st[S_MNORM] == ZERO and acc_ok:
+        st[S_MNORM] = np.sqrt(nm)
+        st[S_MDIP] = (ax * mx + ay * my + az * mz) / (st[S_GNORM] * st[S_MNORM])
+    if mag_ok:
+        m2 = st[S_MNORM] * st[S_MNORM]
+        mag_ok = m2 < PLAUSIBLE * PLAUSIBLE * nm and nm < PLAUSIBLE * PLAUSIBLE * m2
+        if not mag_ok:
+            st[S_MREJ_T] += dt
+            if st[S_MREJ_T] > REFERENCE_RESET_S:
+                st[S_MNORM] = np.sqrt(nm)
+                st[S_MREJ_T] = ZERO
     if not acc_ok:
         flags |= FLAG_ACC_INVALID
     if acc_ok and cf[C_REST] != ZERO:
@@ -225,6 +278,8 @@ def step(st, cf, gx, gy, gz, ax, ay, az, mx, my, mz, dt, k, kh):  # type: ignore
     if not init:
         if not ok:
             return flags | FLAG_UNINITIALIZED
+        if sw < ZERO:  # start on the w >= 0 hemisphere; the stateful rotor keeps it continuous
+            sw, sx, sy, sz = -sw, -sx, -sy, -sz
         qw, qx, qy, qz = sw, sx, sy, sz
         flags |= FLAG_INITIALIZED
         st[S_GNORM] = np.sqrt(ax * ax + ay * ay + az * az)
@@ -255,8 +310,16 @@ def step(st, cf, gx, gy, gz, ax, ay, az, mx, my, mz, dt, k, kh):  # type: ignore
             st[S_GATE_H] = ZERO
             if cf[C_HAS_MAG] != ZERO:
                 flags |= FLAG_MAG_INVALID
-    # 4. renormalise every step (without it |q| decays and eq. (19) returns NaN)
-    n = _scalar.inv_sqrt(qw * qw + qx * qx + qy * qy + qz * qz, isqrt)
+    # 4. renormalise every step (without it |q| decays and eq. (19) returns NaN). |q|² is within
+    # a few 1e-3 of 1 here, so the fast modes take one Newton step from the guess 1 — still
+    # multiply–add, and accurate to O((|q|² − 1)²) instead of the bit trick's 1.8e-3 bias
+    n2 = qw * qw + qx * qx + qy * qy + qz * qz
+    if isqrt == _scalar.ISQRT_EXACT:
+        n = ONE / np.sqrt(n2)
+    elif abs(n2 - ONE) < RENORM_NEWTON:
+        n = ONE_HALF - HALF * n2
+    else:  # far from unit (only after a glitch): the bit trick works at any magnitude
+        n = _scalar.inv_sqrt(n2, isqrt)
     st[S_QW], st[S_QX], st[S_QY], st[S_QZ] = qw * n, qx * n, qy * n, qz * n
     st[S_INIT] = ONE
     return flags
@@ -274,9 +337,6 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, mag_ok, dt,
     shrink the corrections during disturbances. The residuals drive the gyro bias estimate.
     """
     an = np.sqrt(ax * ax + ay * ay + az * az)
-    if st[S_GNORM] == ZERO:  # started from q0: the references come from the first sample
-        st[S_GNORM] = an
-        st[S_AEX], st[S_AEY], st[S_AEZ] = ZERO, ZERO, an
     gi = gate(an - st[S_GNORM], cf[C_ACC_TOL])
     vx, vy, vz = north_in_sensor(pw, px, py, pz)
     if cf[C_ACC_LP] != ZERO:
@@ -307,9 +367,6 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, mag_ok, dt,
         mn = np.sqrt(mx * mx + my * my + mz * mz)
         if mn > ZERO:
             dip = (ax * mx + ay * my + az * mz) / (an * mn)
-            if st[S_MNORM] == ZERO:
-                st[S_MNORM] = mn
-                st[S_MDIP] = dip
             gh = gi * gate(mn / st[S_MNORM] - ONE, cf[C_MAG_TOL]) * gate(dip - st[S_MDIP],
                                                                         cf[C_DIP_TOL])
             if gh > HALF:  # undisturbed: follow slow changes of the field

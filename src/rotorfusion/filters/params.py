@@ -25,7 +25,7 @@ def _check_number(name: str, value: Any, *, positive: bool) -> None:
 #: The extensions beyond the paper, switched off: what :meth:`FilterParams.paper` sets.
 _EXTENSIONS_OFF: dict[str, Any] = {
     "tau_heading": None, "rest_bias": False, "bias_tau_motion": math.inf, "acc_tol": 0.0,
-    "mag_norm_tol": 0.0, "dip_tol": 0.0, "acc_lp_tau": 0.0,
+    "mag_norm_tol": 0.0, "dip_tol": 0.0, "acc_lp_tau": 0.0, "gap_s": math.inf,
 }
 
 
@@ -108,6 +108,24 @@ class FilterParams:
         accelerations average out there (their integral is a bounded velocity), so this rejects
         them with a second-order roll-off together with ``tau``. 0 disables it. Needs
         ``tau_heading``.
+
+    Robustness (not part of the method; :meth:`paper` keeps ``gap_s`` off so that the paper's
+    filter is reproduced exactly):
+
+    gap_s : float, default 1.0
+        A time step longer than this (a dropout, a paused logger) re-initialises the
+        orientation from the next valid measurement instead of integrating the gyro across the
+        gap; the bias estimate is kept. Flagged ``FLAG_GAP``. ``inf`` disables it.
+    gyr_range_dps : float, default inf
+        Gyroscope full scale, °/s. A sample with a component at or beyond it is flagged
+        ``FLAG_SATURATED`` (and integrated as read, the best estimate there is).
+    acc_range : float, default inf
+        Accelerometer full scale, m/s². A saturated sample is flagged and gives no correction.
+
+    Whatever the settings, a gyro sample that would rotate more than 2 rad in one step holds the
+    state (``FLAG_GYR_INVALID``), and an acc (mag) sample whose norm is outside 1/8…8 times the
+    reference norm gives no inclination (heading) correction — such values are glitches, free
+    fall or shocks, not gravity or the earth field.
     """
 
     tau: float = 2.0
@@ -131,6 +149,9 @@ class FilterParams:
     mag_ref_tau: float = 10.0
     mag_reject_s: float = 60.0
     acc_lp_tau: float = 1.5
+    gap_s: float = 1.0
+    gyr_range_dps: float = math.inf
+    acc_range: float = math.inf
 
     def __post_init__(self) -> None:
         if isinstance(self.tau, bool) or not isinstance(self.tau, (int, float)):
@@ -149,7 +170,8 @@ class FilterParams:
                 f"gyro_rotor must be one of {sorted(GYRO_ROTORS)}, got {self.gyro_rotor!r}"
             )
         for name in ("rest_gyr_dps", "rest_acc", "rest_min_s", "rest_filter_tau", "bias_tau_rest",
-                     "bias_tau_motion", "bias_clip_dps", "mag_ref_tau", "mag_reject_s"):
+                     "bias_tau_motion", "bias_clip_dps", "mag_ref_tau", "mag_reject_s", "gap_s",
+                     "gyr_range_dps", "acc_range"):
             _check_number(name, getattr(self, name), positive=True)
         for name in ("acc_tol", "mag_norm_tol", "dip_tol", "acc_lp_tau"):
             _check_number(name, getattr(self, name), positive=False)

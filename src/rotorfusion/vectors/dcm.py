@@ -33,13 +33,17 @@ def dcm_nwu(ax, ay, az, mx, my, mz, isqrt):  # type: ignore[no-untyped-def]
     """Sensor-to-NWU rotor from one acc/mag pair, and whether the pair was usable.
 
     ``isqrt`` selects the inverse square root (``_scalar.ISQRT_*``). Returns
-    ``(w, x, y, z, ok)``; when ``ok`` is False (a non-finite or zero vector, or acc parallel
-    to mag) the rotor is the identity and must not be used.
+    ``(w, x, y, z, ok)``; when ``ok`` is False (a non-finite or zero vector, acc parallel
+    to mag, or — with a fast inverse square root — a squared norm outside float32's normal
+    range) the rotor is the identity and must not be used.
     """
     na = ax * ax + ay * ay + az * az
     nm = mx * mx + my * my + mz * mz
     if not (na > 0.0 and nm > 0.0 and np.isfinite(na) and np.isfinite(nm)):
         return ONE, 0.0 * ax, 0.0 * ax, 0.0 * ax, False
+    if isqrt != _scalar.ISQRT_EXACT and not (
+            _scalar.F32_MIN < na < _scalar.F32_MAX and _scalar.F32_MIN < nm < _scalar.F32_MAX):
+        return ONE, 0.0 * ax, 0.0 * ax, 0.0 * ax, False  # outside the bit trick's float32 range
     k = _scalar.inv_sqrt(na, isqrt)  # eq. (5): a = acc / |acc|
     ax, ay, az = ax * k, ay * k, az * k
     cx = ay * mz - az * my  # c = a × m / |a × m|
@@ -108,8 +112,9 @@ def dcm(acc: Any, mag: Any, *, frame: Any = "ENU", inv_sqrt: str = "exact") -> n
     ndarray, shape (..., 4)
         Unit quaternions (to the inverse square root's precision). The sign follows eq. (9) and
         jumps between hemispheres along a motion; use :func:`rotorfusion.stateful.make_stateful`
-        for continuity. Samples with a zero-length or non-finite vector, or with acc parallel to
-        mag, are NaN (never an exception).
+        for continuity. Samples with a zero-length or non-finite vector, with acc parallel to
+        mag, or (fast ``inv_sqrt``) with a squared norm outside float32's normal range are NaN
+        (never an exception).
 
     Raises
     ------
