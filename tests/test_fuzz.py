@@ -7,11 +7,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
+from strategies import wild_arrays
 
 import rotorfusion as rf
 from rotorfusion.filters import kernel as K
-
-from strategies import wild_arrays
 
 FUZZ = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
@@ -113,9 +112,8 @@ def test_fuse_rejects_malformed_input_with_documented_errors(bad):
 @FUZZ
 @given(arr=hnp.arrays(np.float64, st.tuples(st.integers(0, 3), st.integers(0, 4))))
 def test_fuse_any_shape_is_accepted_or_rejected_clearly(arr):
-    try:
-        res = rf.fuse(arr, arr, rate=10.0)
-    except ValueError as exc:
-        assert "gyr" in str(exc) or "acc" in str(exc)
+    if arr.ndim == 2 and arr.shape[1] == 3:
+        assert rf.fuse(arr, arr, rate=10.0).quat.shape == (arr.shape[0], 4)
     else:
-        assert res.quat.shape == (arr.shape[0], 4)
+        with pytest.raises(ValueError, match="gyr"):
+            rf.fuse(arr, arr, rate=10.0)
