@@ -7,7 +7,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-dev
 BENCH_STAMP := $(VENV)/.installed-bench
 
-.PHONY: test demo lint bench reproduce install clean
+.PHONY: test demo lint bench reproduce install clean clean-cache
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -40,5 +40,10 @@ bench: $(BENCH_STAMP)
 reproduce: $(STAMP)
 	$(BIN)/rotorfusion reproduce --out reproduction
 
-clean:
+# numba's on-disk cache tracks each kernel's own file only: after editing a kernel that another
+# file's kernel calls (e.g. vectors/dcm.py, used by filters/kernel.py), drop the cache.
+clean-cache:
+	find src -name '*.nbi' -delete -o -name '*.nbc' -delete
+
+clean: clean-cache
 	rm -rf $(VENV) .pytest_cache .ruff_cache .mypy_cache build dist src/*.egg-info
