@@ -20,6 +20,9 @@ from typing import Any
 
 import numba
 import numpy as np
+from numba.core import cgutils
+from numba.core import types as nbtypes
+from numba.extending import intrinsic
 
 # Fast-math flags that are safe here: reassociation, contraction to FMA, reciprocal and
 # approximate functions. 'nnan' and 'ninf' are left out on purpose: the step tests samples for
@@ -31,8 +34,13 @@ _KERNELS: dict[int, Any] = {}
 
 
 def kernel(fn: Callable[..., Any] | None = None, *, python: Callable[..., Any] | None = None,
-           parallel: bool = False) -> Any:
+           parallel: bool = False, inline: bool = True) -> Any:
     """Compile ``fn`` with ``numba.njit`` (cached, no GIL, safe fast-math).
+
+    ``inline=True`` (the default) asks LLVM to inline the function into every caller (numba's
+    ``forceinline``): the step and all it calls then compile into one loop body, without calls,
+    argument spills, reference counting of array arguments or per-call status checks. Entry
+    points, the loops called from Python, pass ``inline=False``.
 
     ``error_model="numpy"``: a division by zero gives inf/NaN as in numpy instead of raising,
     so a degenerate sample can never abort a batch.
@@ -43,7 +51,7 @@ def kernel(fn: Callable[..., Any] | None = None, *, python: Callable[..., Any] |
 
     def wrap(f: Callable[..., Any]) -> Any:
         compiled = numba.njit(cache=True, nogil=True, fastmath=FASTMATH, parallel=parallel,
-                              error_model="numpy")(f)
+                              error_model="numpy", forceinline=inline)(f)
         _KERNELS[id(compiled)] = compiled
         if python is not None:
             _PYTHON_TWIN[id(compiled)] = python
@@ -167,6 +175,47 @@ def _compile_tree(fn: Any, overrides: dict[str, Any], _memo: dict[int, Any] | No
             new_globals[name] = _module_copy(
                 value, lambda k: _compile_tree(k, overrides, memo), memo)
     compiled = numba.njit(nogil=True, fastmath=FASTMATH, error_model="numpy",
-                          parallel=fn.targetoptions.get("parallel", False))(clone)
+                          parallel=fn.targetoptions.get("parallel", False),
+                          forceinline=fn.targetoptions.get("forceinline", False))(clone)
     memo[id(fn)] = compiled
     return compiled
+
+
+@intrinsic
+def stack_copy(typingctx, arr, n):  # type: ignore[no-untyped-def]
+    """A copy of ``arr[:n]`` on the caller's stack (``n`` a compile-time constant).
+
+    The batch loop keeps the filter state and the coefficients in such copies: LLVM then knows
+    that no store to an output array can change them, splits them into scalars and keeps them
+    in registers from sample to sample instead of reloading them after every store. The copy
+    lives until the calling function returns, so it must not be returned. Plain Python:
+    ``np.array(arr[:n])``.
+    """
+    if not isinstance(n, nbtypes.IntegerLiteral) or not isinstance(arr, nbtypes.Array):
+        return None
+    size = int(n.literal_value)
+    rettype = nbtypes.Array(arr.dtype, 1, "C")
+
+    def codegen(context, builder, sig, args):  # type: ignore[no-untyped-def]
+        from numba.np.arrayobj import make_array, populate_array
+
+        src = make_array(sig.args[0])(context, builder, args[0])
+        elem = context.get_value_type(arr.dtype)
+        data = cgutils.alloca_once(builder, elem, size=size)
+        for i in range(size):
+            idx = [context.get_constant(nbtypes.intp, i)]
+            builder.store(builder.load(builder.gep(src.data, idx)), builder.gep(data, idx))
+        out = make_array(rettype)(context, builder)
+        itemsize = context.get_constant(nbtypes.intp, context.get_abi_sizeof(elem))
+        populate_array(out, data=data, shape=[context.get_constant(nbtypes.intp, size)],
+                       strides=[itemsize], itemsize=itemsize, meminfo=None)
+        return out._getvalue()
+
+    return rettype(arr, n), codegen
+
+
+def _stack_copy_py(arr: Any, n: int) -> Any:
+    return np.array(arr[:n])
+
+
+register_python_twin(stack_copy, _stack_copy_py)

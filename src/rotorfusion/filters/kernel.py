@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from .. import _scalar
-from .._jit import kernel
+from .._jit import kernel, stack_copy
 from .._scalar import HALF, ONE, ONE_HALF, SIXTH, TWO, ZERO
 from ..stateful import stateful_scalar
 from ..vectors.dcm import dcm_nwu
@@ -417,7 +417,7 @@ def write_output(st, cf, flags, out_q, i):  # type: ignore[no-untyped-def]
     out_q[i, 0], out_q[i, 1], out_q[i, 2], out_q[i, 3] = w, x, y, z
 
 
-@kernel
+@kernel(inline=False)
 def run(gyr, acc, mag, dt, k, cf, st, out_q, out_flags, out_bias, out_gate):  # type: ignore[no-untyped-def]
     """The batch loop: ``step`` over every sample.
 
@@ -431,6 +431,9 @@ def run(gyr, acc, mag, dt, k, cf, st, out_q, out_flags, out_bias, out_gate):  # 
     var_k = k.shape[0] > 1
     has_mag = cf[C_HAS_MAG] != ZERO
     diag = out_bias.shape[0] == n
+    # the state and the coefficients live in stack copies during the loop (see stack_copy)
+    state, cf = st, stack_copy(cf, NCOEF)
+    st = stack_copy(state, NSTATE)
     for i in range(n):
         j = i if has_mag else 0
         ik = i if var_k else 0
@@ -441,3 +444,4 @@ def run(gyr, acc, mag, dt, k, cf, st, out_q, out_flags, out_bias, out_gate):  # 
         if diag:
             out_bias[i, 0], out_bias[i, 1], out_bias[i, 2] = st[S_BX], st[S_BY], st[S_BZ]
             out_gate[i, 0], out_gate[i, 1] = st[S_GATE_I], st[S_GATE_H]
+    state[:] = st
