@@ -17,7 +17,7 @@ from .. import _scalar
 from .._jit import kernel, stack_copy
 from .._scalar import HALF, ONE, ONE_HALF, SIXTH, TWO, ZERO
 from ..stateful import stateful_scalar
-from ..vectors.dcm import dcm_nwu
+from ..vectors.dcm import PARALLEL_EPS, dcm_nwu, dcm_rotor
 
 # state vector
 S_QW, S_QX, S_QY, S_QZ = 0, 1, 2, 3  # orientation, sensor-to-NWU
@@ -122,6 +122,16 @@ def north_in_sensor(qw, qx, qy, qz):  # type: ignore[no-untyped-def]
 
 
 @kernel
+def west_in_sensor(qw, qx, qy, qz):  # type: ignore[no-untyped-def]
+    """NWU west (y axis) in sensor coordinates: the second row of the rotation matrix of q."""
+    return (
+        (qx * qy + qw * qz) * TWO,
+        ONE - (qx * qx + qz * qz) * TWO,
+        (qy * qz - qw * qx) * TWO,
+    )
+
+
+@kernel
 def up_in_sensor(qw, qx, qy, qz):  # type: ignore[no-untyped-def]
     """NWU up (z axis) in sensor coordinates: the last row of the rotation matrix of q."""
     return (
@@ -129,6 +139,36 @@ def up_in_sensor(qw, qx, qy, qz):  # type: ignore[no-untyped-def]
         (qy * qz + qw * qx) * TWO,
         ONE - (qx * qx + qy * qy) * TWO,
     )
+
+
+@kernel
+def triad_rotor(ax, ay, az, vx, vy, vz, unit, isqrt):  # type: ignore[no-untyped-def]
+    """``dcm_nwu(a, v)`` as the split corrections need it: eqs. (5)–(10), evaluated for speed.
+
+    In eq. (5) the direction ``c = a × v / |a × v|`` does not depend on ``|a|``, so the two
+    normalisations are independent and run side by side instead of one after the other (each
+    is a square root and a division on the filter's critical path); with ``unit`` (``a`` is the
+    up axis of the prediction, of unit length) the first one is skipped. Same rejections as
+    ``dcm_nwu`` (zero, non-finite or parallel vectors); returns ``(w, x, y, z, ok)``.
+    """
+    na = ax * ax + ay * ay + az * az
+    nv = vx * vx + vy * vy + vz * vz
+    cx = ay * vz - az * vy  # c = a × v, eq. (5)
+    cy = az * vx - ax * vz
+    cz = ax * vy - ay * vx
+    nc = cx * cx + cy * cy + cz * cz
+    if not (na > ZERO and nc > PARALLEL_EPS * na * nv and np.isfinite(nc)):
+        return ONE, ZERO * ax, ZERO * ax, ZERO * ax, False
+    if not unit:
+        ka = _scalar.inv_sqrt(na, isqrt)
+        ax, ay, az = ax * ka, ay * ka, az * ka
+    kc = _scalar.inv_sqrt(nc, isqrt)
+    cx, cy, cz = cx * kc, cy * kc, cz * kc
+    nx = cy * az - cz * ay  # m' = c × a
+    ny = cz * ax - cx * az
+    nz = cx * ay - cy * ax
+    w, x, y, z = dcm_rotor(nx, ny, nz, cx, cy, cz, ax, ay, az, isqrt)
+    return w, x, y, z, True
 
 
 @kernel
@@ -331,24 +371,30 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, mag_ok, dt,
     """Separate, gated inclination and heading corrections: a three-way stateful blend.
 
     ``s_i = dcm(acc, north of p)`` differs from the prediction ``p`` only in inclination and
-    ``s_h = dcm(up of p, mag)`` only in heading; both are made stateful against ``p`` and
+    ``s_h = dcm(up of p, mag)`` only in heading (both by :func:`triad_rotor`); both are made
+    stateful against ``p`` and
     ``q = p + g_i k (s_i − p) + g_h kh (s_h − p)`` (eq. (16) with two measured rotors). The gates
     ``g_i`` (|acc| against g) and ``g_h`` (also |mag| and the dip against their references)
     shrink the corrections during disturbances. The residuals drive the gyro bias estimate.
     """
     an = np.sqrt(ax * ax + ay * ay + az * az)
     gi = gate(an - st[S_GNORM], cf[C_ACC_TOL])
+    # the rows of the rotation matrix of p: north, west and up of the prediction in the sensor
+    # frame (computed once for the rotor references and the earth-frame low-pass)
     vx, vy, vz = north_in_sensor(pw, px, py, pz)
+    ux, uy, uz = up_in_sensor(pw, px, py, pz)
     if cf[C_ACC_LP] != ZERO:
         # low-pass the acc in the earth frame, where linear accelerations average out, and use
         # the filtered vector, seen from the predicted sensor attitude, for the inclination
-        ex_, ey_, ez_ = _scalar.qrotate(pw, px, py, pz, ax, ay, az)
+        wx, wy, wz = west_in_sensor(pw, px, py, pz)
         ka = dt * cf[C_ACC_LP]
-        st[S_AEX] += ka * (ex_ - st[S_AEX])
-        st[S_AEY] += ka * (ey_ - st[S_AEY])
-        st[S_AEZ] += ka * (ez_ - st[S_AEZ])
-        ax, ay, az = _scalar.qrotate(pw, -px, -py, -pz, st[S_AEX], st[S_AEY], st[S_AEZ])
-    sw, sx, sy, sz, ok = dcm_nwu(ax, ay, az, vx, vy, vz, isqrt)
+        st[S_AEX] += ka * (vx * ax + vy * ay + vz * az - st[S_AEX])
+        st[S_AEY] += ka * (wx * ax + wy * ay + wz * az - st[S_AEY])
+        st[S_AEZ] += ka * (ux * ax + uy * ay + uz * az - st[S_AEZ])
+        ax = vx * st[S_AEX] + wx * st[S_AEY] + ux * st[S_AEZ]
+        ay = vy * st[S_AEX] + wy * st[S_AEY] + uy * st[S_AEZ]
+        az = vz * st[S_AEX] + wz * st[S_AEY] + uz * st[S_AEZ]
+    sw, sx, sy, sz, ok = triad_rotor(ax, ay, az, vx, vy, vz, False, isqrt)
     qw, qx, qy, qz = pw, px, py, pz
     ex, ey, ez = ZERO, ZERO, ZERO
     if ok:
@@ -380,8 +426,7 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, mag_ok, dt,
                     st[S_MNORM] = mn
                     st[S_MDIP] = dip
                     st[S_MREJ_T] = ZERO
-            ux, uy, uz = up_in_sensor(pw, px, py, pz)
-            hw, hx, hy, hz, okh = dcm_nwu(ux, uy, uz, mx, my, mz, isqrt)
+            hw, hx, hy, hz, okh = triad_rotor(ux, uy, uz, mx, my, mz, True, isqrt)
             if okh:
                 hw, hx, hy, hz = stateful_scalar(hw, hx, hy, hz, pw, px, py, pz)
                 w = gh * kh
