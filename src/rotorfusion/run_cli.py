@@ -74,7 +74,7 @@ def looks_like_deg_s(gyr: Any) -> bool:
     bool
     """
     g = np.asarray(gyr, dtype=float)
-    with np.errstate(invalid="ignore"):
+    with np.errstate(invalid="ignore", over="ignore"):  # NaN rows; huge readings give inf
         over = np.linalg.norm(g, axis=-1) > DEG_S_SUSPECT_RAD_S
     edges = np.diff(np.concatenate(([0], over.astype(np.int8), [0])))
     starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
@@ -294,12 +294,15 @@ def _run(args: argparse.Namespace) -> int:
         raise CliError(str(exc)) from None
     except OSError as exc:
         raise CliError(f"cannot read {src}: {exc.strerror or exc}") from None
+    if len(rec) == 0:
+        raise CliError(f"{src}: the recording has no samples")
+    result = _fuse(rec, params, args.frame, args.offline)
+    # (notes only once the fusion has worked: a failed run says one line, its error)
     if rec.mag is None:
         _note(_six_axis_note(args.no_mag), args.quiet)
     gyr_unit = rec.meta.get("units", {}).get("gyr", "rad/s")
     if gyr_unit == "rad/s" and looks_like_deg_s(rec.gyr):
         _warn(_deg_s_warning())
-    result = _fuse(rec, params, args.frame, args.offline)
     q = result.quat
     valid = result.valid
     t = rec.time
@@ -366,10 +369,13 @@ class _StreamRows:
         """``(time s, [gyr, acc, mag] in SI, None)`` or ``(time or NaN, None, what is wrong)``."""
         from .io.csv import parse_float
 
-        fields = next(csv.reader([raw], delimiter=self.delimiter,
-                                 skipinitialspace=self.delimiter == " "))
         index, self.index = self.index, self.index + 1
         t = math.nan if self.rate is None else index / self.rate
+        try:
+            fields = next(csv.reader([raw], delimiter=self.delimiter,
+                                     skipinitialspace=self.delimiter == " "))
+        except csv.Error as exc:  # a lone carriage return, an over-long field
+            return t, None, f"unreadable row ({exc})"
         if len(fields) != len(self.names):
             return t, None, f"{len(fields)} fields, but the header has {len(self.names)}"
         tc = self.cols.time if self.rate is None else None
@@ -416,7 +422,7 @@ def _stream_header(inp: Any, args: argparse.Namespace, delimiter: str | None) ->
                             no_mag=args.no_mag)
         units = resolve_units(cols, gyr_unit=args.gyr_unit, acc_unit=args.acc_unit,
                               time_unit=args.time_unit)
-    except ValueError as exc:
+    except (ValueError, csv.Error) as exc:
         raise CliError(f"stdin, line {line_no}: {exc}") from None
     if cols.time is None and args.rate is None:
         raise CliError(f"stdin, line {line_no}: no time column (looked for time, timestamp, t) and "
@@ -432,6 +438,10 @@ def _stream(args: argparse.Namespace) -> int:
     options = _reader_options(args)
     params = _params(args)
     inp, out = sys.stdin, sys.stdout
+    if hasattr(inp, "reconfigure"):
+        # bytes that are not text (a serial glitch) become U+FFFD: that row is reported and
+        # held like any unreadable row, instead of a UnicodeDecodeError ending the stream
+        inp.reconfigure(errors="replace")
     line_no, rows = _stream_header(inp, args, options["delimiter"])
     has_mag = rows.cols.mag is not None
     if not has_mag:

@@ -114,6 +114,10 @@ def _trial_meta(path: Path) -> dict[str, Any]:
             "group": main_group(groups, data.get("groups", []))}
 
 
+class _NotBroad(Exception):
+    """A readable HDF5 file that is not in the BROAD layout (internal)."""
+
+
 def load_broad(path: str | os.PathLike[str], *, with_position: bool = False) -> Recording:
     """Read one BROAD trial (HDF5) into a :class:`Recording`.
 
@@ -140,8 +144,9 @@ def load_broad(path: str | os.PathLike[str], *, with_position: bool = False) -> 
     FileNotFoundError
         If ``path`` does not exist.
     ValueError
-        If the file is not HDF5, lacks a dataset of :data:`BROAD_DATASETS` or the attribute
-        ``sampling_rate``, or holds arrays of the wrong shape.
+        If the file is not HDF5 or is truncated or corrupt, lacks a dataset of
+        :data:`BROAD_DATASETS` or the attribute ``sampling_rate`` (or it is not one number), or
+        holds arrays of the wrong shape or kind.
 
     Examples
     --------
@@ -158,16 +163,29 @@ def load_broad(path: str | os.PathLike[str], *, with_position: bool = False) -> 
     except OSError as exc:
         raise ValueError(f"{p} is not a readable HDF5 file: {exc}") from exc
     with f:
-        missing = [name for name in BROAD_DATASETS if name not in f]
-        if missing:
-            raise ValueError(f"{p} is not a BROAD trial: missing dataset(s) {missing} "
-                             f"(expected {list(BROAD_DATASETS)})")
-        if "sampling_rate" not in f.attrs:
-            raise ValueError(f"{p} is not a BROAD trial: missing attribute 'sampling_rate'")
-        data = {name: f[name][()] for name in BROAD_DATASETS}
-        rate = float(np.asarray(f.attrs["sampling_rate"]).reshape(-1)[0])
-        info = f.attrs.get("info", "")
-        pos = f["opt_pos"][()] if with_position and "opt_pos" in f else None
+        # A file whose metadata is corrupt opens, then fails on the first access, with the
+        # HDF5 error translated to KeyError, RuntimeError, OSError, TypeError or ValueError.
+        try:
+            missing = [name for name in BROAD_DATASETS if name not in f]
+            if missing:
+                raise _NotBroad(f"missing dataset(s) {missing} (expected {list(BROAD_DATASETS)})")
+            groups = [name for name in BROAD_DATASETS if not isinstance(f[name], h5py.Dataset)]
+            if groups:
+                raise _NotBroad(f"{groups} must be datasets, not groups")
+            if "sampling_rate" not in f.attrs:
+                raise _NotBroad("missing attribute 'sampling_rate'")
+            data = {name: f[name][()] for name in BROAD_DATASETS}
+            rate_attr = np.asarray(f.attrs["sampling_rate"])
+            info = f.attrs.get("info", "")
+            pos = f["opt_pos"][()] if with_position and "opt_pos" in f else None
+        except _NotBroad as exc:
+            raise ValueError(f"{p} is not a BROAD trial: {exc}") from None
+        except (KeyError, RuntimeError, OSError, TypeError, ValueError) as exc:
+            raise ValueError(f"{p} is not a readable HDF5 file: {exc}") from exc
+    if rate_attr.dtype.kind not in "iuf" or rate_attr.size != 1:
+        raise ValueError(f"{p}: the attribute 'sampling_rate' must be one number (Hz), got dtype "
+                         f"{rate_attr.dtype} and shape {rate_attr.shape}")
+    rate = float(rate_attr.reshape(-1)[0])
     if isinstance(info, bytes):
         info = info.decode("utf-8", errors="replace")
     meta: dict[str, Any] = {"path": str(p), "info": str(info)}
@@ -175,6 +193,8 @@ def load_broad(path: str | os.PathLike[str], *, with_position: bool = False) -> 
     if pos is not None:
         meta["opt_pos"] = np.asarray(pos, dtype=float)
     movement = np.asarray(data["movement"])
+    if movement.dtype.kind not in "biuf":
+        raise ValueError(f"{p}: 'movement' must hold booleans or numbers, got dtype {movement.dtype}")
     if movement.ndim == 2 and 1 in movement.shape:  # MATLAB-style column vector
         movement = movement.reshape(-1)
     try:

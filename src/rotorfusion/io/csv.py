@@ -318,7 +318,8 @@ def guess_delimiter(lines: Sequence[str]) -> str:
 
     Uses :class:`csv.Sniffer` on the lines (header first) and checks that the header and the
     first data line split into the same number (> 1) of fields; otherwise tries each delimiter
-    in that order.
+    in that order. When none agrees (a ragged first data line), the first that splits the header
+    alone into several fields is taken, so that the reader can report that line.
 
     Raises
     ------
@@ -331,10 +332,21 @@ def guess_delimiter(lines: Sequence[str]) -> str:
         candidates.insert(0, sniffed)
     except csv.Error:
         pass
+    def fields(line: str, d: str) -> int:
+        try:
+            return len(next(csv.reader([line], delimiter=d, skipinitialspace=d == " ")))
+        except csv.Error:  # e.g. a lone carriage return inside the line: d does not fit
+            return 0
+
     probe = [ln for ln in lines[:2] if ln.strip()]
     for d in candidates:
-        counts = {len(next(csv.reader([ln], delimiter=d, skipinitialspace=d == " "))) for ln in probe}
+        counts = {fields(ln, d) for ln in probe}
         if len(counts) == 1 and counts.pop() > 1:
+            return d
+    # No delimiter splits the first data line like the header (that line is ragged): go by the
+    # header alone, in the fixed order, and let the reader report the line.
+    for d in _DELIMITERS:
+        if probe and fields(probe[0], d) > 1:
             return d
     raise ValueError("could not find the field delimiter (tried , ; tab | space): the header has "
                      "a single column")
@@ -376,6 +388,22 @@ def parse_float(text: str) -> float:
     return float(text) if text else math.nan
 
 
+def _first_undecodable(path: str | os.PathLike[str]) -> tuple[int, int] | None:
+    """The 1-based line and the value of the first byte that is not UTF-8, or None.
+
+    Lines are counted as the csv module counts them: LF, CRLF or a lone CR ends one.
+    """
+    line = 1
+    with open(path, "rb") as f:
+        for raw in f:  # binary lines end at LF only; lone CRs inside them are line ends too
+            try:
+                raw.decode("utf-8")
+            except UnicodeDecodeError as exc:
+                return line + raw[:exc.start].replace(b"\r\n", b"\n").count(b"\r"), raw[exc.start]
+            line += raw.replace(b"\r\n", b"\n").count(b"\r") + raw.endswith(b"\n")
+    return None  # the file changed while it was read
+
+
 def _convert_chunk(rows: list[list[str]], lines: list[int], picks: Sequence[int], names: Sequence[str],
                    path: str) -> np.ndarray:
     n = len(rows)
@@ -410,7 +438,7 @@ def _check_time(t: np.ndarray, lines: np.ndarray, path: str, name: str) -> None:
     bad = np.flatnonzero(~np.isfinite(t))
     if bad.size:
         raise CsvError(path, int(lines[bad[0]]), f"the time ({name!r}) is not a finite number")
-    steps = np.flatnonzero(np.diff(t) <= 0)
+    steps = np.flatnonzero(t[1:] <= t[:-1])  # not np.diff: it overflows for huge finite times
     if steps.size:
         i = int(steps[0]) + 1
         raise CsvError(path, int(lines[i]), f"the time ({name!r}) does not increase: {t[i]!r} after "
@@ -433,7 +461,10 @@ def _read_header(f: IO[str], path: str, delimiter: str | None) -> tuple[list[str
             delimiter = guess_delimiter([header.rstrip("\r\n"), *(s.rstrip("\r\n") for s in sample)])
         except ValueError as exc:
             raise CsvError(path, line_no, str(exc)) from None
-    names = next(csv.reader([header], delimiter=delimiter, skipinitialspace=delimiter == " "))
+    try:
+        names = next(csv.reader([header], delimiter=delimiter, skipinitialspace=delimiter == " "))
+    except csv.Error as exc:
+        raise CsvError(path, line_no, str(exc)) from None
     return names, delimiter, line_no, sample
 
 
@@ -563,7 +594,10 @@ def read_csv(
                 if progress is not None:
                     progress(len(rows))
         except UnicodeDecodeError:
-            raise CsvError(src, None, f"is not UTF-8 text (undecodable bytes after line {line_no})") from None
+            # the text layer decodes ahead of the rows: find the line of the first bad byte
+            found = _first_undecodable(path)
+            at, what = (None, "") if found is None else (found[0], f" (byte 0x{found[1]:02x})")
+            raise CsvError(src, at, f"is not UTF-8 text{what}") from None
         except csv.Error as exc:
             at = header_line + reader.line_num if reader is not None else line_no + 1
             raise CsvError(src, at, str(exc)) from None
@@ -579,8 +613,9 @@ def read_csv(
         k += width
         return block
 
-    g = take(3) * GYR_UNITS[units["gyr"]]
-    a = take(3) * ACC_UNITS[units["acc"]]
+    with np.errstate(over="ignore"):  # a finite reading too large for the unit becomes inf
+        g = take(3) * GYR_UNITS[units["gyr"]]
+        a = take(3) * ACC_UNITS[units["acc"]]
     m = take(3) if columns.mag is not None else None
     timestamps = None
     if read_time and columns.time is not None:  # (no time column and no rate was refused above)
@@ -608,8 +643,12 @@ def read_csv(
                   "time": units["time"] if read_time else None},
         "lines": line_arr,
     }
-    return Recording(gyr=g, acc=a, mag=m, rate=rate, timestamps=timestamps, ref_quat=q_ref,
-                     movement=mov, name=Path(path).stem, frame=Frame.parse(frame).value, meta=meta)
+    # (Recording checks the times again with np.diff, which would warn of an overflow for
+    # increasing times that span more than the float range; the check above has passed them.)
+    with np.errstate(over="ignore"):
+        return Recording(gyr=g, acc=a, mag=m, rate=rate, timestamps=timestamps, ref_quat=q_ref,
+                         movement=mov, name=Path(path).stem, frame=Frame.parse(frame).value,
+                         meta=meta)
 
 
 def _column_format(values: np.ndarray) -> str:

@@ -9,7 +9,6 @@ A recording NPZ holds the arrays ``gyr`` (N, 3), ``acc`` (N, 3) and optionally `
 from __future__ import annotations
 
 import os
-import zipfile
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -40,6 +39,34 @@ def _get(data: Mapping[str, np.ndarray], key: str, path: str) -> np.ndarray | No
     if len(hits) > 1:
         raise ValueError(f"{path}: both {hits[0]!r} and {hits[1]!r} are present; keep one")
     return data[hits[0]] if hits else None
+
+
+def _load_arrays(path: str | os.PathLike[str], src: str) -> dict[str, np.ndarray]:
+    """Every array of the NPZ file, or a ValueError saying it is not a readable NPZ file."""
+    # The file is opened here, not by np.load: numpy leaves its own handle open when the zip
+    # directory turns out to be broken (a truncated file).
+    with open(path, "rb") as fh:
+        try:
+            loaded = np.load(fh, allow_pickle=False)
+            if not hasattr(loaded, "files"):  # a .npy file: one array, no names
+                raise ValueError("it holds a single array, not named arrays")
+            with loaded as npz:
+                return {k: npz[k] for k in npz.files}
+        # Everything in this block parses the file's bytes, and a corrupt file makes zipfile,
+        # zlib and numpy's format reader raise many kinds of exception (BadZipFile, EOFError,
+        # zlib.error, NotImplementedError for an unknown compression, ...): all mean "unreadable".
+        except Exception as exc:
+            raise ValueError(f"{src}: not a readable NPZ file ({exc})") from None
+
+
+def _numeric(arr: np.ndarray, name: str, src: str, *, ndim: int, width: int | None = None) -> np.ndarray:
+    """``arr`` as float64 if it holds real numbers (or booleans) of the expected shape."""
+    if arr.dtype.kind not in "biuf":
+        raise ValueError(f"{src}: {name!r} must hold real numbers, got dtype {arr.dtype}")
+    if arr.ndim != ndim or (width is not None and arr.shape[-1] != width):
+        want = "(N,)" if ndim == 1 else f"(N, {width})"
+        raise ValueError(f"{src}: {name!r} must have shape {want}, got shape {arr.shape}")
+    return np.asarray(arr, dtype=float)
 
 
 def _unit(kind: str, given: str | None, table: Mapping[str, float]) -> float:
@@ -88,48 +115,54 @@ def read_npz(
     FileNotFoundError
         If the file does not exist.
     ValueError
-        Not an NPZ file, ``gyr`` or ``acc`` missing (listing the arrays present), arrays of
-        different lengths, a time that is not finite or does not increase (naming the row), no
-        time and no rate.
+        Not a readable NPZ file (not a zip, truncated, corrupt: the message says what numpy or
+        zipfile found), ``gyr`` or ``acc`` missing (listing the arrays present), an array that
+        does not hold real numbers or has the wrong shape (named), arrays of different lengths, a
+        time that is not finite or does not increase (naming the row), a ``rate`` that is not one
+        positive number, no samples, no time and no rate.
     """
     src = str(path)
     if not Path(path).is_file():
         raise FileNotFoundError(f"no such file: {src}")
-    try:
-        loaded = np.load(path, allow_pickle=False)
-        if not hasattr(loaded, "files"):  # a .npy file: one array, no names
-            raise ValueError("it holds a single array, not named arrays")
-        with loaded as npz:
-            data = {k: npz[k] for k in npz.files}
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
-        raise ValueError(f"{src}: not a readable NPZ file ({exc})") from None
+    data = _load_arrays(path, src)
     gyr, acc = _get(data, "gyr", src), _get(data, "acc", src)
     if gyr is None or acc is None:
         missing = [k for k, v in (("gyr", gyr), ("acc", acc)) if v is None]
         raise ValueError(f"{src}: no {' or '.join(map(repr, missing))} array; the file holds "
                          f"{sorted(data) or '(nothing)'}")
+    gyr = _numeric(gyr, "gyr", src, ndim=2, width=3)
+    acc = _numeric(acc, "acc", src, ndim=2, width=3)
     mag = None if no_mag else _get(data, "mag", src)
+    mag = None if mag is None else _numeric(mag, "mag", src, ndim=2, width=3)
     t = _get(data, "time", src)
+    t = None if t is None else _numeric(t, "time", src, ndim=1)
     file_rate = _get(data, "rate", src)
     ref = _get(data, "ref_quat", src)
+    ref = None if ref is None else _numeric(ref, "ref_quat", src, ndim=2, width=4)
     mov = _get(data, "movement", src)
+    mov = None if mov is None else _numeric(mov, "movement", src, ndim=1)
     stored_frame = _get(data, "frame", src)
-    n = len(gyr) if np.ndim(gyr) else 0
+    n = len(gyr)
+    if n == 0:
+        raise ValueError(f"{src}: 'gyr' has no rows (no samples)")
     for name, arr in (("acc", acc), ("mag", mag), ("time", t), ("ref_quat", ref), ("movement", mov)):
-        if arr is not None and (np.ndim(arr) == 0 or len(arr) != n):
-            got = "a scalar" if np.ndim(arr) == 0 else f"{len(arr)} rows"
-            raise ValueError(f"{src}: {name!r} has {got} but 'gyr' has {n} rows")
+        if arr is not None and len(arr) != n:
+            raise ValueError(f"{src}: {name!r} has {len(arr)} rows but 'gyr' has {n} rows")
     if rate is None and t is None:
         if file_rate is None:
             raise ValueError(f"{src}: no 'time' array and no 'rate'; give the rate")
-        rate = float(np.asarray(file_rate).reshape(-1)[0])
+        if file_rate.dtype.kind not in "iuf" or file_rate.size != 1:
+            raise ValueError(f"{src}: 'rate' must be one number (Hz), got dtype {file_rate.dtype} "
+                             f"and shape {file_rate.shape}")
+        rate = float(file_rate.reshape(-1)[0])
     timestamps = None
     if rate is None and t is not None:
-        timestamps = np.asarray(t, dtype=float) * _unit("time_unit", time_unit, TIME_UNITS)
+        timestamps = t * _unit("time_unit", time_unit, TIME_UNITS)
         bad = np.flatnonzero(~np.isfinite(timestamps))
         if bad.size:
             raise ValueError(f"{src}: time[{bad[0]}] is {timestamps[bad[0]]}, not a finite number")
-        steps = np.flatnonzero(np.diff(timestamps) <= 0)
+        # not np.diff, which overflows (and warns) for finite times near ±1e308
+        steps = np.flatnonzero(timestamps[1:] <= timestamps[:-1])
         if steps.size:
             i = int(steps[0]) + 1
             raise ValueError(f"{src}: the time does not increase at row {i}: time[{i}] = "
@@ -144,11 +177,12 @@ def read_npz(
             "units": {"gyr": gyr_unit or "rad/s", "acc": acc_unit or "m/s2",
                       "time": (time_unit or "s") if timestamps is not None else None}}
     try:
-        return Recording(gyr=np.asarray(gyr, dtype=float) * g_scale,
-                         acc=np.asarray(acc, dtype=float) * a_scale,
-                         mag=None if mag is None else np.asarray(mag, dtype=float),
-                         rate=rate, timestamps=timestamps, ref_quat=ref, movement=mov,
-                         name=Path(path).stem, frame=Frame.parse(frame).value, meta=meta)
+        # over="ignore": a finite reading too large for the unit becomes inf (the filter skips
+        # it); Recording's own check of the times uses np.diff, see above
+        with np.errstate(over="ignore"):
+            return Recording(gyr=gyr * g_scale, acc=acc * a_scale, mag=mag, rate=rate,
+                             timestamps=timestamps, ref_quat=ref, movement=mov,
+                             name=Path(path).stem, frame=Frame.parse(frame).value, meta=meta)
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{src}: {exc}") from None
 
