@@ -417,8 +417,9 @@ def test_run_100_mb_csv_gives_every_row(tmp_path: Path) -> None:
 STRICT_UTF8 = {"PYTHONIOENCODING": "utf-8:strict"}  # stdin as in an ordinary UTF-8 locale
 
 
-def test_stream_undecodable_and_cut_rows_are_held_not_fatal(tmp_path: Path) -> None:
+def test_stream_bad_rows_are_held_not_fatal(tmp_path: Path) -> None:
     d = recording(n=30, seed=9)
+    d["time"][22] = d["time"][21]  # data row 22: the clock stalls
     lines = [ln.encode() for ln in csv_lines(d)]
     lines[8] = lines[8].replace(b",", b",\xff\xfe", 1)  # data row 7: not UTF-8
     lines[15] = lines[15][:len(lines[15]) // 2] + b"\r" + lines[15][len(lines[15]) // 2:]
@@ -428,14 +429,18 @@ def test_stream_undecodable_and_cut_rows_are_held_not_fatal(tmp_path: Path) -> N
     assert proc.returncode == 0, err
     assert "Traceback" not in err
     warned = [ln for ln in err.splitlines() if "warning" in ln]
-    assert [ln.split(":")[2].strip() for ln in warned] == ["stdin, line 9", "stdin, line 16",
-                                                           "stdin, line 32"]
+    assert [ln.split(":")[2].strip() for ln in warned] == [
+        "stdin, line 9", "stdin, line 16", "stdin, line 24", "stdin, line 32"]
+    assert "does not increase" in warned[2]
     (tmp_path / "s.csv").write_bytes(proc.stdout)
     out = read_output(tmp_path / "s.csv")
     assert len(out["qw"]) == len(d["time"]) + 1  # one row out per row in, the cut one too
-    assert (out["valid"][[7, 14, 30]] == 0).all()
-    for held in (7, 14, 30):
-        np.testing.assert_array_equal(quats(out)[held], quats(out)[held - 1])
+    held = [7, 14, 22, 30]
+    assert (out["valid"][held] == 0).all()
+    for i in held:
+        np.testing.assert_array_equal(quats(out)[i], quats(out)[i - 1])
+    good = np.setdiff1d(np.arange(len(d["time"])), held)
+    np.testing.assert_array_equal(out["time"][good], d["time"][good])
 
 
 def test_stream_binary_garbage_header_exit_2(tmp_path: Path) -> None:
