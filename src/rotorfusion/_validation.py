@@ -82,8 +82,7 @@ def check_timestamps(t: Any, name: str, n: int) -> FloatArray:
     if bad.size:
         raise ValueError(f"{name} must be finite; {name}[{bad[0]}] is {arr[bad[0]]}")
     if n > 1:
-        steps = np.diff(arr)
-        bad = np.flatnonzero(steps <= 0.0)
+        bad = np.flatnonzero(arr[1:] <= arr[:-1])  # no np.diff: it overflows for huge spans
         if bad.size:
             i = int(bad[0]) + 1
             raise ValueError(
