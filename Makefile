@@ -1,6 +1,6 @@
 # rotorfusion: two commands set everything up on a fresh machine.
 #   make demo   creates .venv, installs, runs the main job on the bundled recording
-#   make test   creates .venv, installs, runs ruff and the whole test suite
+#   make test   creates .venv, installs, runs ruff, mypy and the whole test suite
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
@@ -28,6 +28,7 @@ lint: $(STAMP)
 
 test: $(STAMP)
 	$(BIN)/ruff check .
+	$(BIN)/mypy
 	$(BIN)/python -m pytest -q
 
 demo: $(STAMP)

@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import types
 from collections.abc import Callable
-from typing import Any
+from typing import Any, TypeGuard
 
 import numba
 import numpy as np
@@ -87,7 +87,7 @@ def _module_copy(module: types.ModuleType, transform: Callable[[Any], Any],
     return memo[key]
 
 
-def _ours(value: Any) -> bool:
+def _ours(value: Any) -> TypeGuard[types.ModuleType]:
     return isinstance(value, types.ModuleType) and value.__name__.startswith("rotorfusion")
 
 

@@ -156,8 +156,7 @@ def quaternion_from_matrix(matrix: Any) -> FloatArray:
         axis=-2,
     )
     k = np.argmax(d, axis=-1)
-    q = np.take_along_axis(cols, k[..., None, None], axis=-2)[..., 0, :]
-    q = normalize(q)
+    q = normalize(np.take_along_axis(cols, k[..., None, None], axis=-2)[..., 0, :])
     return q * np.where(q[..., :1] < 0, -1.0, 1.0)
 
 

@@ -224,5 +224,5 @@ class FilterParams:
         unknown = sorted(set(data) - names)
         if unknown:
             raise ValueError(f"unknown filter parameter(s) {unknown}; known: {sorted(names)}")
-        values = {k: (math.inf if v == "inf" else v) for k, v in data.items()}
+        values: dict[str, Any] = {k: (math.inf if v == "inf" else v) for k, v in data.items()}
         return cls(**values)

@@ -14,12 +14,20 @@ import json
 import math
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, TypedDict
 
 __all__ = ["SIZES", "add_parser", "compute", "run"]
 
+class _Size(TypedDict):
+    rotor_n: int
+    arccos_n: int
+    sweep_n: int
+    heading_n: int
+    gyro_duration_s: float
+
+
 #: Problem sizes: the full run, and the quick one of the tests.
-SIZES = {
+SIZES: dict[str, _Size] = {
     "full": {"rotor_n": 1441, "arccos_n": 20001, "sweep_n": 1441, "heading_n": 361,
              "gyro_duration_s": 60.0},
     "quick": {"rotor_n": 181, "arccos_n": 2001, "sweep_n": 241, "heading_n": 73,
@@ -49,7 +57,7 @@ def compute(quick: bool = False) -> tuple[dict[str, Any], dict[str, Any]]:
     from .tables import operation_tables
 
     size = SIZES["quick" if quick else "full"]
-    objects = {
+    objects: dict[str, Any] = {
         "rotors": E.rotor_continuity(size["rotor_n"]),
         "arccos": E.fast_arccos(size["arccos_n"]),
         "sweep": E.section31_sweep(size["sweep_n"], size["heading_n"]),

@@ -91,7 +91,7 @@ class OpCounter:
         if category not in CATEGORIES:
             raise ValueError(f"unknown operation category {category!r}")
         self.total[category] += 1
-        frame = sys._getframe(1)
+        frame: types.FrameType | None = sys._getframe(1)
         while frame is not None and frame.f_globals.get("__name__") == _THIS_MODULE:
             frame = frame.f_back
         if frame is None:  # pragma: no cover - always called from kernel code
@@ -99,7 +99,7 @@ class OpCounter:
         code = frame.f_code
         self.by_function.setdefault(code.co_name, Counter())[category] += 1
         self.by_line.setdefault((code.co_name, frame.f_lineno), Counter())[category] += 1
-        outer = frame
+        outer: types.FrameType | None = frame
         while outer is not None and outer.f_code is not self.root:
             outer = outer.f_back
         if outer is not None:

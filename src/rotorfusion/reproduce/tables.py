@@ -14,7 +14,7 @@ import sys
 from collections import Counter
 from collections.abc import Iterable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypedDict
 
 import numpy as np
 
@@ -110,7 +110,7 @@ def count_dcm_rotor(q_nwu: Any, isqrt: int) -> OpCount:
     R = matrix_from_quaternion(q_nwu)
     counter = OpCounter()
     fn = counting_kernel(dcm_module.dcm_rotor, counter)
-    cols = [Counting(v, counter) for v in R.reshape(-1)]  # rows: north, west, up in sensor axes
+    cols = [Counting(float(v), counter) for v in R.reshape(-1)]  # rows: north, west, up in sensor axes
     fn(*cols, isqrt)
     return OpCount.from_counter("dcm_rotor", counter)
 
@@ -303,10 +303,16 @@ def _lines_json(lines: list[SourceLine], counts: dict[int, dict[str, int]]) -> l
              "counts": counts[ln.lineno]} for ln in lines if ln.lineno in counts]
 
 
+class _Sample(TypedDict):
+    euler_deg: tuple[float, float, float]
+    gyr: tuple[float, float, float]
+    dt: float
+
+
 #: The sample every row is counted on (documented in the report): a generic orientation, a
 #: moderate rotation rate and noise-free acc/mag, so that the measured rotor agrees in sign
 #: with the prediction and D_0 is the largest diagonal of eq. (7).
-SAMPLE = {"euler_deg": (10.0, -20.0, 30.0), "gyr": (0.3, -0.2, 0.5), "dt": 0.01}
+SAMPLE: _Sample = {"euler_deg": (10.0, -20.0, 30.0), "gyr": (0.3, -0.2, 0.5), "dt": 0.01}
 
 
 def operation_tables(params: Any = None) -> dict[str, Any]:
