@@ -24,10 +24,13 @@ from numba.core import cgutils
 from numba.core import types as nbtypes
 from numba.extending import intrinsic
 
-# Fast-math flags that are safe here: reassociation, contraction to FMA, reciprocal and
-# approximate functions. 'nnan' and 'ninf' are left out on purpose: the step tests samples for
-# NaN and inf, and those flags would let LLVM delete the tests.
-FASTMATH = {"nsz", "arcp", "contract", "afn", "reassoc"}
+# Fast-math flags that are safe here: contraction to FMA, reciprocal and approximate functions.
+# 'nnan' and 'ninf' are left out on purpose: the step tests samples for NaN and inf, and those
+# flags would let LLVM delete the tests. 'reassoc' is left out too: it lets LLVM regroup sums
+# and products differently where the step is compiled into the batch loop and where it is
+# compiled for one sample (RotorFilter.update), so that the two would no longer agree to the
+# bit; without it they do, and the batch loop is as fast (benchmarks/results/speed_notes.md).
+FASTMATH = {"nsz", "arcp", "contract", "afn"}
 
 _PYTHON_TWIN: dict[int, Callable[..., Any]] = {}
 _KERNELS: dict[int, Any] = {}
@@ -70,11 +73,12 @@ def _is_kernel(obj: Any) -> bool:
 
 
 def _module_copy(module: types.ModuleType, transform: Callable[[Any], Any],
-                 memo: dict[int, Any]) -> types.ModuleType:
+                 memo: dict[int, Any], dtype: Any = None) -> types.ModuleType:
     """A copy of one of our modules whose kernels are replaced by ``transform(kernel)``.
 
     Kernels reach each other as globals (``qmul``) or through a module (``_scalar.qmul``); the
-    copy makes the second form follow the rebuild too.
+    copy makes the second form follow the rebuild too. With ``dtype``, the module's float
+    constants (``_scalar.F32_MAX``) become ``dtype`` as well.
     """
     key = -id(module)
     if key not in memo:
@@ -84,6 +88,8 @@ def _module_copy(module: types.ModuleType, transform: Callable[[Any], Any],
         for attr, value in module.__dict__.items():
             if _is_kernel(value):
                 clone.__dict__[attr] = transform(value)
+            elif dtype is not None and isinstance(value, float):
+                clone.__dict__[attr] = dtype(value)
     return memo[key]
 
 
@@ -139,21 +145,40 @@ def _constant_overrides(module_globals: dict[str, Any], dtype: Any) -> dict[str,
 
 
 def specialize(fn: Any, dtype: Any) -> Any:
-    """``fn`` compiled with every kernel constant of type ``dtype`` (e.g. ``np.float32``)."""
+    """``fn`` compiled with every kernel constant of type ``dtype`` (e.g. ``np.float32``).
+
+    Every float the kernels use becomes a ``dtype``: the ``_scalar`` constants, any other float
+    global (thresholds such as ``PLAUSIBLE``) and the float literals of the code itself
+    (``0.0``, ``1e-4``), so that numba keeps the whole step in that precision. The copy of
+    ``fn`` is cached on disk like the kernels (under its name with ``__<dtype>`` appended).
+    """
     if np.dtype(dtype) == np.float64:
         return fn
     key = (id(fn), np.dtype(dtype).str)
     cache = _SPECIALIZED
     if key not in cache:
-        overrides = _constant_overrides({}, np.dtype(dtype).type)
-        cache[key] = _compile_tree(fn, overrides)
+        typ = np.dtype(dtype).type
+        cache[key] = _compile_tree(fn, _constant_overrides({}, typ), dtype=typ)
     return cache[key]
 
 
 _SPECIALIZED: dict[tuple[int, str], Any] = {}
 
 
-def _compile_tree(fn: Any, overrides: dict[str, Any], _memo: dict[int, Any] | None = None) -> Any:
+def _cast_floats(consts: tuple[Any, ...], dtype: Any) -> tuple[Any, ...]:
+    """The constants of a code object with every float (also inside tuples) as ``dtype``."""
+    return tuple(dtype(c) if isinstance(c, float) else
+                 _cast_floats(c, dtype) if isinstance(c, tuple) else c for c in consts)
+
+
+def _compile_tree(fn: Any, overrides: dict[str, Any], _memo: dict[int, Any] | None = None, *,
+                  dtype: Any = None) -> Any:
+    """Compile a copy of kernel ``fn`` and of every kernel it reaches, with globals replaced.
+
+    With ``dtype``, float globals and float literals become ``dtype`` too; the copy of ``fn``
+    itself (not of the kernels it inlines) is cached on disk under a name of its own.
+    """
+    root = _memo is None
     memo = {} if _memo is None else _memo
     if id(fn) in memo:
         return memo[id(fn)]
@@ -162,19 +187,26 @@ def _compile_tree(fn: Any, overrides: dict[str, Any], _memo: dict[int, Any] | No
     if not hasattr(fn, "py_func"):  # an intrinsic: usable as it is
         return fn
     py = fn.py_func
+    code = py.__code__
+    if dtype is not None:
+        code = code.replace(co_consts=_cast_floats(code.co_consts, dtype))
     new_globals: dict[str, Any] = dict(py.__globals__)
-    clone = types.FunctionType(py.__code__, new_globals, py.__name__, py.__defaults__,
-                               py.__closure__)
-    for name in py.__code__.co_names:
+    clone = types.FunctionType(code, new_globals, py.__name__, py.__defaults__, py.__closure__)
+    for name in code.co_names:
         value = new_globals.get(name)
         if name in overrides:
             new_globals[name] = overrides[name]
+        elif dtype is not None and isinstance(value, float):
+            new_globals[name] = dtype(value)
         elif isinstance(value, numba.core.registry.CPUDispatcher):
-            new_globals[name] = _compile_tree(value, overrides, memo)
+            new_globals[name] = _compile_tree(value, overrides, memo, dtype=dtype)
         elif _ours(value):
             new_globals[name] = _module_copy(
-                value, lambda k: _compile_tree(k, overrides, memo), memo)
-    compiled = numba.njit(nogil=True, fastmath=FASTMATH, error_model="numpy",
+                value, lambda k: _compile_tree(k, overrides, memo, dtype=dtype), memo, dtype)
+    cache = root and dtype is not None
+    if cache:  # a cache entry of its own, apart from the float64 kernel's
+        clone.__qualname__ = f"{py.__qualname__}__{np.dtype(dtype).name}"
+    compiled = numba.njit(nogil=True, fastmath=FASTMATH, error_model="numpy", cache=cache,
                           parallel=fn.targetoptions.get("parallel", False),
                           forceinline=fn.targetoptions.get("forceinline", False))(clone)
     memo[id(fn)] = compiled

@@ -8,7 +8,9 @@ Per sample, with body rate ω (rad/s), specific force a, field m and time step d
 3. measured rotor ``s = dcm(a, m)`` made stateful against ``p`` (eqs. 3–4, 5–10);
 4. ``q = normalize(α p + (1 − α) s)`` (eq. 16) with ``α = exp(−dt/τ)``.
 
-Both entry points run the same compiled step (:mod:`rotorfusion.filters.kernel`).
+Both entry points run the same compiled step (:mod:`rotorfusion.filters.kernel`): :func:`fuse`
+its batch loop over one recording or, in parallel, over a stack of sensors, and
+:meth:`RotorFilter.update` the same loop over one sample.
 """
 
 from __future__ import annotations
@@ -17,12 +19,15 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+import numba
 import numpy as np
 
 from .. import quaternion as quat
+from .._jit import specialize
 from .._scalar import ISQRT_METHODS
 from .._validation import (
     FloatArray,
+    as_float_array,
     check_positive_finite,
     check_quaternions,
     check_samples,
@@ -40,11 +45,15 @@ __all__ = ["FusionResult", "RotorFilter", "fuse"]
 class FusionResult:
     """Output of :func:`fuse`.
 
+    For a stack of S sensors (``gyr`` of shape (S, N, 3)) every array has a leading axis S and
+    ``len()`` is S.
+
     Attributes
     ----------
     quat : ndarray (N, 4)
         Sensor-to-earth orientation in ``frame`` at every sample; NaN before the first valid
-        measurement.
+        measurement. float64, or float32 with ``fuse(..., dtype=np.float32)`` (as ``bias``
+        and ``gate``).
     flags : ndarray (N,) uint8
         Per-sample diagnostics, a bit set of ``rotorfusion.filters.kernel.FLAG_*``: gyro invalid
         (state held), acc invalid (no correction), mag invalid (inclination-only correction),
@@ -131,6 +140,16 @@ def _initial_state(q0: Any, frame: Frame) -> np.ndarray:
     return st
 
 
+def _initial_states(q0: Any, frame: Frame, ns: int) -> np.ndarray:
+    """(S, NSTATE) initial states: from no ``q0``, one ``q0`` (4,) or one per sensor (S, 4)."""
+    if q0 is not None and np.ndim(q0) == 2:
+        q = check_quaternions(q0, "q0")
+        if q.shape != (ns, 4):
+            raise ValueError(f"q0 must have shape (4,) or ({ns}, 4), got shape {q.shape}")
+        return np.stack([_initial_state(q[i], frame) for i in range(ns)])
+    return np.tile(_initial_state(q0, frame), (ns, 1))
+
+
 def _check_params(params: Any) -> FilterParams:
     if params is None:
         return FilterParams()
@@ -150,24 +169,29 @@ def fuse(
     frame: Frame | str = Frame.ENU,
     q0: Any = None,
     offline: bool = False,
+    dtype: Any = np.float64,
 ) -> FusionResult:
     """Estimate the orientation along a whole recording with the stateful rotor filter.
 
     Parameters
     ----------
-    gyr : array_like, shape (N, 3)
-        Body-frame angular rate, rad/s.
+    gyr : array_like, shape (N, 3) or (S, N, 3)
+        Body-frame angular rate, rad/s. With a leading axis S, the recordings of S independent
+        sensors (same N), filtered in parallel, one sensor per thread; every sensor gives
+        exactly what it gives alone.
     acc : array_like, shape (N, 3)
         Specific force in the sensor frame (+g up at rest), m/s² (any unit: only its direction
         is used).
     mag : array_like, shape (N, 3), optional
         Magnetic field in the sensor frame, µT (any unit). Without it (6-axis mode) the heading
         comes from the gyroscope alone and only the inclination is corrected.
+        With S sensors, ``acc`` and ``mag`` have the shape of ``gyr``.
     rate : float, optional
         Sampling rate, Hz. Exactly one of ``rate`` and ``timestamps`` must be given.
     timestamps : array_like, shape (N,), optional
         Sample times, s, strictly increasing; the step of sample ``i > 0`` is
-        ``t[i] − t[i−1]`` and that of sample 0 is ``t[1] − t[0]``.
+        ``t[i] − t[i−1]`` and that of sample 0 is ``t[1] − t[0]``. With S sensors, shape
+        (N,) (shared) or (S, N) (one time base per sensor).
     params : FilterParams, optional
         Filter settings; ``FilterParams()`` by default (``FilterParams.offline_default()``
         with ``offline=True``).
@@ -176,17 +200,23 @@ def fuse(
     q0 : array_like, shape (4,), optional
         Initial orientation (sensor-to-earth in ``frame``). By default the filter starts from the
         first valid accelerometer/magnetometer rotor. It is the state *before* sample 0, whose
-        gyro reading is integrated from it.
+        gyro reading is integrated from it. With S sensors, shape (4,) (shared) or (S, 4).
     offline : bool, default False
         Non-causal smoothing with the whole recording (see :func:`rotorfusion.filters.offline`):
         a forward pass, a backward pass started from its final state (bias included), and a
         second forward pass started from the backward pass's bias; the two last passes are
         averaged on one hemisphere (stateful rotor). Needs a recording, not a stream.
+    dtype : {np.float64, np.float32}, default float64
+        Precision of the whole filter step, as an MCU's single-precision FPU would run it: the
+        step is compiled with every constant in that type, the inputs are converted to it and
+        the outputs have it. float32 changes the mean BROAD error by far less than 0.05°
+        (``benchmarks/speed.py`` measures it) and runs at least as fast.
 
     Returns
     -------
     FusionResult
-        ``quat (N, 4)`` and per-sample ``flags``; one row per input row, in order.
+        ``quat (N, 4)`` and per-sample ``flags``; one row per input row, in order (with S
+        sensors, ``quat (S, N, 4)`` etc.).
 
     Raises
     ------
@@ -205,46 +235,155 @@ def fuse(
     params = _check_params(FilterParams.offline_default() if offline is True and params is None
                            else params)
     frame = Frame.parse(frame)
-    g = check_samples(gyr, "gyr")
-    n = g.shape[0]
-    a = check_samples(acc, "acc", n)
-    m = check_samples(mag, "mag", n) if mag is not None else None
-    if (rate is None) == (timestamps is None):
-        raise ValueError("give exactly one of rate (Hz) and timestamps (s)")
-    if rate is not None:
-        dt = np.array([1.0 / check_positive_finite(rate, "rate")])
-    else:
-        t = check_timestamps(timestamps, "timestamps", n)
-        if n == 1:
-            raise ValueError("timestamps needs at least 2 samples to define a time step")
-        dt = np.empty(n)
-        if n:
-            dt[1:] = np.diff(t)
-            dt[0] = dt[1] if n > 1 else 0.0
+    dtype = _check_dtype(dtype)
     if not isinstance(offline, bool):
         raise TypeError(f"offline must be a bool, got {type(offline).__name__}")
+    if (rate is None) == (timestamps is None):
+        raise ValueError("give exactly one of rate (Hz) and timestamps (s)")
+    g = as_float_array(gyr, "gyr", dtype=dtype)
+    if g.ndim == 3:
+        return _fuse_sensors(g, acc, mag, rate, timestamps, params, frame, q0, offline)
+    g = check_samples(g, "gyr", dtype=dtype)
+    n = g.shape[0]
+    a = check_samples(acc, "acc", n, dtype=dtype)
+    m = check_samples(mag, "mag", n, dtype=dtype) if mag is not None else None
+    dt = _time_steps(rate, timestamps, n, "timestamps")
     st = _initial_state(q0, frame)
     if offline:
         from .offline import smooth
 
-        return smooth(g, a, m, dt, params, frame, st)
+        return _as_dtype(smooth(g, a, m, dt, params, frame, st), dtype)
     return run_pass(g, a, m, dt, params, frame, st)
+
+
+def _check_dtype(dtype: Any) -> np.dtype:
+    try:
+        dt = np.dtype(dtype)
+    except TypeError as exc:
+        raise TypeError(f"dtype must be np.float64 or np.float32, got {dtype!r}") from exc
+    if dt not in (np.dtype(np.float64), np.dtype(np.float32)):
+        raise ValueError(f"dtype must be np.float64 or np.float32, got {dt}")
+    return dt
+
+
+def _time_steps(rate: Any, timestamps: Any, n: int, name: str) -> np.ndarray:
+    """The kernel's ``dt``: one entry for a rate, else one per sample (float64, s)."""
+    if rate is not None:
+        return np.array([1.0 / check_positive_finite(rate, "rate")])
+    t = check_timestamps(timestamps, name, n)
+    if n == 1:
+        raise ValueError(f"{name} needs at least 2 samples to define a time step")
+    dt = np.empty(n)
+    if n:
+        dt[1:] = np.diff(t)
+        dt[0] = dt[1] if n > 1 else 0.0
+    return dt
+
+
+def _as_dtype(res: FusionResult, dtype: np.dtype) -> FusionResult:
+    if res.quat.dtype == dtype:
+        return res
+    return FusionResult(quat=res.quat.astype(dtype), flags=res.flags, frame=res.frame,
+                        bias=res.bias.astype(dtype), gate=res.gate.astype(dtype))
+
+
+def _batch_kernel(fn: Any, dtype: np.dtype) -> Any:
+    """``fn`` compiled for ``dtype``: the kernel itself for float64, else its specialisation."""
+    return fn if dtype == np.float64 else specialize(fn, dtype)
 
 
 def run_pass(g: FloatArray, a: FloatArray, m: FloatArray | None, dt: np.ndarray,
              params: FilterParams, frame: Frame, st: np.ndarray) -> FusionResult:
-    """One causal pass of the compiled filter over validated arrays; ``st`` is updated in place."""
+    """One causal pass of the compiled filter over validated arrays; ``st`` is updated in place.
+
+    The step runs in the precision of ``g`` (float64 or float32); ``dt`` and ``st`` may be
+    float64 either way.
+    """
+    dtype = g.dtype
     n = g.shape[0]
-    k = _measurement_weight(params, dt)
-    cf = _coefficients(params, frame, m is not None)
-    out_q = np.empty((n, 4))
+    k = _measurement_weight(params, dt).astype(dtype, copy=False)
+    cf = _coefficients(params, frame, m is not None).astype(dtype, copy=False)
+    out_q = np.empty((n, 4), dtype=dtype)
     out_flags = np.empty(n, dtype=np.uint8)
-    out_bias = np.empty((n, 3))
-    out_gate = np.empty((n, 2))
-    mm = np.zeros((1, 3)) if m is None else np.ascontiguousarray(m)
-    K.run(np.ascontiguousarray(g), np.ascontiguousarray(a), mm, dt, k, cf, st, out_q,
-          out_flags, out_bias, out_gate)
+    out_bias = np.empty((n, 3), dtype=dtype)
+    out_gate = np.empty((n, 2), dtype=dtype)
+    mm = np.zeros((1, 3), dtype=dtype) if m is None else np.ascontiguousarray(m, dtype=dtype)
+    s = st if st.dtype == dtype else st.astype(dtype)
+    _batch_kernel(K.run, dtype)(np.ascontiguousarray(g), np.ascontiguousarray(a, dtype=dtype),
+                                mm, dt.astype(dtype, copy=False), k, cf, s, out_q, out_flags,
+                                out_bias, out_gate)
+    if s is not st:
+        st[:] = s
     return FusionResult(quat=out_q, flags=out_flags, frame=frame, bias=out_bias, gate=out_gate)
+
+
+def _check_stack(x: Any, name: str, shape: tuple[int, ...], dtype: np.dtype) -> FloatArray:
+    arr = as_float_array(x, name, dtype=dtype)
+    if arr.shape != shape:
+        raise ValueError(f"{name} must have shape {shape} like gyr (S sensors, N samples, 3), "
+                         f"got shape {arr.shape}")
+    return np.ascontiguousarray(arr)
+
+
+def _fuse_sensors(g: FloatArray, acc: Any, mag: Any, rate: Any, timestamps: Any,
+                  params: FilterParams, frame: Frame, q0: Any, offline: bool) -> FusionResult:
+    """:func:`fuse` for a stack of S sensors, ``g`` of shape (S, N, 3)."""
+    dtype = g.dtype
+    if g.shape[2] != 3:
+        raise ValueError(f"gyr must have shape (N, 3) or (S, N, 3), got shape {g.shape}")
+    ns, n = g.shape[0], g.shape[1]
+    g = np.ascontiguousarray(g)
+    a = _check_stack(acc, "acc", g.shape, dtype)
+    m = None if mag is None else _check_stack(mag, "mag", g.shape, dtype)
+    if timestamps is not None and np.ndim(timestamps) == 2:
+        t = as_float_array(timestamps, "timestamps")
+        if t.shape != (ns, n):
+            raise ValueError(f"timestamps must have shape ({n},) or ({ns}, {n}) for gyr of shape "
+                             f"{g.shape}, got shape {t.shape}")
+        dt = np.stack([_time_steps(None, t[i], n, f"timestamps[{i}]") for i in range(ns)])
+    else:
+        dt = _time_steps(rate, timestamps, n, "timestamps")[None, :]
+    st = _initial_states(q0, frame, ns)
+    if offline:
+        from .offline import smooth
+
+        parts = [smooth(g[i], a[i], None if m is None else m[i], dt[i % dt.shape[0]], params,
+                        frame, st[i]) for i in range(ns)]
+        return _as_dtype(FusionResult(quat=np.stack([r.quat for r in parts]),
+                                      flags=np.stack([r.flags for r in parts]), frame=frame,
+                                      bias=np.stack([r.bias for r in parts]),
+                                      gate=np.stack([r.gate for r in parts])), dtype)
+    k = _measurement_weight(params, dt).astype(dtype, copy=False)
+    cf = _coefficients(params, frame, m is not None).astype(dtype, copy=False)
+    out_q = np.empty((ns, n, 4), dtype=dtype)
+    out_flags = np.empty((ns, n), dtype=np.uint8)
+    out_bias = np.empty((ns, n, 3), dtype=dtype)
+    out_gate = np.empty((ns, n, 2), dtype=dtype)
+    mm = np.zeros((1, 1, 3), dtype=dtype) if m is None else m
+    _batch_kernel(K.run_many, dtype)(g, a, mm, dt.astype(dtype), k, cf, st.astype(dtype), out_q,
+                                     out_flags, out_bias, out_gate)
+    return FusionResult(quat=out_q, flags=out_flags, frame=frame, bias=out_bias, gate=out_gate)
+
+
+def _update_kernel() -> Any:
+    """The per-sample kernel, compiled (or loaded from the cache) for its one signature.
+
+    Further compilation is disabled, so that any other argument type (a list, float32, a
+    non-contiguous view) raises ``TypeError`` at once and ``update`` converts it instead.
+    """
+    fn = K.update_sample
+    if not fn.signatures:
+        vec = numba.types.float64[::1]
+        fn.compile((vec, vec, vec, vec))
+        fn.disable_compile()
+    return fn
+
+
+def _one_sample(x: Any, name: str) -> FloatArray:
+    v = np.array(check_vectors(x, name), dtype=np.float64)  # a fresh, writeable C copy
+    if v.size != 3:
+        raise ValueError(f"{name} must be one sample of shape (3,), got shape {v.shape}")
+    return v.reshape(3)
 
 
 class RotorFilter:
@@ -274,14 +413,19 @@ class RotorFilter:
         self._params = _check_params(params)
         self._frame = Frame.parse(frame)
         self._dt = None if rate is None else 1.0 / check_positive_finite(rate, "rate")
-        self._st = _initial_state(q0, self._frame)
-        self._cf = {has: _coefficients(self._params, self._frame, has) for has in (True, False)}
-        self._k_cache: tuple[float, np.ndarray] | None = None
-        self._out = np.empty((1, 4))
-        self._flags = np.zeros(1, dtype=np.uint8)
-        self._nomag = np.zeros((1, 3))
-        self._nodiag = np.zeros((0, 3))
-        self._nogate = np.zeros((0, 2))
+        # one buffer holds all the kernel reads and writes (kernel.B_* layout): the state, the
+        # coefficients, dt and its weights, the flags, and the rows update() returns
+        self._buf = np.zeros(K.NBUF + 4 * K.BLOCK)
+        self._buf[K.B_STATE:K.B_STATE + K.NSTATE] = _initial_state(q0, self._frame)
+        self._buf[K.B_CF_MAG:K.B_CF_MAG + K.NCOEF] = _coefficients(self._params, self._frame, True)
+        self._buf[K.B_CF_NOMAG:K.B_CF_NOMAG + K.NCOEF] = _coefficients(self._params,
+                                                                       self._frame, False)
+        self._rows = self._buf[K.NBUF:].reshape(K.BLOCK, 4)
+        self._dt_set = math.nan  # the dt whose weights are in the buffer
+        self._nomag = np.empty(0)
+        self._kernel = _update_kernel()
+        if self._dt is not None:
+            self._set_dt(self._dt)
 
     @property
     def params(self) -> FilterParams:
@@ -294,6 +438,10 @@ class RotorFilter:
         return self._frame
 
     @property
+    def _st(self) -> np.ndarray:
+        return self._buf[K.B_STATE:K.B_STATE + K.NSTATE]
+
+    @property
     def quat(self) -> FloatArray:
         """Current orientation (4,), sensor-to-earth in :attr:`frame`; NaN before initialisation."""
         if self._st[K.S_INIT] == 0.0:
@@ -303,17 +451,18 @@ class RotorFilter:
     @property
     def valid(self) -> bool:
         """Whether the last update's sensors were all usable (as ``FusionResult.valid``)."""
-        return (int(self._flags[0]) & K.FLAGS_INVALID) == 0
+        return (self.flags & K.FLAGS_INVALID) == 0
 
     @property
     def flags(self) -> int:
         """Flags of the last update (``rotorfusion.filters.kernel.FLAG_*``)."""
-        return int(self._flags[0])
+        return int(self._buf[K.B_FLAGS:K.B_FLAGS + 1].view(np.uint8)[0])
 
-    def _weight(self, dt: float) -> np.ndarray:
-        if self._k_cache is None or self._k_cache[0] != dt:
-            self._k_cache = (dt, _measurement_weight(self._params, np.array([dt])))
-        return self._k_cache[1]
+    def _set_dt(self, dt: Any) -> None:
+        value = check_positive_finite(dt, "dt")
+        self._buf[K.B_DT] = value
+        self._buf[K.B_K:K.B_K + 2] = _measurement_weight(self._params, np.array([value]))[0]
+        self._dt_set = value
 
     def update(self, gyr: Any, acc: Any, mag: Any = None, dt: float | None = None) -> FloatArray:
         """Process one sample and return the new orientation (4,).
@@ -328,28 +477,44 @@ class RotorFilter:
         Returns
         -------
         ndarray (4,)
-            Sensor-to-earth orientation in :attr:`frame` (a new array).
+            Sensor-to-earth orientation in :attr:`frame`: an array of its own, never written
+            again (a row of a block of results that later calls do not reuse).
+
+        Notes
+        -----
+        Float64 arrays of 3 contiguous entries (e.g. rows of an (N, 3) array) go straight to the
+        compiled step, in about a microsecond; anything else (lists, float32, views with
+        strides) is converted first. The result is the same as :func:`fuse` over the samples.
         """
         if dt is None:
-            if self._dt is None:
-                raise ValueError("dt is required when the filter was created without rate")
-            dt = self._dt
-        else:
-            dt = check_positive_finite(dt, "dt")
-        g = check_vectors(gyr, "gyr").reshape(1, 3)
-        a = check_vectors(acc, "acc").reshape(1, 3)
-        if g.size != 3 or a.size != 3:
-            raise ValueError("gyr and acc must each be one sample of shape (3,)")
-        if mag is None:
-            m, cf = self._nomag, self._cf[False]
-        else:
-            m = check_vectors(mag, "mag").reshape(1, 3)
-            if m.size != 3:
-                raise ValueError("mag must be one sample of shape (3,)")
-            cf = self._cf[True]
-        K.run(g, a, m, np.array([dt]), self._weight(dt), cf, self._st, self._out, self._flags,
-              self._nodiag, self._nogate)
-        return self._out[0].copy()
+            if self._dt_set != self._dt:  # no rate, or the last sample had another dt
+                if self._dt is None:
+                    raise ValueError("dt is required when the filter was created without rate")
+                self._set_dt(self._dt)
+        elif dt != self._dt_set:
+            self._set_dt(dt)
+        try:
+            row = self._kernel(self._buf, gyr, acc, self._nomag if mag is None else mag)
+        except TypeError:  # not float64 contiguous vectors: convert, checking each argument
+            gyr, acc = _one_sample(gyr, "gyr"), _one_sample(acc, "acc")
+            mag = None if mag is None else _one_sample(mag, "mag")
+            row = self._kernel(self._buf, gyr, acc, self._nomag if mag is None else mag)
+        if row < 0:
+            row = self._retry(row, gyr, acc, mag)
+        return self._rows[row]
+
+    def _retry(self, code: int, gyr: Any, acc: Any, mag: Any) -> int:
+        """The rare outcomes of the kernel: a full buffer (take a new one) or a wrong length."""
+        if code == K.UPDATE_FULL:  # the rows handed out stay with their old buffer
+            buf = np.empty_like(self._buf)
+            buf[:K.NBUF] = self._buf[:K.NBUF]
+            buf[K.B_ROW] = 0.0
+            self._buf, self._rows = buf, buf[K.NBUF:].reshape(K.BLOCK, 4)
+            code = self._kernel(self._buf, gyr, acc, self._nomag if mag is None else mag)
+            if code >= 0:
+                return int(code)
+        name, x = (("gyr", gyr), ("acc", acc), ("mag", mag))[-code - 1]
+        raise ValueError(f"{name} must be one sample of shape (3,), got shape {np.shape(x)}")
 
     @property
     def state(self) -> dict[str, Any]:
@@ -398,4 +563,4 @@ class RotorFilter:
         st[K.S_QW:K.S_QZ + 1] = q
         st[K.S_BX:K.S_BZ + 1] = b
         st[K.S_INIT] = 1.0 if state["initialized"] else 0.0
-        self._st = st
+        self._buf[K.B_STATE:K.B_STATE + K.NSTATE] = st

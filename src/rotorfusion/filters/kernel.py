@@ -11,6 +11,7 @@ is rotated into the requested frame by one fixed product per sample.
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from .. import _scalar
@@ -85,6 +86,20 @@ FLAGS_INVALID = (FLAG_GYR_INVALID | FLAG_ACC_INVALID | FLAG_MAG_INVALID | FLAG_U
                  | FLAG_SATURATED)
 
 ROTOR_FIRST, ROTOR_THIRD, ROTOR_EXACT = 1, 3, 0
+
+# layout of the streaming filter's buffer (rotorfusion.RotorFilter), read by update_sample:
+# a header, then BLOCK output rows of 4, one per sample, each handed out once
+B_STATE = 0  # the state, NSTATE entries
+B_CF_MAG = B_STATE + NSTATE  # the coefficients with a magnetometer, NCOEF entries
+B_CF_NOMAG = B_CF_MAG + NCOEF  # and without (6-axis samples)
+B_DT = B_CF_NOMAG + NCOEF  # the time step of the next sample, s
+B_K = B_DT + 1  # its weights (k, kh)
+B_NOMAG = B_K + 2  # three zeros: the unused mag row of a 6-axis sample
+B_FLAGS = B_NOMAG + 3  # the last sample's flags, in the first byte of this entry
+B_ROW = B_FLAGS + 1  # the next free output row
+NBUF = B_ROW + 1  # header length; the rows follow
+BLOCK = 256  # output rows per buffer
+UPDATE_FULL = -4  # update_sample's answer when every row has been handed out
 
 
 @kernel
@@ -490,3 +505,55 @@ def run(gyr, acc, mag, dt, k, cf, st, out_q, out_flags, out_bias, out_gate):  # 
             out_bias[i, 0], out_bias[i, 1], out_bias[i, 2] = st[S_BX], st[S_BY], st[S_BZ]
             out_gate[i, 0], out_gate[i, 1] = st[S_GATE_I], st[S_GATE_H]
     state[:] = st
+
+
+@kernel(inline=False, parallel=True)
+def run_many(gyr, acc, mag, dt, k, cf, st, out_q, out_flags, out_bias, out_gate):  # type: ignore[no-untyped-def]
+    """:func:`run` for S independent sensors, in parallel (one sensor per thread).
+
+    ``gyr``, ``acc`` (S, N, 3); ``mag`` (S, N, 3), or (1, 1, 3) and unused without a
+    magnetometer; ``dt`` (S or 1, N or 1) and ``k`` (S or 1, N or 1, 2): per sensor or shared,
+    per sample or constant; ``st`` (S, NSTATE); the outputs have a leading axis S. Sensor ``s``
+    runs exactly the loop that :func:`run` runs on it alone.
+    """
+    # 1 for an array with a row per sensor, 0 for a shared one (index s * step)
+    step_mag = 1 if mag.shape[0] > 1 else 0
+    step_dt = 1 if dt.shape[0] > 1 else 0
+    step_k = 1 if k.shape[0] > 1 else 0
+    for s in numba.prange(gyr.shape[0]):
+        run(gyr[s], acc[s], mag[s * step_mag], dt[s * step_dt], k[s * step_k], cf, st[s],
+            out_q[s], out_flags[s], out_bias[s], out_gate[s])
+
+
+@kernel(inline=False)
+def update_sample(buf, gyr, acc, mag):  # type: ignore[no-untyped-def]
+    """One sample of :meth:`rotorfusion.RotorFilter.update`: the step of :func:`run`.
+
+    ``buf`` is the filter's buffer (``B_*`` layout: state, both coefficient vectors, the time
+    step and its weights, the flags, the output rows); ``gyr``, ``acc``, ``mag`` have 3
+    entries (``mag`` 0 for a 6-axis sample, which then reads the zeros of ``B_NOMAG`` like
+    the batch loop reads its zero row). Writes the orientation to the next free output row and
+    returns that row; returns -1, -2, -3 when ``gyr``, ``acc``, ``mag`` has another length and
+    ``UPDATE_FULL`` when no row is left (nothing is changed in either case).
+    """
+    if gyr.shape[0] != 3:
+        return -1
+    if acc.shape[0] != 3:
+        return -2
+    if mag.shape[0] == 3:
+        mx, my, mz, c = mag[0], mag[1], mag[2], B_CF_MAG
+    elif mag.shape[0] == 0:
+        mx, my, mz, c = buf[B_NOMAG], buf[B_NOMAG + 1], buf[B_NOMAG + 2], B_CF_NOMAG
+    else:
+        return -3
+    row = int(buf[B_ROW])
+    if row >= BLOCK:
+        return UPDATE_FULL
+    st = buf[B_STATE:B_STATE + NSTATE]
+    cf = buf[c:c + NCOEF]
+    flags = step(st, cf, gyr[0], gyr[1], gyr[2], acc[0], acc[1], acc[2], mx, my, mz,
+                 buf[B_DT], buf[B_K], buf[B_K + 1])
+    write_output(st, cf, flags, buf[NBUF:].reshape(BLOCK, 4), row)
+    buf[B_FLAGS:B_FLAGS + 1].view(np.uint8)[0] = flags
+    buf[B_ROW] = row + 1
+    return row
