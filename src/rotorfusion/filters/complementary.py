@@ -209,8 +209,10 @@ def fuse(
     dtype : {np.float64, np.float32}, default float64
         Precision of the whole filter step, as an MCU's single-precision FPU would run it: the
         step is compiled with every constant in that type, the inputs are converted to it and
-        the outputs have it. float32 changes the mean BROAD error by far less than 0.05°
-        (``benchmarks/speed.py`` measures it) and runs at least as fast.
+        the outputs have it (time steps and weights are derived in float64 first). The float32
+        orientations stay within 0.05° of the float64 ones (``tests/test_speed_paths.py``, on a
+        simulated motion); ``benchmarks/speed.py`` measures the change of the BROAD error and
+        the speed.
 
     Returns
     -------
@@ -360,8 +362,9 @@ def _fuse_sensors(g: FloatArray, acc: Any, mag: Any, rate: Any, timestamps: Any,
     out_bias = np.empty((ns, n, 3), dtype=dtype)
     out_gate = np.empty((ns, n, 2), dtype=dtype)
     mm = np.zeros((1, 1, 3), dtype=dtype) if m is None else m
-    _batch_kernel(K.run_many, dtype)(g, a, mm, dt.astype(dtype), k, cf, st.astype(dtype), out_q,
-                                     out_flags, out_bias, out_gate)
+    with numba.parallel_chunksize(1):  # threads take sensors one by one: a busy core does fewer
+        _batch_kernel(K.run_many, dtype)(g, a, mm, dt.astype(dtype), k, cf, st.astype(dtype),
+                                         out_q, out_flags, out_bias, out_gate)
     return FusionResult(quat=out_q, flags=out_flags, frame=frame, bias=out_bias, gate=out_gate)
 
 
@@ -483,8 +486,8 @@ class RotorFilter:
         Notes
         -----
         Float64 arrays of 3 contiguous entries (e.g. rows of an (N, 3) array) go straight to the
-        compiled step, in about a microsecond; anything else (lists, float32, views with
-        strides) is converted first. The result is the same as :func:`fuse` over the samples.
+        compiled step; anything else (lists, float32, views with strides) is converted first.
+        The results are those of :func:`fuse` over the same samples, to the bit.
         """
         if dt is None:
             if self._dt_set != self._dt:  # no rate, or the last sample had another dt
