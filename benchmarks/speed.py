@@ -8,7 +8,15 @@ It writes ``benchmarks/results/speed.md`` and ``speed.json``. Every figure is me
 one BROAD trial (``02_undisturbed_slow_rotation_B``, 286 Hz), in the same process for every
 method, after a warm-up call (compilation) and then ``R`` rounds in which every method runs once
 in turn, so that a change of the machine's load touches all methods alike. Each row reports the
-median over the rounds and the min–max spread, in ns per sample; ratios are of medians.
+median over the rounds and the min–max spread, in ns per sample; ratios are of medians. The
+sensor stack (parallel, both cores) is timed in a block of its own, alternating with the
+single-sensor call after a second of sustained parallel work: on this virtual machine an idle
+second core takes a while to come back to full speed, which would otherwise penalise a
+parallel call made between single-threaded ones. The target compares it with the single-sensor
+median of the main rounds (one sensor after the other, each on an otherwise idle machine, as a
+user without stacks would run them); the single-sensor call of the parallel block, slowed by the
+busy second core, is reported beside it. ``OMP_WAIT_POLICY=PASSIVE`` (unless set) keeps numba's
+idle OpenMP workers from spinning on the core that the next measurement shares.
 
 Besides the throughput table:
 
@@ -25,10 +33,13 @@ The machine has other users: the medians are what to compare, the spread shows t
 
 from __future__ import annotations
 
+import os
+
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")  # before numba's OpenMP runtime starts
+
 import argparse
 import json
 import math
-import os
 import subprocess
 import sys
 import tempfile
@@ -133,7 +144,7 @@ def timed_cases(rec: Recording) -> dict[str, tuple[Callable[[], Any], int, str]]
                                "rotorfusion fuse, FilterParams.paper(tau=2.0), float32"),
         "ours_multi": (lambda: rf.fuse(*stack, rate=rate, params=default), SENSORS * n,
                        f"rotorfusion fuse of ({SENSORS}, N, 3) stacks, FilterParams(): time per "
-                       f"sensor-sample"),
+                       f"sensor-sample (own block, see above)"),
         "ours_update_loop": (update_loop, nl,
                              "rotorfusion RotorFilter.update, Python loop over (3,) rows"),
         "vqf_batch": (lambda: VQF(ts).updateBatch(g, a, m), n, "vqf VQF(Ts).updateBatch"),
@@ -148,11 +159,18 @@ def timed_cases(rec: Recording) -> dict[str, tuple[Callable[[], Any], int, str]]
     }
 
 
-def measure(cases: dict[str, tuple[Callable[[], Any], int, str]], repeats: int
-            ) -> dict[str, dict[str, Any]]:
-    """Warm every case up, then time ``repeats`` rounds of all cases in turn (ns/sample)."""
+def measure(cases: dict[str, tuple[Callable[[], Any], int, str]], repeats: int,
+            sustain_s: float = 0.0) -> dict[str, dict[str, Any]]:
+    """Warm every case up, then time ``repeats`` rounds of all cases in turn (ns/sample).
+
+    ``sustain_s``: before the rounds, run the cases in turn for that long (a busy machine).
+    """
     for call, _, _ in cases.values():
         call()
+    t_end = time.perf_counter() + sustain_s
+    while time.perf_counter() < t_end:
+        for call, _, _ in cases.values():
+            call()
     times: dict[str, list[float]] = {name: [] for name in cases}
     for _ in range(repeats):
         for name, (call, samples, _) in cases.items():
@@ -163,6 +181,20 @@ def measure(cases: dict[str, tuple[Callable[[], Any], int, str]], repeats: int
                    "ns_per_sample": times[name], "median": float(np.median(times[name])),
                    "min": float(np.min(times[name])), "max": float(np.max(times[name]))}
             for name in cases}
+
+
+def measure_all(cases: dict[str, tuple[Callable[[], Any], int, str]], repeats: int
+                ) -> dict[str, dict[str, Any]]:
+    """All cases round-robin, except the sensor stack: timed against one sensor, sustained."""
+    parallel = {"ours_multi"}
+    out = measure({k: v for k, v in cases.items() if k not in parallel}, repeats)
+    pair = measure({"ours_default": cases["ours_default"], "ours_multi": cases["ours_multi"]},
+                   repeats, sustain_s=1.0)
+    out["ours_multi"] = pair["ours_multi"]
+    out["ours_default_beside_multi"] = dict(
+        pair["ours_default"], description="rotorfusion fuse, FilterParams(), timed beside the "
+        "sensor stack")
+    return out
 
 
 # --------------------------------------------------------------------------------- start-up
@@ -310,6 +342,7 @@ def ratios(t: dict[str, dict[str, Any]]) -> dict[str, float]:
         "update_vs_imufusion": med["imufusion_loop"] / med["ours_update_loop"],
         "update_vs_vqf_loop": med["vqf_update_loop"] / med["ours_update_loop"],
         "multi_vs_single": med["ours_default"] / med["ours_multi"],
+        "multi_vs_single_beside": med["ours_default_beside_multi"] / med["ours_multi"],
         "float32_vs_float64": med["ours_float32"] / med["ours_default"],
         "paper_float32_vs_float64": med["ours_paper_float32"] / med["ours_paper"],
         "default_vs_basicvqf": med["vqf_basic_batch"] / med["ours_default"],
@@ -407,7 +440,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     t_start, load_start = time.perf_counter(), _load()
     trials = load_trials(args.broad_dir)
     rec = next(t for t in trials if t.name == TRIAL)
-    thr = measure(timed_cases(rec), args.repeats)
+    thr = measure_all(timed_cases(rec), args.repeats)
     print("throughput done", file=sys.stderr)
     start = startup(repeats=5, cold_repeats=0 if args.no_cold else 3)
     print("start-up done", file=sys.stderr)
