@@ -387,10 +387,10 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, mag_ok, dt,
 
     ``s_i = dcm(acc, north of p)`` differs from the prediction ``p`` only in inclination and
     ``s_h = dcm(up of p, mag)`` only in heading (both by :func:`triad_rotor`); both are made
-    stateful against ``p`` and
-    ``q = p + g_i k (s_i − p) + g_h kh (s_h − p)`` (eq. (16) with two measured rotors). The gates
-    ``g_i`` (|acc| against g) and ``g_h`` (also |mag| and the dip against their references)
-    shrink the corrections during disturbances. The residuals drive the gyro bias estimate.
+    stateful against ``p`` and ``q = p + g_i k (s_i − p) + g_h kh (s_h − p)`` (eq. (16) with two
+    measured rotors). The gates ``g_i`` (|acc| against g) and ``g_h`` (also |mag| and the dip
+    against their references) shrink the corrections during disturbances. The residuals drive
+    the gyro bias estimate.
     """
     an = np.sqrt(ax * ax + ay * ay + az * az)
     gi = gate(an - st[S_GNORM], cf[C_ACC_TOL])
@@ -419,8 +419,9 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, mag_ok, dt,
         qx += w * (sx - px)
         qy += w * (sy - py)
         qz += w * (sz - pz)
-        ex, ey, ez = error_vector(pw, px, py, pz, sw, sx, sy, sz)
-        ex, ey, ez = gi * ex, gi * ey, gi * ez
+        if cf[C_BIAS_KI] != ZERO:  # the residual only feeds the motion bias estimate
+            ex, ey, ez = error_vector(pw, px, py, pz, sw, sx, sy, sz)
+            ex, ey, ez = gi * ex, gi * ey, gi * ez
     else:
         gi = ZERO
     gh = -ONE  # "no heading rotor"
@@ -449,10 +450,11 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, mag_ok, dt,
                 qx += w * (hx - px)
                 qy += w * (hy - py)
                 qz += w * (hz - pz)
-                fx, fy, fz = error_vector(pw, px, py, pz, hw, hx, hy, hz)
-                ex += gh * fx
-                ey += gh * fy
-                ez += gh * fz
+                if cf[C_BIAS_KI] != ZERO:
+                    fx, fy, fz = error_vector(pw, px, py, pz, hw, hx, hy, hz)
+                    ex += gh * fx
+                    ey += gh * fy
+                    ez += gh * fz
             else:
                 gh = -ONE
     if cf[C_BIAS_KI] != ZERO:
