@@ -419,9 +419,8 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, mag_ok, dt,
         qx += w * (sx - px)
         qy += w * (sy - py)
         qz += w * (sz - pz)
-        if cf[C_BIAS_KI] != ZERO:  # the residual only feeds the motion bias estimate
-            ex, ey, ez = error_vector(pw, px, py, pz, sw, sx, sy, sz)
-            ex, ey, ez = gi * ex, gi * ey, gi * ez
+        ex, ey, ez = error_vector(pw, px, py, pz, sw, sx, sy, sz)
+        ex, ey, ez = gi * ex, gi * ey, gi * ez
     else:
         gi = ZERO
     gh = -ONE  # "no heading rotor"
@@ -450,11 +449,10 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, mag_ok, dt,
                 qx += w * (hx - px)
                 qy += w * (hy - py)
                 qz += w * (hz - pz)
-                if cf[C_BIAS_KI] != ZERO:
-                    fx, fy, fz = error_vector(pw, px, py, pz, hw, hx, hy, hz)
-                    ex += gh * fx
-                    ey += gh * fy
-                    ez += gh * fz
+                fx, fy, fz = error_vector(pw, px, py, pz, hw, hx, hy, hz)
+                ex += gh * fx
+                ey += gh * fy
+                ez += gh * fz
             else:
                 gh = -ONE
     if cf[C_BIAS_KI] != ZERO:
