@@ -80,7 +80,8 @@ def test_missing_package_is_reported_not_raised(monkeypatch: pytest.MonkeyPatch)
     monkeypatch.setattr(importlib.util, "find_spec",
                         lambda name, *a: None if name == "ahrs" else real(name, *a))
     missing = peers.unavailable_peers()
-    assert set(missing) == {"madgwick", "mahony"}
+    not_installed = {p.name for p in peers.PEERS if real(p.module) is None}  # bench extra absent
+    assert set(missing) == {"madgwick", "mahony"} | not_installed
     assert "pip install ahrs" in missing["madgwick"]
     assert {p.name for p in peers.available_peers()}.isdisjoint(missing)
     rec, _ = simulated_recording(duration=1.0, rate=50.0, seed=1)

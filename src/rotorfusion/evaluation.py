@@ -311,8 +311,9 @@ def evaluate_trials(trials: Any,
     runnable = [p for p in chosen if p.available]
     unavailable = peer_mod.unavailable_peers([p.name for p in chosen])
     methods = (*sets, *(p.name for p in runnable))
-    if len(set(methods)) != len(methods):
-        raise ValueError(f"method labels must be unique, got {list(methods)}")
+    labels = (*sets, *(p.name for p in chosen))  # unique whether or not a peer is installed
+    if len(set(labels)) != len(labels):
+        raise ValueError(f"method labels must be unique, got {list(labels)}")
     out: list[TrialEvaluation] = []
     for item in _progress(_items(trials), progress):
         rec = _check_recording(item if isinstance(item, Recording) else load_broad(item))
