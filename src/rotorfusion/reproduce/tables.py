@@ -216,10 +216,16 @@ def count_step(params: Any, *, q: Any, gyr: Any, acc: Any, mag: Any, dt: float,
                               "kh": float(weights[-1])}
     counter = OpCounter()
     step = counting_kernel(K.step, counter)
+    sample = dict(zip(_SAMPLE_NAMES, (float(v) for v in (*gyr, *acc, *mag)), strict=True))
+    # count a steady-state step: the reference norms that the first step of a filter learns
+    # (once, with a square root and a division) are taken from an uncounted compiled step
+    warm = st0.copy()
+    _call_by_name(K.step, {**values, **sample, "st": warm, "cf": cf})
+    for i in (K.S_GNORM, K.S_MNORM, K.S_MDIP, K.S_AEX, K.S_AEY, K.S_AEZ):
+        st0[i] = warm[i]
     st = st0.tolist()
     for i in (K.S_QW, K.S_QX, K.S_QY, K.S_QZ):
         st[i] = Counting(st[i], counter)
-    sample = dict(zip(_SAMPLE_NAMES, (float(v) for v in (*gyr, *acc, *mag)), strict=True))
     values.update({name: Counting(v, counter) for name, v in sample.items()})
     values["st"] = st
     flags = int(_call_by_name(step, values))
