@@ -474,11 +474,15 @@ def md_tuning(results: dict[str, Any], ev: evaluation.Evaluation) -> list[str]:
                      f"{row['inclination_deg']:.2f} |")
     lines += ["", "### Bias estimation in motion", "",
               "Too weak on BROAD to rank alone (the trials rest often), so each candidate is also "
-              "scored on an hour of simulated continuous rotation at 90 °/s with no rest "
-              "(MPU-9250 noise, gyro bias (0.5, −0.3, 0.4) °/s; RMS error of the last tenth).", "",
-              "| bias_tau_motion s | BROAD mean total ° | rotation RMS ° |", "|---:|---:|---:|"]
+              "scored on 5.6 hours of simulated continuous rotation at 90 °/s with no rest "
+              "(MPU-9250 noise, gyro bias (0.5, −0.3, 0.4) °/s): RMS error in the second and in "
+              "the last tenth of the run. An error that grows from the one to the other is an "
+              "estimate walking away.", "",
+              "| bias_tau_motion s | BROAD mean total ° | rotation RMS, 2nd tenth ° | "
+              "rotation RMS, last tenth ° |", "|---:|---:|---:|---:|"]
     for row in t["motion_bias"]:
         lines.append(f"| {row['bias_tau_motion']:g} | {row['broad_total_deg']:.3f} | "
+                     f"{row['rotation_rms_second_tenth_deg']:.3f} | "
                      f"{row['rotation_rms_last_tenth_deg']:.3f} |")
     return lines
 

@@ -108,10 +108,18 @@ def main(argv: list[str] | None = None) -> int:
                      f"{r['error_rms_deg']:.3f} | {r['error_p99_deg']:.3f} | {r['error_max_deg']:.3f}"
                      f" | {r['error_rms_second_tenth_deg']:.3f} | {r['error_rms_last_tenth_deg']:.3f}"
                      f" | {r['fuse_seconds']:.2f} |")
-    lines += ["", "The error of the last tenth of the run equals that of the second tenth: it does "
-              "not grow with time, beyond what the sensor noise explains. The paper's preset "
-              "normalises with the fast inverse square root, so its |q| deviates by up to its "
-              "relative error (1.8e-3) instead of rounding error.", ""]
+    lines += ["", "Does the error grow? The RMS error of the last tenth of each run against that of "
+              "the second tenth (the first tenth holds the start-up):", ""]
+    for r in rows:
+        ratio = r["error_rms_last_tenth_deg"] / r["error_rms_second_tenth_deg"]
+        verdict = ("no growth beyond the noise" if ratio < 1.2
+                   else "**it grows: the estimate drifts**")
+        lines.append(f"* {r['params']}, {r['case']}: last/second tenth = {ratio:.2f} — {verdict}")
+    worst = max(r["max_norm_deviation"] for r in rows if r["params"] == "paper")
+    lines += ["", "The paper's preset renormalises with one Newton step from 1 (fast mode, "
+              f"multiply–add only): |q| stays within {worst:.1e} of 1; the default "
+              "(exact 1/√) within rounding error. The residual error of the paper's preset "
+              "at rest is the uncorrected gyro bias times τ.", ""]
     (args.out / "robustness.md").write_text("\n".join(lines))
     print("\n".join(lines))
     return 0

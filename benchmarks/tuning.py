@@ -49,11 +49,11 @@ OFFLINE_GRID: dict[str, Sequence[float]] = {
 }
 
 #: Fixed parts of the tuned configuration (the rest are FilterParams defaults).
-BASE: dict[str, Any] = {"rest_bias": True, "bias_tau_motion": 100.0}
+BASE: dict[str, Any] = {"rest_bias": True}
 
 #: Candidates for the time constant of the bias estimation in motion, s: too weak on BROAD to
-#: rank them there alone, so they are also scored on an hour of simulated continuous rotation
-#: without rest (see :func:`motion_bias_check`).
+#: rank them there alone, so they are also scored on 5.6 hours of simulated continuous rotation
+#: without rest, early and late in the run (see :func:`motion_bias_check`).
 BIAS_TAU_MOTION = (float("inf"), 100.0, 50.0, 30.0, 15.0)
 
 
@@ -140,7 +140,7 @@ ABLATIONS: dict[str, dict[str, Any]] = {
     "no magnetic gating": {"mag_norm_tol": 0.0, "dip_tol": 0.0},
     "single blend (no split, no gates, no low-pass)": {
         "tau_heading": None, "acc_lp_tau": 0.0, "mag_norm_tol": 0.0, "dip_tol": 0.0},
-    "no motion bias estimation": {"bias_tau_motion": float("inf")},
+    "+ motion bias estimation (bias_tau_motion=100 s)": {"bias_tau_motion": 100.0},
     "+ acc gate (acc_tol=2 m/s²)": {"acc_tol": 2.0},
 }
 
@@ -154,7 +154,7 @@ def ablation(trials: Sequence[Recording], tuned: rf.FilterParams) -> dict[str, E
 
 
 def motion_bias_check(trials: Sequence[Recording], tuned: rf.FilterParams,
-                      samples: int = 360_000) -> list[dict[str, float]]:
+                      samples: int = 2_000_000) -> list[dict[str, float]]:
     """Each :data:`BIAS_TAU_MOTION` on BROAD and on simulated continuous rotation (90 °/s)."""
     from robustness import rotating_truth, run_case
 
@@ -164,6 +164,7 @@ def motion_bias_check(trials: Sequence[Recording], tuned: rf.FilterParams,
         sim_row = run_case("rotating", rotating_truth(samples), p)
         rows.append({"bias_tau_motion": tau_b,
                      "broad_total_deg": mean_rmse(evaluate(p, trials)).total_deg,
+                     "rotation_rms_second_tenth_deg": sim_row["error_rms_second_tenth_deg"],
                      "rotation_rms_last_tenth_deg": sim_row["error_rms_last_tenth_deg"]})
     return rows
 

@@ -81,11 +81,12 @@ class FilterParams:
         Time constant of the rest detector's low-pass filters, s.
     bias_tau_rest : float, default 1.0
         Time constant of the bias update at rest, s.
-    bias_tau_motion : float, default 100.0
+    bias_tau_motion : float, default inf
         Bias estimation in motion from the correction residuals (an integral term with gain
-        ``1/bias_tau_motion²``), s; ``inf`` turns it off. Chosen among inf, 100, 50, 30 and
-        15 s on BROAD and on a simulated hour of continuous rotation without rest
-        (``benchmarks/tuning.py``).
+        ``1/bias_tau_motion²``), s; ``inf`` turns it off. Off by default: on BROAD it changes
+        nothing measurable, and over many hours of continuous rotation without rest the
+        estimate walks away (the earth-frame acc low-pass delays the residual it integrates);
+        ``benchmarks/tuning.py`` measures both for inf, 100, 50, 30 and 15 s.
     bias_clip_dps : float, default 2.0
         Largest bias magnitude the estimate may take, °/s.
     acc_tol : float, default 0.0
@@ -141,7 +142,7 @@ class FilterParams:
     rest_min_s: float = 1.5
     rest_filter_tau: float = 0.5
     bias_tau_rest: float = 1.0
-    bias_tau_motion: float = 100.0
+    bias_tau_motion: float = math.inf
     bias_clip_dps: float = 2.0
     acc_tol: float = 0.0
     mag_norm_tol: float = 0.1
