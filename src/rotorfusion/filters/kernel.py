@@ -18,7 +18,7 @@ from .. import _scalar
 from .._jit import kernel, stack_copy
 from .._scalar import HALF, ONE, ONE_HALF, SIXTH, TWO, ZERO
 from ..stateful import stateful_scalar
-from ..vectors.dcm import PARALLEL_EPS, dcm_nwu, dcm_rotor
+from ..vectors.dcm import dcm_nwu, triad_rotor
 
 # state vector
 S_QW, S_QX, S_QY, S_QZ = 0, 1, 2, 3  # orientation, sensor-to-NWU
@@ -154,36 +154,6 @@ def up_in_sensor(qw, qx, qy, qz):  # type: ignore[no-untyped-def]
         (qy * qz + qw * qx) * TWO,
         ONE - (qx * qx + qy * qy) * TWO,
     )
-
-
-@kernel
-def triad_rotor(ax, ay, az, vx, vy, vz, unit, isqrt):  # type: ignore[no-untyped-def]
-    """``dcm_nwu(a, v)`` as the split corrections need it: eqs. (5)–(10), evaluated for speed.
-
-    In eq. (5) the direction ``c = a × v / |a × v|`` does not depend on ``|a|``, so the two
-    normalisations are independent and run side by side instead of one after the other (each
-    is a square root and a division on the filter's critical path); with ``unit`` (``a`` is the
-    up axis of the prediction, of unit length) the first one is skipped. Same rejections as
-    ``dcm_nwu`` (zero, non-finite or parallel vectors); returns ``(w, x, y, z, ok)``.
-    """
-    na = ax * ax + ay * ay + az * az
-    nv = vx * vx + vy * vy + vz * vz
-    cx = ay * vz - az * vy  # c = a × v, eq. (5)
-    cy = az * vx - ax * vz
-    cz = ax * vy - ay * vx
-    nc = cx * cx + cy * cy + cz * cz
-    if not (na > ZERO and nc > PARALLEL_EPS * na * nv and np.isfinite(nc)):
-        return ONE, ZERO * ax, ZERO * ax, ZERO * ax, False
-    if not unit:
-        ka = _scalar.inv_sqrt(na, isqrt)
-        ax, ay, az = ax * ka, ay * ka, az * ka
-    kc = _scalar.inv_sqrt(nc, isqrt)
-    cx, cy, cz = cx * kc, cy * kc, cz * kc
-    nx = cy * az - cz * ay  # m' = c × a
-    ny = cz * ax - cx * az
-    nz = cx * ay - cy * ax
-    w, x, y, z = dcm_rotor(nx, ny, nz, cx, cy, cz, ax, ay, az, isqrt)
-    return w, x, y, z, True
 
 
 @kernel

@@ -19,7 +19,7 @@ import numpy as np
 
 from .. import _scalar
 from .._jit import kernel
-from .._scalar import HALF, ONE
+from .._scalar import HALF, ONE, ZERO
 from ._common import finish, prepare
 
 __all__ = ["dcm"]
@@ -37,23 +37,36 @@ def dcm_nwu(ax, ay, az, mx, my, mz, isqrt):  # type: ignore[no-untyped-def]
     to mag, or — with a fast inverse square root — a squared norm outside float32's normal
     range) the rotor is the identity and must not be used.
     """
+    return triad_rotor(ax, ay, az, mx, my, mz, False, isqrt)
+
+
+@kernel
+def triad_rotor(ax, ay, az, vx, vy, vz, unit, isqrt):  # type: ignore[no-untyped-def]
+    """Eqs. (5)–(10): TRIAD with ``a`` primary and ``v`` secondary, then the DCM rotor.
+
+    In eq. (5) the direction ``c = a × v / |a × v|`` does not depend on ``|a|``, so the two
+    normalisations are independent and run side by side instead of one after the other (each
+    is a square root and a division on the filter's critical path); with ``unit`` (``a`` is the
+    up axis of the prediction, of unit length) the first one is skipped. Rejects zero,
+    non-finite or parallel vectors and, with a fast inverse square root, squared norms outside
+    float32's normal range; returns ``(w, x, y, z, ok)``.
+    """
     na = ax * ax + ay * ay + az * az
-    nm = mx * mx + my * my + mz * mz
-    if not (na > 0.0 and nm > 0.0 and np.isfinite(na) and np.isfinite(nm)):
-        return ONE, 0.0 * ax, 0.0 * ax, 0.0 * ax, False
-    if isqrt != _scalar.ISQRT_EXACT and not (
-            _scalar.F32_MIN < na < _scalar.F32_MAX and _scalar.F32_MIN < nm < _scalar.F32_MAX):
-        return ONE, 0.0 * ax, 0.0 * ax, 0.0 * ax, False  # outside the bit trick's float32 range
-    k = _scalar.inv_sqrt(na, isqrt)  # eq. (5): a = acc / |acc|
-    ax, ay, az = ax * k, ay * k, az * k
-    cx = ay * mz - az * my  # c = a × m / |a × m|
-    cy = az * mx - ax * mz
-    cz = ax * my - ay * mx
+    nv = vx * vx + vy * vy + vz * vz
+    cx = ay * vz - az * vy  # c = a × v, eq. (5)
+    cy = az * vx - ax * vz
+    cz = ax * vy - ay * vx
     nc = cx * cx + cy * cy + cz * cz
-    if not nc > PARALLEL_EPS * nm:
-        return ONE, 0.0 * ax, 0.0 * ax, 0.0 * ax, False
-    k = _scalar.inv_sqrt(nc, isqrt)
-    cx, cy, cz = cx * k, cy * k, cz * k
+    if not (na > ZERO and nc > PARALLEL_EPS * na * nv and np.isfinite(nc)):
+        return ONE, ZERO * ax, ZERO * ax, ZERO * ax, False
+    if isqrt != _scalar.ISQRT_EXACT and not (
+            _scalar.F32_MIN < na < _scalar.F32_MAX and _scalar.F32_MIN < nc < _scalar.F32_MAX):
+        return ONE, ZERO * ax, ZERO * ax, ZERO * ax, False  # outside the bit trick's range
+    if not unit:
+        ka = _scalar.inv_sqrt(na, isqrt)
+        ax, ay, az = ax * ka, ay * ka, az * ka
+    kc = _scalar.inv_sqrt(nc, isqrt)
+    cx, cy, cz = cx * kc, cy * kc, cz * kc
     nx = cy * az - cz * ay  # m' = c × a
     ny = cz * ax - cx * az
     nz = cx * ay - cy * ax
