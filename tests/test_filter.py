@@ -620,3 +620,26 @@ def test_rotor_filter_valid_matches_fusion_result():
         f.update(g, ai, m)
         valid.append(f.valid)
     assert np.array_equal(np.array(valid), res.valid)
+
+
+@pytest.mark.parametrize("name", ["default", "paper", "extended"])
+def test_fuse_equals_update_on_bad_samples(name):
+    """Batch and stream take the same paths through the bad-sample branches, to the bit."""
+    rec = motion(duration=3.0, noise=sim.SensorNoise.mpu9250(100.0))
+    g, a, m = rec.gyr.copy(), rec.acc.copy(), rec.mag.copy()
+    a[:3] = np.nan  # start before any valid sample
+    g[20] = np.nan
+    a[40] = 0.0
+    a[41] *= 30.0  # a shock
+    m[60] = np.nan
+    m[61] = 0.0
+    m[62] = a[62]  # parallel to acc
+    m[63] *= 20.0  # implausible field
+    batch = rf.fuse(g, a, m, rate=rec.rate, params=PARAMS[name])
+    f = rf.RotorFilter(PARAMS[name], rate=rec.rate)
+    rows, flags = [], []
+    for gi, ai, mi in zip(g, a, m, strict=True):
+        rows.append(f.update(gi, ai, mi))
+        flags.append(f.flags)
+    assert np.array_equal(np.array(rows), batch.quat, equal_nan=True)
+    assert np.array_equal(np.array(flags), batch.flags)
