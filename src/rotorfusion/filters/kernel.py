@@ -351,6 +351,17 @@ def step(st, cf, gx, gy, gz, ax, ay, az, mx, my, mz, dt, k, kh):  # type: ignore
 
 
 @kernel
+def pull_towards(qw, qx, qy, qz, pw, px, py, pz, sw, sx, sy, sz, g, w):  # type: ignore[no-untyped-def]
+    """One term of the three-way blend: ``q + w (ŝ − p)`` with ``ŝ`` the rotor ``s`` made
+    stateful against the prediction ``p`` (eqs. 3–4, 16), and the gated residual
+    ``g · vec(p* ⊗ ŝ)`` that feeds the bias estimate."""
+    sw, sx, sy, sz = stateful_scalar(sw, sx, sy, sz, pw, px, py, pz)
+    ex, ey, ez = error_vector(pw, px, py, pz, sw, sx, sy, sz)
+    return (qw + w * (sw - pw), qx + w * (sx - px), qy + w * (sy - py), qz + w * (sz - pz),
+            g * ex, g * ey, g * ez)
+
+
+@kernel
 def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, mag_ok, dt, k, kh,
                      isqrt):  # type: ignore[no-untyped-def]
     """Separate, gated inclination and heading corrections: a three-way stateful blend.
@@ -383,14 +394,8 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, mag_ok, dt,
     qw, qx, qy, qz = pw, px, py, pz
     ex, ey, ez = ZERO, ZERO, ZERO
     if ok:
-        sw, sx, sy, sz = stateful_scalar(sw, sx, sy, sz, pw, px, py, pz)
-        w = gi * k
-        qw += w * (sw - pw)
-        qx += w * (sx - px)
-        qy += w * (sy - py)
-        qz += w * (sz - pz)
-        ex, ey, ez = error_vector(pw, px, py, pz, sw, sx, sy, sz)
-        ex, ey, ez = gi * ex, gi * ey, gi * ez
+        qw, qx, qy, qz, ex, ey, ez = pull_towards(qw, qx, qy, qz, pw, px, py, pz,
+                                                  sw, sx, sy, sz, gi, gi * k)
     else:
         gi = ZERO
     gh = -ONE  # "no heading rotor"
@@ -413,16 +418,11 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, mag_ok, dt,
                     st[S_MREJ_T] = ZERO
             hw, hx, hy, hz, okh = triad_rotor(ux, uy, uz, mx, my, mz, True, isqrt)
             if okh:
-                hw, hx, hy, hz = stateful_scalar(hw, hx, hy, hz, pw, px, py, pz)
-                w = gh * kh
-                qw += w * (hw - pw)
-                qx += w * (hx - px)
-                qy += w * (hy - py)
-                qz += w * (hz - pz)
-                fx, fy, fz = error_vector(pw, px, py, pz, hw, hx, hy, hz)
-                ex += gh * fx
-                ey += gh * fy
-                ez += gh * fz
+                qw, qx, qy, qz, fx, fy, fz = pull_towards(qw, qx, qy, qz, pw, px, py, pz,
+                                                          hw, hx, hy, hz, gh, gh * kh)
+                ex += fx
+                ey += fy
+                ez += fz
             else:
                 gh = -ONE
     if cf[C_BIAS_KI] != ZERO:
