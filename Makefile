@@ -13,7 +13,7 @@ $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 
-$(STAMP): pyproject.toml | $(BIN)/python
+$(STAMP): pyproject.toml setup.py src/rotorfusion/_fastupdate.c | $(BIN)/python
 	$(BIN)/python -m pip install --quiet -e ".[dev,plot,data]"
 	touch $(STAMP)
 

@@ -101,6 +101,11 @@ def timed_cases(rec: Recording) -> dict[str, tuple[Callable[[], Any], int, str]]
         f = rf.RotorFilter(default, rate=rate)
         return [f.update(x, y, z) for x, y, z in zip(gl, al, ml, strict=True)]
 
+    def update_loop_numba() -> list[Any]:
+        f = rf.RotorFilter(default, rate=rate)
+        f._fast, f._c_step = f._update_python, None  # without the C extension: numba's path
+        return [f.update(x, y, z) for x, y, z in zip(gl, al, ml, strict=True)]
+
     def imufusion_loop() -> list[Any]:
         ahrs = Ahrs()
         ahrs.set_sample_period(ts)
@@ -147,6 +152,9 @@ def timed_cases(rec: Recording) -> dict[str, tuple[Callable[[], Any], int, str]]
                        f"sensor-sample (own block, see above)"),
         "ours_update_loop": (update_loop, nl,
                              "rotorfusion RotorFilter.update, Python loop over (3,) rows"),
+        "ours_update_loop_numba": (update_loop_numba, nl,
+                                   "rotorfusion RotorFilter.update without the C extension "
+                                   "(numba's dispatcher), same loop"),
         "vqf_batch": (lambda: VQF(ts).updateBatch(g, a, m), n, "vqf VQF(Ts).updateBatch"),
         "vqf_offline": (lambda: offlineVQF(g, a, m, ts), n, "vqf offlineVQF"),
         "vqf_basic_batch": (lambda: BasicVQF(ts).updateBatch(g, a, m), n,
@@ -212,7 +220,10 @@ _STARTUP = textwrap.dedent("""
     mag = rng.normal(0.0, 0.5, (n, 3)) + [20.0, 0.0, -40.0]
     rf.fuse(gyr, acc, mag, rate=100.0)
     t2 = time.perf_counter()
-    print(json.dumps({"import_s": t1 - t0, "import_and_fuse_s": t2 - t0}))
+    rf.RotorFilter(rate=100.0).update(gyr[0], acc[0], mag[0])
+    t3 = time.perf_counter()
+    print(json.dumps({"import_s": t1 - t0, "import_and_fuse_s": t2 - t0,
+                      "first_update_s": t3 - t2}))
 """)
 
 
@@ -232,12 +243,15 @@ def startup(repeats: int, cold_repeats: int) -> dict[str, Any]:
         "warm_import_s": float(np.median([r["import_s"] for r, _ in warm])),
         "warm_import_and_fuse_s": [r["import_and_fuse_s"] for r, _ in warm],
         "warm_process_s": [p for _, p in warm],
+        "warm_first_update_s": float(np.median([r["first_update_s"] for r, _ in warm])),
     }
     cold = []
     for _ in range(cold_repeats):
         with tempfile.TemporaryDirectory() as cache:
             cold.append(_python(_STARTUP, env=dict(os.environ, NUMBA_CACHE_DIR=cache)))
     out["cold_import_and_fuse_s"] = [r["import_and_fuse_s"] for r, _ in cold]
+    out["cold_first_update_s"] = (float(np.median([r["first_update_s"] for r, _ in cold]))
+                                  if cold else None)
     out["warm_median_s"] = float(np.median(out["warm_import_and_fuse_s"]))
     out["cold_median_s"] = (float(np.median(out["cold_import_and_fuse_s"])) if cold
                             else None)
@@ -341,6 +355,7 @@ def ratios(t: dict[str, dict[str, Any]]) -> dict[str, float]:
         "offline_vs_offlinevqf": med["vqf_offline"] / med["ours_offline"],
         "update_vs_imufusion": med["imufusion_loop"] / med["ours_update_loop"],
         "update_vs_vqf_loop": med["vqf_update_loop"] / med["ours_update_loop"],
+        "update_numba_vs_imufusion": med["imufusion_loop"] / med["ours_update_loop_numba"],
         "multi_vs_single": med["ours_default"] / med["ours_multi"],
         "multi_vs_single_beside": med["ours_default_beside_multi"] / med["ours_multi"],
         "float32_vs_float64": med["ours_float32"] / med["ours_default"],
@@ -394,7 +409,10 @@ def markdown(res: dict[str, Any]) -> str:
               f"{_fmt(s['warm_median_s'], 2)} s with numba's cache warm (median of "
               f"{len(s['warm_import_and_fuse_s'])}; the import alone {_fmt(s['warm_import_s'], 2)} s),"
               f" {_fmt(s['cold_median_s'], 1)} s with an empty cache (compilation of the kernels "
-              f"a default `fuse` needs; median of {len(s['cold_import_and_fuse_s'])}).", "",
+              f"a default `fuse` needs; median of {len(s['cold_import_and_fuse_s'])}). "
+              f"A first `RotorFilter.update` after that: {_fmt(s['warm_first_update_s'], 2)} s "
+              f"warm, {_fmt(s['cold_first_update_s'], 1)} s cold (its own build of the step, "
+              "a C callback).", "",
               "## Memory", "",
               f"A {mem['samples']:,}-sample `fuse` (float64, with magnetometer) in a fresh process: "
               f"inputs {mem['input_bytes'] / 1e6:,.0f} MB, outputs (quat, flags, bias, gate) "

@@ -210,7 +210,11 @@ def test_split_and_resume_equals_unbroken_through_json():
     g2.set_state(saved)
     second = [g2.update(g, a, m) for g, a, m in zip(rec.gyr[400:], rec.acc[400:], rec.mag[400:],
                                                     strict=True)]
-    assert np.array_equal(np.array(first + second), full)
+    unbroken = rf.RotorFilter(EXTENDED, rate=rec.rate)
+    stream = [unbroken.update(g, a, m) for g, a, m in zip(rec.gyr, rec.acc, rec.mag, strict=True)]
+    assert np.array_equal(np.array(first + second), np.array(stream))  # to the bit
+    # the batch loop is another compiled copy of the step: equal to rounding
+    assert np.abs(np.array(first + second) - full).max() < 1e-12
 
 
 def test_timestamps_uniform_equal_rate():
@@ -624,7 +628,8 @@ def test_rotor_filter_valid_matches_fusion_result():
 
 @pytest.mark.parametrize("name", ["default", "paper", "extended"])
 def test_fuse_equals_update_on_bad_samples(name):
-    """Batch and stream take the same paths through the bad-sample branches, to the bit."""
+    """Batch and stream take the same paths through the bad-sample branches (the same flags,
+    NaN at the same samples, the same numbers to rounding)."""
     rec = motion(duration=3.0, noise=sim.SensorNoise.mpu9250(100.0))
     g, a, m = rec.gyr.copy(), rec.acc.copy(), rec.mag.copy()
     a[:3] = np.nan  # start before any valid sample
@@ -641,5 +646,7 @@ def test_fuse_equals_update_on_bad_samples(name):
     for gi, ai, mi in zip(g, a, m, strict=True):
         rows.append(f.update(gi, ai, mi))
         flags.append(f.flags)
-    assert np.array_equal(np.array(rows), batch.quat, equal_nan=True)
+    rows = np.array(rows)
+    assert np.array_equal(np.isnan(rows), np.isnan(batch.quat))
+    assert np.nanmax(np.abs(rows - batch.quat)) < 1e-12
     assert np.array_equal(np.array(flags), batch.flags)

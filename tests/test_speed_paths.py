@@ -15,6 +15,7 @@ import pytest
 import rotorfusion as rf
 from rotorfusion import _jit
 from rotorfusion import simulate as sim
+from rotorfusion.filters import complementary as C
 from rotorfusion.filters import kernel as K
 from rotorfusion.filters.complementary import _coefficients, _measurement_weight
 
@@ -30,6 +31,16 @@ def motion(seed, duration=6.0, rate=100.0):
     return sim.imu_from_trajectory(q, rate, noise=sim.SensorNoise.mpu9250(rate), seed=seed)
 
 
+def same(x, y):
+    """Equal to rounding: the stack's loop (prange) is another compiled copy of the step, and
+    LLVM may fuse a multiply-add differently there (differences of a few 1e-16)."""
+    x, y = np.asarray(x), np.asarray(y)
+    if x.dtype.kind != "f":
+        return np.array_equal(x, y)
+    return (x.shape == y.shape and np.array_equal(np.isnan(x), np.isnan(y))
+            and bool(np.all(np.abs(np.nan_to_num(x - y)) < 1e-12)))
+
+
 def err_deg(a, b):
     return np.degrees(rf.quaternion.angle_between(a, b))
 
@@ -39,15 +50,92 @@ def err_deg(a, b):
 
 @pytest.mark.parametrize("name", sorted(PARAMS))
 @pytest.mark.parametrize("with_mag", [True, False])
-def test_update_loop_equals_fuse_to_the_bit(name, with_mag):
+def test_update_loop_equals_fuse(name, with_mag):
     rec = motion(1, duration=4.0)  # 400 samples: more than one block of output rows
     mag = rec.mag if with_mag else None
     batch = rf.fuse(rec.gyr, rec.acc, mag, rate=rec.rate, params=PARAMS[name], frame="NED")
     f = rf.RotorFilter(PARAMS[name], rate=rec.rate, frame="NED")
     loop = [f.update(g, a, None if mag is None else m)
             for g, a, m in zip(rec.gyr, rec.acc, rec.mag, strict=True)]
-    assert np.array_equal(np.array(loop), batch.quat)
+    # two compiled copies of one step (LLVM may fuse a multiply-add differently): to rounding
+    assert np.abs(np.array(loop) - batch.quat).max() < 1e-12
     assert f.flags == batch.flags[-1]
+
+
+def _python_path(f):
+    """The same filter forced onto the numba path (the one taken without the C extension)."""
+    f._fast = f._update_python
+    f._c_step = None
+    return f
+
+
+def test_update_takes_the_c_fast_path():
+    from rotorfusion.filters import complementary as C
+
+    assert C._fastupdate is not None, "the C extension rotorfusion._fastupdate was not built"
+    assert isinstance(rf.RotorFilter(rate=100.0)._fast, C._fastupdate.Updater)
+
+
+@pytest.mark.parametrize("name", sorted(PARAMS))
+def test_c_fast_path_equals_the_numba_path_to_the_bit(name):
+    """Every kind of call, fast or not, through the C path and through numba's dispatcher."""
+    rec = motion(9, duration=7.0)  # 700 samples: the C path takes new blocks of rows itself
+    g, a, m = rec.gyr.copy(), rec.acc.copy(), rec.mag.copy()
+    g[30], a[31], m[32] = np.nan, 0.0, np.nan
+    wide = np.zeros((len(g), 6))
+    wide[:, ::2] = m
+    filters = [rf.RotorFilter(PARAMS[name], rate=rec.rate),
+               _python_path(rf.RotorFilter(PARAMS[name], rate=rec.rate))]
+    outs = []
+    for f in filters:
+        rows, flags = [], []
+        for i in range(len(g)):
+            kind = i % 7
+            if kind == 1:
+                q = f.update(g[i].tolist(), a[i], m[i])  # a list: converted
+            elif kind == 2:
+                q = f.update(g[i], a[i])  # 6-axis
+            elif kind == 3:
+                q = f.update(g[i], a[i], wide[i, ::2])  # a strided view
+            elif kind == 4:
+                q = f.update(g[i], a[i], m[i], dt=0.013)  # another time step
+            elif kind == 5:
+                q = f.update(g[i], a[i].astype(np.float32), m[i])
+            else:
+                q = f.update(g[i], a[i], m[i])
+            rows.append(q)
+            flags.append(f.flags)
+        outs.append((np.array(rows), flags, rows))
+    (q0, f0, rows0), (q1, f1, _) = outs
+    assert "_kernel" not in vars(filters[0])  # the C path never needed numba's per-sample kernel
+    assert np.array_equal(q0, q1, equal_nan=True)
+    assert f0 == f1
+    assert len({q.__array_interface__["data"][0] for q in rows0}) == len(rows0)
+
+
+def test_c_fast_path_errors_name_the_argument():
+    f = rf.RotorFilter(rate=100.0)
+    f.update(np.zeros(3), np.array([0.0, 0.0, 9.81]), np.array([20.0, 0.0, -40.0]))
+    before = f.state
+    with pytest.raises(ValueError, match="gyr must be one sample of shape"):
+        f.update(np.zeros(4), np.array([0.0, 0.0, 9.81]), np.array([20.0, 0.0, -40.0]))
+    with pytest.raises(ValueError, match="mag must be one sample of shape"):
+        f.update(np.zeros(3), np.array([0.0, 0.0, 9.81]), np.zeros((2, 3)))
+    assert f.state == before  # nothing half-done
+    assert f.update(np.zeros(3), np.array([0.0, 0.0, 9.81]),
+                    np.array([20.0, 0.0, -40.0])).shape == (4,)
+
+
+def test_filters_with_the_c_fast_path_are_garbage_collected():
+    import gc
+    import weakref
+
+    f = rf.RotorFilter(rate=100.0)
+    f.update(np.zeros(3), np.array([0.0, 0.0, 9.81]), np.array([20.0, 0.0, -40.0]))
+    ref = weakref.ref(f)
+    del f
+    gc.collect()
+    assert ref() is None
 
 
 def test_update_results_are_never_overwritten():
@@ -109,7 +197,7 @@ def test_fuse_sensor_stack_equals_each_sensor_alone(name):
     for s, rec in enumerate(recs):
         one = rf.fuse(rec.gyr, rec.acc, rec.mag, rate=rec.rate, params=PARAMS[name])
         for field in ("quat", "flags", "bias", "gate"):
-            assert np.array_equal(getattr(res, field)[s], getattr(one, field)), field
+            assert same(getattr(res, field)[s], getattr(one, field)), field
         assert err_deg(res.quat[s], rec.quat)[100:].max() < 5.0  # and it follows the truth
 
 
@@ -122,8 +210,8 @@ def test_fuse_sensor_stack_per_sensor_timestamps():
     shared = rf.fuse(g, a, m, timestamps=t[1])
     for s in range(3):
         alone = rf.fuse(g[s], a[s], m[s], timestamps=t[s]).quat
-        assert np.array_equal(res.quat[s], alone)
-        assert np.array_equal(shared.quat[s], rf.fuse(g[s], a[s], m[s], timestamps=t[1]).quat)
+        assert same(res.quat[s], alone)
+        assert same(shared.quat[s], rf.fuse(g[s], a[s], m[s], timestamps=t[1]).quat)
     assert not np.array_equal(res.quat[0], shared.quat[0])
 
 
@@ -133,8 +221,7 @@ def test_fuse_sensor_stack_six_axis_q0_per_sensor_and_offline():
     res = rf.fuse(g, a, rate=recs[0].rate, q0=q0)
     off = rf.fuse(g, a, rate=recs[0].rate, offline=True)
     for s, rec in enumerate(recs):
-        assert np.array_equal(res.quat[s], rf.fuse(rec.gyr, rec.acc, rate=rec.rate,
-                                                   q0=q0[s]).quat)
+        assert same(res.quat[s], rf.fuse(rec.gyr, rec.acc, rate=rec.rate, q0=q0[s]).quat)
         assert np.array_equal(off.quat[s], rf.fuse(rec.gyr, rec.acc, rate=rec.rate,
                                                    offline=True).quat)
 
@@ -229,3 +316,100 @@ def test_run_many_equals_its_pure_python_copy():
                np.empty(g.shape), np.empty((*g.shape[:2], 2)))
         outs.append(q)
     assert np.abs(outs[0] - outs[1]).max() < 1e-12
+
+
+# --- builds specialised for one configuration (kernel.SPEC) -----------------------------------
+
+SPEC_CASES = {
+    "default": rf.FilterParams(),
+    "paper": rf.FilterParams.paper(tau=2.0),
+    "paper_moroz_third_stateless": rf.FilterParams.paper(inv_sqrt="moroz", gyro_rotor="third",
+                                                         stateful=False),
+    "exact_rotor_motion_bias": rf.FilterParams(gyro_rotor="exact", bias_tau_motion=50.0,
+                                               acc_lp_tau=0.0, rest_bias=False),
+    "single_blend_quake": rf.FilterParams(tau_heading=None, inv_sqrt="quake"),
+}
+
+
+def _bad_samples(rec):
+    g, a, m = rec.gyr.copy(), rec.acc.copy(), rec.mag.copy()
+    a[:3] = np.nan
+    g[20] = np.nan
+    a[41] *= 30.0
+    m[60] = np.nan
+    m[62] = a[62]
+    return g, a, m
+
+
+@pytest.mark.parametrize("name", sorted(SPEC_CASES))
+@pytest.mark.parametrize("frame", ["ENU", "NED", "NWU"])
+def test_specialised_batch_loop_equals_the_generic_one(name, frame):
+    """The build for one configuration (switches as constants) computes what the generic build
+    computes from the coefficients: the same flags, the same numbers to rounding."""
+    params = SPEC_CASES[name]
+    g, a, m = _bad_samples(motion(7, duration=3.0))
+    n = len(g)
+    cf = _coefficients(params, rf.Frame.parse(frame), True)
+    k = _measurement_weight(params, np.array([0.01]))
+    spec = K.spec_of(cf)
+    outs = []
+    for kernel in (K.run, _jit.specialize(K.run, np.float64, {"SPEC": spec})):
+        q, flags, bias = np.empty((n, 4)), np.empty(n, np.uint8), np.empty((n, 3))
+        kernel(g, a, m, np.array([0.01]), k, cf, np.zeros(K.NSTATE), q, flags, bias,
+               np.empty((n, 2)))
+        outs.append((q, flags, bias))
+    (q0, f0, b0), (q1, f1, b1) = outs
+    assert np.array_equal(f0, f1)
+    assert np.array_equal(np.isnan(q0), np.isnan(q1))
+    assert np.nanmax(np.abs(q0 - q1)) < 1e-12
+    assert np.abs(b0 - b1).max() < 1e-12
+    # fuse runs that build for a preset's switches, the generic one for any other
+    res = rf.fuse(g, a, m, rate=100.0, params=params, frame=frame)
+    used = q1 if spec in C._preset_specs() else q0
+    assert (spec in C._preset_specs()) == (name in ("default", "paper"))
+    assert np.array_equal(res.flags, f1)
+    assert np.nanmax(np.abs(res.quat - used)) == 0.0
+
+
+def test_spec_of_reads_every_switch_from_the_coefficients():
+    enu = _coefficients(rf.FilterParams.paper(inv_sqrt="moroz", gyro_rotor="third"),
+                        rf.Frame.ENU, True)
+    spec = K.spec_of(enu)
+    assert spec & K.SPEC_ISQRT == 2
+    assert (spec >> K.SPEC_ROTOR_SHIFT) & 3 == K.ROTOR_THIRD
+    assert spec & K.SPEC_STATEFUL
+    assert not spec & (K.SPEC_SPLIT | K.SPEC_REST | K.SPEC_BIAS_KI)
+    full = K.spec_of(_coefficients(rf.FilterParams(bias_tau_motion=30.0), rf.Frame.NED, False))
+    for bit in (K.SPEC_SPLIT, K.SPEC_REST, K.SPEC_BIAS_KI, K.SPEC_ACC_LP):
+        assert full & bit
+    assert K.spec_of(_coefficients(rf.FilterParams(), rf.Frame.NWU, False)) == K.spec_of(
+        _coefficients(rf.FilterParams(tau=7.0), rf.Frame.ENU, True))  # only the switches count
+
+
+@pytest.mark.parametrize(("frame", "code"), [("NWU", K.FRAME_W), ("ENU", K.FRAME_WZ),
+                                             ("NED", K.FRAME_X)])
+def test_frame_code_and_the_short_output_product(frame, code):
+    """The output product that keeps only the rotor's non-zero terms is the full product."""
+    cf = _coefficients(rf.FilterParams(), rf.Frame.parse(frame), True)
+    assert cf[K.C_FRAME] == code
+    rng = np.random.default_rng(5)
+    st = np.zeros(K.NSTATE)
+    out = np.empty((2, 4))
+    for _ in range(20):
+        st[:4] = rf.quaternion.normalize(rng.normal(size=4))
+        K.write_output(st, cf, 0, out, 0)
+        generic = cf.copy()
+        generic[K.C_FRAME] = K.FRAME_ANY
+        K.write_output(st, generic, 0, out, 1)
+        assert np.abs(out[0] - out[1]).max() < 1e-15
+        assert np.abs(out[0] - rf.quaternion.multiply(cf[K.C_FW:K.C_FZ + 1], st[:4])).max() < 1e-15
+    odd = np.array([0.5, 0.5, 0.5, 0.5])
+    assert K.frame_code(odd) == K.FRAME_ANY
+
+
+def test_coefficients_are_a_fresh_copy_each_time():
+    a = _coefficients(rf.FilterParams(), rf.Frame.ENU, True)
+    a[:] = -1.0
+    b = _coefficients(rf.FilterParams(), rf.Frame.ENU, True)
+    assert b[K.C_HAS_MAG] == 1.0
+    assert b[K.C_ISQRT] == 0.0

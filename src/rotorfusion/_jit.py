@@ -144,25 +144,48 @@ def _constant_overrides(module_globals: dict[str, Any], dtype: Any) -> dict[str,
     return {name: dtype(value) for name, value in _scalar.CONSTANTS.items()}
 
 
-def specialize(fn: Any, dtype: Any) -> Any:
+def specialize(fn: Any, dtype: Any, constants: dict[str, int] | None = None) -> Any:
     """``fn`` compiled with every kernel constant of type ``dtype`` (e.g. ``np.float32``).
 
     Every float the kernels use becomes a ``dtype``: the ``_scalar`` constants, any other float
     global (thresholds such as ``PLAUSIBLE``) and the float literals of the code itself
-    (``0.0``, ``1e-4``), so that numba keeps the whole step in that precision. The copy of
-    ``fn`` is cached on disk like the kernels (under its name with ``__<dtype>`` appended).
+    (``0.0``, ``1e-4``), so that numba keeps the whole step in that precision. ``constants``
+    replaces integer globals of the whole tree as well (``{"SPEC": 53}``: the kernels'
+    structural switches as compile-time constants, see ``filters.kernel.SPEC``). The copy of
+    ``fn`` is cached on disk like the kernels, under its name with the dtype and the constants
+    appended (numba's cache key does not see globals, so each build needs a name of its own).
     """
-    if np.dtype(dtype) == np.float64:
+    constants = dict(constants or {})
+    typ = np.dtype(dtype).type
+    if typ is np.float64 and not constants:
         return fn
-    key = (id(fn), np.dtype(dtype).str)
+    key = (id(fn), np.dtype(dtype).str, tuple(sorted(constants.items())))
     cache = _SPECIALIZED
     if key not in cache:
-        typ = np.dtype(dtype).type
-        cache[key] = _compile_tree(fn, _constant_overrides({}, typ), dtype=typ)
+        overrides: dict[str, Any] = {} if typ is np.float64 else _constant_overrides({}, typ)
+        overrides.update(constants)
+        suffix = "__".join([f"{name}_{value}" for name, value in sorted(constants.items())]
+                           + ([] if typ is np.float64 else [np.dtype(dtype).name]))
+        cache[key] = _compile_tree(fn, overrides, dtype=None if typ is np.float64 else typ,
+                                   suffix=suffix)
     return cache[key]
 
 
-_SPECIALIZED: dict[tuple[int, str], Any] = {}
+def specialize_cfunc(fn: Any, signature: Any, constants: dict[str, int]) -> Any:
+    """``fn`` compiled as a C callback (``numba.cfunc``) of ``signature``, with the integer
+    globals ``constants`` replaced in the whole tree as in :func:`specialize`; cached on disk.
+    Its ``address`` is a C function pointer."""
+    key = (id(fn), "cfunc", tuple(sorted(constants.items())))
+    if key not in _SPECIALIZED:
+        suffix = "__".join(f"{name}_{value}" for name, value in sorted(constants.items()))
+        _SPECIALIZED[key] = _compile_tree(
+            fn, dict(constants), suffix=f"cfunc__{suffix}",
+            root_compiler=lambda f: numba.cfunc(signature, cache=True, fastmath=FASTMATH,
+                                                error_model="numpy")(f))
+    return _SPECIALIZED[key]
+
+
+_SPECIALIZED: dict[tuple[Any, ...], Any] = {}
 
 
 def _cast_floats(consts: tuple[Any, ...], dtype: Any) -> tuple[Any, ...]:
@@ -172,11 +195,14 @@ def _cast_floats(consts: tuple[Any, ...], dtype: Any) -> tuple[Any, ...]:
 
 
 def _compile_tree(fn: Any, overrides: dict[str, Any], _memo: dict[int, Any] | None = None, *,
-                  dtype: Any = None) -> Any:
+                  dtype: Any = None, suffix: str = "",
+                  root_compiler: Callable[[Any], Any] | None = None) -> Any:
     """Compile a copy of kernel ``fn`` and of every kernel it reaches, with globals replaced.
 
-    With ``dtype``, float globals and float literals become ``dtype`` too; the copy of ``fn``
-    itself (not of the kernels it inlines) is cached on disk under a name of its own.
+    With ``dtype``, float globals and float literals become ``dtype`` too. With ``suffix``
+    (or ``dtype``) the copy of ``fn`` itself (not of the kernels it inlines) is cached on disk
+    under its name with ``__<suffix>`` (or ``__<dtype>``) appended. ``root_compiler`` compiles
+    that copy instead of ``numba.njit`` (e.g. as a ``numba.cfunc``).
     """
     root = _memo is None
     memo = {} if _memo is None else _memo
@@ -203,12 +229,17 @@ def _compile_tree(fn: Any, overrides: dict[str, Any], _memo: dict[int, Any] | No
         elif _ours(value):
             new_globals[name] = _module_copy(
                 value, lambda k: _compile_tree(k, overrides, memo, dtype=dtype), memo, dtype)
-    cache = root and dtype is not None
-    if cache:  # a cache entry of its own, apart from the float64 kernel's
-        clone.__qualname__ = f"{py.__qualname__}__{np.dtype(dtype).name}"
-    compiled = numba.njit(nogil=True, fastmath=FASTMATH, error_model="numpy", cache=cache,
-                          parallel=fn.targetoptions.get("parallel", False),
-                          forceinline=fn.targetoptions.get("forceinline", False))(clone)
+    if root and dtype is not None and not suffix:
+        suffix = np.dtype(dtype).name
+    cache = root and bool(suffix)
+    if cache:  # a cache entry of its own, apart from the generic float64 kernel's
+        clone.__qualname__ = f"{py.__qualname__}__{suffix}"
+    if root and root_compiler is not None:
+        compiled = root_compiler(clone)
+    else:
+        compiled = numba.njit(nogil=True, fastmath=FASTMATH, error_model="numpy", cache=cache,
+                              parallel=fn.targetoptions.get("parallel", False),
+                              forceinline=fn.targetoptions.get("forceinline", False))(clone)
     memo[id(fn)] = compiled
     return compiled
 

@@ -15,7 +15,9 @@ its batch loop over one recording or, in parallel, over a stack of sensors, and
 
 from __future__ import annotations
 
+import functools
 import math
+import types
 from dataclasses import dataclass
 from typing import Any
 
@@ -23,7 +25,7 @@ import numba
 import numpy as np
 
 from .. import quaternion as quat
-from .._jit import specialize
+from .._jit import specialize, specialize_cfunc
 from .._scalar import ISQRT_METHODS
 from .._validation import (
     FloatArray,
@@ -37,6 +39,12 @@ from .._validation import (
 from ..conventions import Frame, change_frame, frame_rotation
 from . import kernel as K
 from .params import GYRO_ROTORS, FilterParams
+
+_fastupdate: types.ModuleType | None
+try:  # the C fast path of RotorFilter.update, an optional extension (see setup.py)
+    from .. import _fastupdate
+except ImportError:  # pragma: no cover - built wherever a C compiler was found
+    _fastupdate = None
 
 __all__ = ["FusionResult", "RotorFilter", "fuse"]
 
@@ -83,7 +91,16 @@ class FusionResult:
 
 
 def _coefficients(params: FilterParams, frame: Frame, has_mag: bool) -> np.ndarray:
-    """The kernel's coefficient vector, derived once from the parameters (``C_*`` indices)."""
+    """The kernel's coefficient vector, derived once from the parameters (``C_*`` indices).
+
+    A fresh copy of a remembered vector: deriving it (the frame rotation above all) costs about
+    as much as filtering five thousand samples, which short recordings would feel.
+    """
+    return _coefficients_cached(params, frame, has_mag).copy()
+
+
+@functools.lru_cache(maxsize=64)
+def _coefficients_cached(params: FilterParams, frame: Frame, has_mag: bool) -> np.ndarray:
     cf = np.zeros(K.NCOEF)
     cf[K.C_ISQRT] = ISQRT_METHODS[params.inv_sqrt]
     cf[K.C_ROTOR] = GYRO_ROTORS[params.gyro_rotor]
@@ -108,6 +125,8 @@ def _coefficients(params: FilterParams, frame: Frame, has_mag: bool) -> np.ndarr
     cf[K.C_GAP] = params.gap_s
     cf[K.C_GYR_RANGE] = np.radians(params.gyr_range_dps)
     cf[K.C_ACC_RANGE] = params.acc_range
+    cf[K.C_FRAME] = K.frame_code(cf[K.C_FW:K.C_FZ + 1])
+    cf.flags.writeable = False
     return cf
 
 
@@ -178,7 +197,7 @@ def fuse(
     gyr : array_like, shape (N, 3) or (S, N, 3)
         Body-frame angular rate, rad/s. With a leading axis S, the recordings of S independent
         sensors (same N), filtered in parallel, one sensor per thread; every sensor gives
-        exactly what it gives alone.
+        what it gives alone (the same flags, the numbers to rounding, ~1e-16).
     acc : array_like, shape (N, 3)
         Specific force in the sensor frame (+g up at rest), m/s² (any unit: only its direction
         is used).
@@ -289,9 +308,28 @@ def _as_dtype(res: FusionResult, dtype: np.dtype) -> FusionResult:
                         bias=res.bias.astype(dtype), gate=res.gate.astype(dtype))
 
 
-def _batch_kernel(fn: Any, dtype: np.dtype) -> Any:
-    """``fn`` compiled for ``dtype``: the kernel itself for float64, else its specialisation."""
-    return fn if dtype == np.float64 else specialize(fn, dtype)
+@functools.cache
+def _preset_specs() -> frozenset[int]:
+    """The switches (``kernel.SPEC``) of the presets: these get builds of their own."""
+    presets = (FilterParams(), FilterParams.paper(), FilterParams.offline_default())
+    return frozenset(K.spec_of(_coefficients(p, Frame.ENU, True)) for p in presets)
+
+
+def _spec_constants(cf: np.ndarray) -> dict[str, int]:
+    """``{"SPEC": switches}`` for a preset's switches, else ``{}`` (the generic build).
+
+    A build for one combination of switches drops the code of every feature it does not
+    use: 10–15 % faster (``benchmarks/results/speed_notes.md``), for a compilation of a few
+    seconds per combination (cached on disk). The presets' combinations get one; any other
+    runs the generic build, which reads the switches from ``cf`` and serves them all.
+    """
+    spec = K.spec_of(cf)
+    return {"SPEC": spec} if spec in _preset_specs() else {}
+
+
+def _batch_kernel(fn: Any, dtype: np.dtype, cf: np.ndarray) -> Any:
+    """``fn`` compiled for ``dtype`` and, for a preset's switches, for those switches."""
+    return specialize(fn, dtype, _spec_constants(cf))
 
 
 def run_pass(g: FloatArray, a: FloatArray, m: FloatArray | None, dt: np.ndarray,
@@ -311,7 +349,7 @@ def run_pass(g: FloatArray, a: FloatArray, m: FloatArray | None, dt: np.ndarray,
     out_gate = np.empty((n, 2), dtype=dtype)
     mm = np.zeros((1, 3), dtype=dtype) if m is None else np.ascontiguousarray(m, dtype=dtype)
     s = st if st.dtype == dtype else st.astype(dtype)
-    _batch_kernel(K.run, dtype)(np.ascontiguousarray(g), np.ascontiguousarray(a, dtype=dtype),
+    _batch_kernel(K.run, dtype, cf)(np.ascontiguousarray(g), np.ascontiguousarray(a, dtype=dtype),
                                 mm, dt.astype(dtype, copy=False), k, cf, s, out_q, out_flags,
                                 out_bias, out_gate)
     if s is not st:
@@ -363,18 +401,19 @@ def _fuse_sensors(g: FloatArray, acc: Any, mag: Any, rate: Any, timestamps: Any,
     out_gate = np.empty((ns, n, 2), dtype=dtype)
     mm = np.zeros((1, 1, 3), dtype=dtype) if m is None else m
     with numba.parallel_chunksize(1):  # threads take sensors one by one: a busy core does fewer
-        _batch_kernel(K.run_many, dtype)(g, a, mm, dt.astype(dtype), k, cf, st.astype(dtype),
+        _batch_kernel(K.run_many, dtype, cf)(g, a, mm, dt.astype(dtype), k, cf, st.astype(dtype),
                                          out_q, out_flags, out_bias, out_gate)
     return FusionResult(quat=out_q, flags=out_flags, frame=frame, bias=out_bias, gate=out_gate)
 
 
-def _update_kernel() -> Any:
-    """The per-sample kernel, compiled (or loaded from the cache) for its one signature.
+def _update_kernel(constants: dict[str, int]) -> Any:
+    """The per-sample kernel (the build of the step that the batch loop uses for the same
+    ``constants``, see :func:`_spec_constants`), compiled or loaded for its one signature.
 
     Further compilation is disabled, so that any other argument type (a list, float32, a
     non-contiguous view) raises ``TypeError`` at once and ``update`` converts it instead.
     """
-    fn = K.update_sample
+    fn = specialize(K.update_sample, np.float64, constants)
     if not fn.signatures:
         vec = numba.types.float64[::1]
         fn.compile((vec, vec, vec, vec))
@@ -382,7 +421,22 @@ def _update_kernel() -> Any:
     return fn
 
 
+def _update_address(constants: dict[str, int]) -> int:
+    """Address of the per-sample step compiled as a C callback (``update_raw``), with the same
+    ``constants`` as the batch loop's build (:func:`_spec_constants`)."""
+    return int(specialize_cfunc(K.update_raw, K.UPDATE_RAW_SIGNATURE,
+                                {"SPEC": K.SPEC, **constants}).address)
+
+
+def _row_views(buf: np.ndarray) -> list[FloatArray]:
+    """The BLOCK output rows of a buffer, each an array of its own handed out once."""
+    return list(buf[K.NBUF:].reshape(K.BLOCK, 4))
+
+
 def _one_sample(x: Any, name: str) -> FloatArray:
+    shape = np.shape(x) if isinstance(x, (np.ndarray, list, tuple)) else None
+    if shape is not None and shape not in ((3,), (1, 3)):
+        raise ValueError(f"{name} must be one sample of shape (3,), got shape {shape}")
     v = np.array(check_vectors(x, name), dtype=np.float64)  # a fresh, writeable C copy
     if v.size != 3:
         raise ValueError(f"{name} must be one sample of shape (3,), got shape {v.shape}")
@@ -423,12 +477,25 @@ class RotorFilter:
         self._buf[K.B_CF_MAG:K.B_CF_MAG + K.NCOEF] = _coefficients(self._params, self._frame, True)
         self._buf[K.B_CF_NOMAG:K.B_CF_NOMAG + K.NCOEF] = _coefficients(self._params,
                                                                        self._frame, False)
-        self._rows = self._buf[K.NBUF:].reshape(K.BLOCK, 4)
+        self._rows = _row_views(self._buf)
         self._dt_set = math.nan  # the dt whose weights are in the buffer
         self._nomag = np.empty(0)
-        self._kernel = _update_kernel()
+        self._spec = _spec_constants(self._buf[K.B_CF_MAG:K.B_CF_MAG + K.NCOEF])
         if self._dt is not None:
             self._set_dt(self._dt)
+        # update() hands each sample to the C fast path when it is built (rotorfusion._fastupdate:
+        # float64 (3,) vectors, no dt argument, straight to the compiled step); anything else
+        # takes _update_python, which converts and checks, sets the time step and calls the C
+        # step (without the extension: the same step through numba's dispatcher)
+        self._fast: Any = self._update_python
+        self._c: Any = None
+        self._c_step: Any = None
+        if _fastupdate is not None:
+            self._c = self._fast = _fastupdate.Updater(
+                _update_address(self._spec), self._buf, self._rows, self._update_python,
+                self._new_block, K.B_DT, K.B_NOMAG,
+                math.nan if self._dt is None else self._buf[K.B_DT], K.UPDATE_FULL)
+            self._c_step = self._c.step
 
     @property
     def params(self) -> FilterParams:
@@ -487,8 +554,17 @@ class RotorFilter:
         -----
         Float64 arrays of 3 contiguous entries (e.g. rows of an (N, 3) array) go straight to the
         compiled step; anything else (lists, float32, views with strides) is converted first.
-        The results are those of :func:`fuse` over the same samples, to the bit.
+        The results are those of :func:`fuse` over the same samples, to rounding: both run
+        the same build of the step, compiled once into the batch loop and once for one
+        sample, and LLVM may fuse a multiply–add differently in the two (differences of a
+        few 1e-16). A stream resumed from :attr:`state` equals the unbroken stream to the bit.
         """
+        return self._fast(gyr, acc, mag, dt)  # type: ignore[no-any-return]
+
+    def _update_python(self, gyr: Any, acc: Any, mag: Any = None,
+                       dt: float | None = None) -> FloatArray:
+        """:meth:`update` through numba's dispatcher: the path of every call the C fast path
+        does not take (and of every call without it)."""
         if dt is None:
             if self._dt_set != self._dt:  # no rate, or the last sample had another dt
                 if self._dt is None:
@@ -496,6 +572,12 @@ class RotorFilter:
                 self._set_dt(self._dt)
         elif dt != self._dt_set:
             self._set_dt(dt)
+        if self._c_step is not None:  # the C step, on what it takes (nothing else compiled)
+            try:
+                return self._c_step(gyr, acc, mag)  # type: ignore[no-any-return]
+            except TypeError:  # not float64 contiguous vectors: convert, checking each one
+                mag = None if mag is None else _one_sample(mag, "mag")
+                return self._c_step(_one_sample(gyr, "gyr"), _one_sample(acc, "acc"), mag)  # type: ignore[no-any-return]
         try:
             row = self._kernel(self._buf, gyr, acc, self._nomag if mag is None else mag)
         except TypeError:  # not float64 contiguous vectors: convert, checking each argument
@@ -506,13 +588,25 @@ class RotorFilter:
             row = self._retry(row, gyr, acc, mag)
         return self._rows[row]
 
+    @functools.cached_property
+    def _kernel(self) -> Any:
+        """The numba per-sample kernel, loaded on first use (with the C fast path, only
+        conversions and rare cases need it)."""
+        return _update_kernel(self._spec)
+
+    def _new_block(self) -> None:
+        """A new buffer for the next BLOCK results; the rows handed out stay with the old one."""
+        buf = np.empty_like(self._buf)
+        buf[:K.NBUF] = self._buf[:K.NBUF]
+        buf[K.B_ROW] = 0.0
+        self._buf, self._rows = buf, _row_views(buf)
+        if self._c is not None:
+            self._c.bind(buf, self._rows)
+
     def _retry(self, code: int, gyr: Any, acc: Any, mag: Any) -> int:
         """The rare outcomes of the kernel: a full buffer (take a new one) or a wrong length."""
-        if code == K.UPDATE_FULL:  # the rows handed out stay with their old buffer
-            buf = np.empty_like(self._buf)
-            buf[:K.NBUF] = self._buf[:K.NBUF]
-            buf[K.B_ROW] = 0.0
-            self._buf, self._rows = buf, buf[K.NBUF:].reshape(K.BLOCK, 4)
+        if code == K.UPDATE_FULL:
+            self._new_block()
             code = self._kernel(self._buf, gyr, acc, self._nomag if mag is None else mag)
             if code >= 0:
                 return int(code)

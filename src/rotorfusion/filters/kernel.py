@@ -64,7 +64,8 @@ C_ACC_LP = 22  # 1 / time constant of the earth-frame acc low-pass, 1/s (0: off)
 C_GAP = 23  # a time step longer than this re-initialises the filter, s
 C_GYR_RANGE = 24  # gyro full scale, rad/s: a component at or beyond it is saturated
 C_ACC_RANGE = 25  # accelerometer full scale, m/s²
-NCOEF = 26
+C_FRAME = 26  # which components of the output rotor C_F* are not 0: FRAME_*
+NCOEF = 27
 
 #: |acc| and |mag| outside [1/PLAUSIBLE, PLAUSIBLE] times their reference are not measurements
 #: of gravity or of the earth field (free fall, a shock, a magnet on the sensor, a glitch).
@@ -87,6 +88,27 @@ FLAGS_INVALID = (FLAG_GYR_INVALID | FLAG_ACC_INVALID | FLAG_MAG_INVALID | FLAG_U
 
 ROTOR_FIRST, ROTOR_THIRD, ROTOR_EXACT = 1, 3, 0
 
+# The structural switches of a configuration (which inverse square root, which gyro rotor,
+# which corrections run) as the bits of one integer. The kernels read them through
+# isqrt_of / rotor_of / switch: from the coefficients when SPEC is -1 (the generic build, which
+# serves every configuration, the pure-Python twin and the operation counts), or from SPEC
+# itself in a build specialised for one configuration (specialized(fn, spec_of(cf))), where
+# they are compile-time constants and the code of every switched-off feature disappears.
+SPEC = -1
+SPEC_ISQRT = 3  # bits 0–1: _scalar.ISQRT_*
+SPEC_ROTOR_SHIFT = 2  # bits 2–3: ROTOR_*
+SPEC_STATEFUL = 16
+SPEC_SPLIT = 32
+SPEC_REST = 64
+SPEC_BIAS_KI = 128
+SPEC_ACC_LP = 256
+
+# the output rotor's non-zero components (cf[C_FRAME]): w (NWU), w and z (ENU), x (NED), any
+FRAME_ANY, FRAME_W, FRAME_WZ, FRAME_X = 0, 1, 2, 3
+#: coefficient → bit of the on/off switches (on when the coefficient is not 0)
+SPEC_SWITCHES = {C_STATEFUL: SPEC_STATEFUL, C_SPLIT: SPEC_SPLIT, C_REST: SPEC_REST,
+                 C_BIAS_KI: SPEC_BIAS_KI, C_ACC_LP: SPEC_ACC_LP}
+
 # layout of the streaming filter's buffer (rotorfusion.RotorFilter), read by update_sample:
 # a header, then BLOCK output rows of 4, one per sample, each handed out once
 B_STATE = 0  # the state, NSTATE entries
@@ -100,6 +122,55 @@ B_ROW = B_FLAGS + 1  # the next free output row
 NBUF = B_ROW + 1  # header length; the rows follow
 BLOCK = 256  # output rows per buffer
 UPDATE_FULL = -4  # update_sample's answer when every row has been handed out
+
+
+def spec_of(cf: np.ndarray) -> int:
+    """The switches of the coefficient vector ``cf`` as a ``SPEC`` integer (``SPEC_*`` bits)."""
+    spec = int(cf[C_ISQRT]) | int(cf[C_ROTOR]) << SPEC_ROTOR_SHIFT
+    for index, bit in SPEC_SWITCHES.items():
+        if cf[index] != 0:
+            spec |= bit
+    return spec
+
+
+def frame_code(rotor: np.ndarray) -> int:
+    """``FRAME_*`` of an output rotor (4,): which of its components are not 0."""
+    fw, fx, fy, fz = (bool(v != 0) for v in rotor)
+    nonzero = (fw, fx, fy, fz)
+    return {(True, False, False, False): FRAME_W, (True, False, False, True): FRAME_WZ,
+            (False, True, False, False): FRAME_X}.get(nonzero, FRAME_ANY)
+
+
+@kernel
+def isqrt_of(cf):  # type: ignore[no-untyped-def]
+    """The inverse square root of the configuration (``_scalar.ISQRT_*``)."""
+    if SPEC < 0:
+        return int(cf[C_ISQRT])
+    return SPEC & SPEC_ISQRT
+
+
+@kernel
+def rotor_of(cf):  # type: ignore[no-untyped-def]
+    """The gyro rotor of the configuration (``ROTOR_*``)."""
+    if SPEC < 0:
+        return int(cf[C_ROTOR])
+    return (SPEC >> SPEC_ROTOR_SHIFT) & 3
+
+
+@kernel
+def switch(cf, index):  # type: ignore[no-untyped-def]
+    """Whether the feature of coefficient ``index`` (a key of ``SPEC_SWITCHES``) is on."""
+    if SPEC < 0:
+        return cf[index] != ZERO
+    if index == C_STATEFUL:
+        return (SPEC & SPEC_STATEFUL) != 0
+    if index == C_SPLIT:
+        return (SPEC & SPEC_SPLIT) != 0
+    if index == C_REST:
+        return (SPEC & SPEC_REST) != 0
+    if index == C_BIAS_KI:
+        return (SPEC & SPEC_BIAS_KI) != 0
+    return (SPEC & SPEC_ACC_LP) != 0
 
 
 @kernel
@@ -223,7 +294,7 @@ def step(st, cf, gx, gy, gz, ax, ay, az, mx, my, mz, dt, k, kh):  # type: ignore
     flags = 0
     qw, qx, qy, qz = st[S_QW], st[S_QX], st[S_QY], st[S_QZ]
     init = st[S_INIT] != ZERO
-    isqrt = int(cf[C_ISQRT])
+    isqrt = isqrt_of(cf)
     if init and dt > cf[C_GAP]:  # do not integrate across a gap: start again from the measurement
         init = False
         flags |= FLAG_GAP
@@ -238,7 +309,7 @@ def step(st, cf, gx, gy, gz, ax, ay, az, mx, my, mz, dt, k, kh):  # type: ignore
         hz = (gz - st[S_BZ]) * dt * HALF
         if not hx * hx + hy * hy + hz * hz < ONE:  # over 2 rad in one step: not a rotation rate
             return flags | FLAG_GYR_INVALID  # hold the state
-        rw, rx, ry, rz = gyro_rotor(hx, hy, hz, int(cf[C_ROTOR]))
+        rw, rx, ry, rz = gyro_rotor(hx, hy, hz, rotor_of(cf))
         # 2. prediction p = q ⊗ q_ω: body-frame rates act on the right (eq. (14) corrected)
         qw, qx, qy, qz = _scalar.qmul(qw, qx, qy, qz, rw, rx, ry, rz)
     na = ax * ax + ay * ay + az * az
@@ -274,7 +345,7 @@ def step(st, cf, gx, gy, gz, ax, ay, az, mx, my, mz, dt, k, kh):  # type: ignore
                 st[S_MREJ_T] = ZERO
     if not acc_ok:
         flags |= FLAG_ACC_INVALID
-    if acc_ok and cf[C_REST] != ZERO:
+    if acc_ok and switch(cf, C_REST):
         if detect_rest(st, cf, gx, gy, gz, ax, ay, az, dt):
             flags |= FLAG_REST
             kb = dt * cf[C_BIAS_REST]
@@ -286,7 +357,7 @@ def step(st, cf, gx, gy, gz, ax, ay, az, mx, my, mz, dt, k, kh):  # type: ignore
     # 3. the measured rotor, eqs. (5)–(10)
     ok = False
     sw, sx, sy, sz = ONE, ZERO, ZERO, ZERO
-    if acc_ok and (not init or cf[C_SPLIT] == ZERO):
+    if acc_ok and (not init or not switch(cf, C_SPLIT)):
         if mag_ok:
             sw, sx, sy, sz, ok = dcm_nwu(ax, ay, az, mx, my, mz, isqrt)
         if not ok:
@@ -312,11 +383,11 @@ def step(st, cf, gx, gy, gz, ax, ay, az, mx, my, mz, dt, k, kh):  # type: ignore
         if mag_ok:
             st[S_MNORM] = np.sqrt(mx * mx + my * my + mz * mz)
             st[S_MDIP] = (ax * mx + ay * my + az * mz) / (st[S_GNORM] * st[S_MNORM])
-    elif cf[C_SPLIT] == ZERO:
+    elif not switch(cf, C_SPLIT):
         if ok:
-            if cf[C_STATEFUL] != ZERO:  # eqs. (3)–(4) against the prediction (Fig. 5)
+            if switch(cf, C_STATEFUL):  # eqs. (3)–(4) against the prediction (Fig. 5)
                 sw, sx, sy, sz = stateful_scalar(sw, sx, sy, sz, qw, qx, qy, qz)
-            if cf[C_BIAS_KI] != ZERO:
+            if switch(cf, C_BIAS_KI):
                 ex, ey, ez = error_vector(qw, qx, qy, qz, sw, sx, sy, sz)
                 kb = TWO * dt * cf[C_BIAS_KI]
                 st[S_BX] -= kb * ex
@@ -379,7 +450,7 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, mag_ok, dt,
     # frame (computed once for the rotor references and the earth-frame low-pass)
     vx, vy, vz = north_in_sensor(pw, px, py, pz)
     ux, uy, uz = up_in_sensor(pw, px, py, pz)
-    if cf[C_ACC_LP] != ZERO:
+    if switch(cf, C_ACC_LP):
         # low-pass the acc in the earth frame, where linear accelerations average out, and use
         # the filtered vector, seen from the predicted sensor attitude, for the inclination
         wx, wy, wz = west_in_sensor(pw, px, py, pz)
@@ -425,7 +496,7 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, mag_ok, dt,
                 ez += fz
             else:
                 gh = -ONE
-    if cf[C_BIAS_KI] != ZERO:
+    if switch(cf, C_BIAS_KI):
         kb = TWO * dt * cf[C_BIAS_KI]
         st[S_BX] -= kb * ex
         st[S_BY] -= kb * ey
@@ -438,12 +509,27 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, mag_ok, dt,
 
 @kernel
 def write_output(st, cf, flags, out_q, i):  # type: ignore[no-untyped-def]
-    """out_q[i] = (NWU → frame) ⊗ q, or NaN before initialisation."""
+    """out_q[i] = (NWU → frame) ⊗ q, or NaN before initialisation.
+
+    The product keeps only the terms of the rotor's non-zero components (``cf[C_FRAME]``;
+    NWU: w; ENU: w, z; NED: x): 4 to 8 multiplications instead of 16.
+    """
     if flags & FLAG_UNINITIALIZED:
         out_q[i, 0] = out_q[i, 1] = out_q[i, 2] = out_q[i, 3] = np.nan
         return
-    w, x, y, z = _scalar.qmul(cf[C_FW], cf[C_FX], cf[C_FY], cf[C_FZ],
-                              st[S_QW], st[S_QX], st[S_QY], st[S_QZ])
+    qw, qx, qy, qz = st[S_QW], st[S_QX], st[S_QY], st[S_QZ]
+    frame = int(cf[C_FRAME])
+    if frame == FRAME_W:
+        fw = cf[C_FW]
+        w, x, y, z = fw * qw, fw * qx, fw * qy, fw * qz
+    elif frame == FRAME_WZ:
+        fw, fz = cf[C_FW], cf[C_FZ]
+        w, x, y, z = fw * qw - fz * qz, fw * qx - fz * qy, fw * qy + fz * qx, fw * qz + fz * qw
+    elif frame == FRAME_X:
+        fx = cf[C_FX]
+        w, x, y, z = -(fx * qx), fx * qw, -(fx * qz), fx * qy
+    else:
+        w, x, y, z = _scalar.qmul(cf[C_FW], cf[C_FX], cf[C_FY], cf[C_FZ], qw, qx, qy, qz)
     out_q[i, 0], out_q[i, 1], out_q[i, 2], out_q[i, 3] = w, x, y, z
 
 
@@ -484,7 +570,9 @@ def run_many(gyr, acc, mag, dt, k, cf, st, out_q, out_flags, out_bias, out_gate)
     ``gyr``, ``acc`` (S, N, 3); ``mag`` (S, N, 3), or (1, 1, 3) and unused without a
     magnetometer; ``dt`` (S or 1, N or 1) and ``k`` (S or 1, N or 1, 2): per sensor or shared,
     per sample or constant; ``st`` (S, NSTATE); the outputs have a leading axis S. Sensor ``s``
-    runs exactly the loop that :func:`run` runs on it alone.
+    runs the loop that :func:`run` runs on it alone (the same results to rounding: LLVM
+    compiles that copy of the loop inside the parallel one, and may fuse a multiply–add
+    differently).
     """
     # 1 for an array with a row per sensor, 0 for a shared one (index s * step)
     step_mag = 1 if mag.shape[0] > 1 else 0
@@ -493,6 +581,21 @@ def run_many(gyr, acc, mag, dt, k, cf, st, out_q, out_flags, out_bias, out_gate)
     for s in numba.prange(gyr.shape[0]):
         run(gyr[s], acc[s], mag[s * step_mag], dt[s * step_dt], k[s * step_k], cf, st[s],
             out_q[s], out_flags[s], out_bias[s], out_gate[s])
+
+
+@kernel
+def update_core(buf, gx, gy, gz, ax, ay, az, mx, my, mz, c):  # type: ignore[no-untyped-def]
+    """One sample on the streaming filter's buffer, coefficients at ``buf[c:]``: the row written."""
+    row = int(buf[B_ROW])
+    if row >= BLOCK:
+        return UPDATE_FULL
+    st = buf[B_STATE:B_STATE + NSTATE]
+    cf = buf[c:c + NCOEF]
+    flags = step(st, cf, gx, gy, gz, ax, ay, az, mx, my, mz, buf[B_DT], buf[B_K], buf[B_K + 1])
+    write_output(st, cf, flags, buf[NBUF:].reshape(BLOCK, 4), row)
+    buf[B_FLAGS:B_FLAGS + 1].view(np.uint8)[0] = flags
+    buf[B_ROW] = row + 1
+    return row
 
 
 @kernel(inline=False)
@@ -516,14 +619,30 @@ def update_sample(buf, gyr, acc, mag):  # type: ignore[no-untyped-def]
         mx, my, mz, c = buf[B_NOMAG], buf[B_NOMAG + 1], buf[B_NOMAG + 2], B_CF_NOMAG
     else:
         return -3
-    row = int(buf[B_ROW])
-    if row >= BLOCK:
-        return UPDATE_FULL
-    st = buf[B_STATE:B_STATE + NSTATE]
-    cf = buf[c:c + NCOEF]
-    flags = step(st, cf, gyr[0], gyr[1], gyr[2], acc[0], acc[1], acc[2], mx, my, mz,
-                 buf[B_DT], buf[B_K], buf[B_K + 1])
-    write_output(st, cf, flags, buf[NBUF:].reshape(BLOCK, 4), row)
-    buf[B_FLAGS:B_FLAGS + 1].view(np.uint8)[0] = flags
-    buf[B_ROW] = row + 1
-    return row
+    return update_core(buf, gyr[0], gyr[1], gyr[2], acc[0], acc[1], acc[2], mx, my, mz, c)
+
+
+#: C signature of :func:`update_raw` (``rotorfusion._fastupdate`` calls it through a pointer).
+UPDATE_RAW_SIGNATURE = numba.types.int64(numba.types.CPointer(numba.types.float64),
+                                         numba.types.CPointer(numba.types.float64),
+                                         numba.types.CPointer(numba.types.float64),
+                                         numba.types.CPointer(numba.types.float64),
+                                         numba.types.int64)
+
+
+@kernel(inline=False)
+def update_raw(bufp, gp, ap, mp, has_mag):  # type: ignore[no-untyped-def]
+    """:func:`update_sample` on raw pointers, compiled as a C callback for the C fast path.
+
+    ``bufp`` points to the buffer (``NBUF + 4 BLOCK`` entries), ``gp``, ``ap`` to 3 entries
+    each, ``mp`` to 3 entries when ``has_mag`` (else unused: the zeros of ``B_NOMAG`` are read).
+    The caller has checked the lengths; returns the row or ``UPDATE_FULL``.
+    """
+    buf = numba.carray(bufp, (NBUF + 4 * BLOCK,))
+    g = numba.carray(gp, (3,))
+    a = numba.carray(ap, (3,))
+    if has_mag != 0:
+        m = numba.carray(mp, (3,))
+        return update_core(buf, g[0], g[1], g[2], a[0], a[1], a[2], m[0], m[1], m[2], B_CF_MAG)
+    return update_core(buf, g[0], g[1], g[2], a[0], a[1], a[2], buf[B_NOMAG], buf[B_NOMAG + 1],
+                       buf[B_NOMAG + 2], B_CF_NOMAG)
