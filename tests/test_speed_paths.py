@@ -413,3 +413,18 @@ def test_coefficients_are_a_fresh_copy_each_time():
     b = _coefficients(rf.FilterParams(), rf.Frame.ENU, True)
     assert b[K.C_HAS_MAG] == 1.0
     assert b[K.C_ISQRT] == 0.0
+
+
+def test_c_updater_refuses_a_buffer_it_could_overrun():
+    f = rf.RotorFilter(rate=100.0)
+    short = np.zeros(f._buf.shape[0] - 1)
+    with pytest.raises(ValueError, match="size"):
+        f._c.bind(short, f._rows)
+    with pytest.raises(TypeError, match="float64"):
+        f._c.bind(f._buf.astype(np.float32), f._rows)
+    with pytest.raises(TypeError, match="list"):
+        f._c.bind(f._buf, tuple(f._rows))
+    with pytest.raises(TypeError, match="3 arguments"):
+        f._c.step(np.zeros(3), np.zeros(3))
+    with pytest.raises(TypeError, match="float64 vectors"):
+        f._c.step(np.zeros(3), np.zeros(4), None)

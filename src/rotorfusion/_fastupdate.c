@@ -33,6 +33,7 @@ typedef struct {
     Py_ssize_t b_nomag; /* index of the three zeros read for a 6-axis sample */
     double dt;          /* the rate's time step: the fast path runs while buf[b_dt] == dt */
     long long full;     /* the step's answer when every row has been handed out */
+    Py_ssize_t size;    /* entries of buf, all of which the step may read or write */
 } Updater;
 
 /* A float64 vector of 3 aligned, contiguous, native-order entries. */
@@ -117,9 +118,8 @@ set_buffer(Updater *self, PyObject *buf, PyObject *rows)
         PyErr_SetString(PyExc_TypeError, "rows must be a list");
         return -1;
     }
-    if (PyArray_DIM((PyArrayObject *)buf, 0) <= self->b_dt ||
-        PyArray_DIM((PyArrayObject *)buf, 0) < self->b_nomag + 3) {
-        PyErr_SetString(PyExc_ValueError, "buf is too short");
+    if (PyArray_DIM((PyArrayObject *)buf, 0) != self->size) {
+        PyErr_SetString(PyExc_ValueError, "buf does not have the size the step reads and writes");
         return -1;
     }
     Py_INCREF(buf);
@@ -135,18 +135,18 @@ updater_init(PyObject *self_obj, PyObject *args, PyObject *kwds)
 {
     Updater *self = (Updater *)self_obj;
     static char *kwlist[] = {"address", "buf", "rows", "fallback", "renew", "b_dt", "b_nomag",
-                             "dt", "full", NULL};
+                             "dt", "full", "size", NULL};
     unsigned long long address;
     PyObject *buf, *rows, *fallback, *renew;
-    Py_ssize_t b_dt, b_nomag;
+    Py_ssize_t b_dt, b_nomag, size;
     double dt;
     long long full;
-    if (!PyArg_ParseTupleAndKeywords(args, kwds, "KOOOOnndL", kwlist, &address, &buf, &rows,
-                                     &fallback, &renew, &b_dt, &b_nomag, &dt, &full)) {
+    if (!PyArg_ParseTupleAndKeywords(args, kwds, "KOOOOnndLn", kwlist, &address, &buf, &rows,
+                                     &fallback, &renew, &b_dt, &b_nomag, &dt, &full, &size)) {
         return -1;
     }
     if (address == 0 || !PyCallable_Check(fallback) || !PyCallable_Check(renew) || b_dt < 0 ||
-        b_nomag < 0 || full >= 0) {
+        b_nomag < 0 || full >= 0 || size <= b_dt || size < b_nomag + 3) {
         PyErr_SetString(PyExc_ValueError, "bad address, callable, index or code");
         return -1;
     }
@@ -155,6 +155,7 @@ updater_init(PyObject *self_obj, PyObject *args, PyObject *kwds)
     self->b_nomag = b_nomag;
     self->dt = dt;
     self->full = full;
+    self->size = size;
     if (set_buffer(self, buf, rows) < 0) {
         return -1;
     }
@@ -238,8 +239,8 @@ static PyMethodDef updater_methods[] = {
 static PyTypeObject UpdaterType = {
     PyVarObject_HEAD_INIT(NULL, 0)
     .tp_name = "rotorfusion._fastupdate.Updater",
-    .tp_doc = "Updater(address, buf, rows, fallback, renew, b_dt, b_nomag, dt, full): the fast "
-              "path of RotorFilter.update; call it as (gyr, acc, mag, dt).",
+    .tp_doc = "Updater(address, buf, rows, fallback, renew, b_dt, b_nomag, dt, full, size): the "
+              "fast path of RotorFilter.update; call it as (gyr, acc, mag, dt).",
     .tp_basicsize = sizeof(Updater),
     .tp_flags = Py_TPFLAGS_DEFAULT | Py_TPFLAGS_HAVE_GC | Py_TPFLAGS_HAVE_VECTORCALL,
     .tp_new = PyType_GenericNew,

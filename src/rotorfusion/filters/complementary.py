@@ -494,7 +494,8 @@ class RotorFilter:
             self._c = self._fast = _fastupdate.Updater(
                 _update_address(self._spec), self._buf, self._rows, self._update_python,
                 self._new_block, K.B_DT, K.B_NOMAG,
-                math.nan if self._dt is None else self._buf[K.B_DT], K.UPDATE_FULL)
+                math.nan if self._dt is None else self._buf[K.B_DT], K.UPDATE_FULL,
+                self._buf.shape[0])
             self._c_step = self._c.step
 
     @property
@@ -563,8 +564,9 @@ class RotorFilter:
 
     def _update_python(self, gyr: Any, acc: Any, mag: Any = None,
                        dt: float | None = None) -> FloatArray:
-        """:meth:`update` through numba's dispatcher: the path of every call the C fast path
-        does not take (and of every call without it)."""
+        """:meth:`update` for every call the C fast path does not take (another ``dt``, lists,
+        float32, strided views, wrong shapes): set the time step, convert and check, then run
+        the C step; without the extension, the same step through numba's dispatcher."""
         if dt is None:
             if self._dt_set != self._dt:  # no rate, or the last sample had another dt
                 if self._dt is None:
@@ -576,8 +578,9 @@ class RotorFilter:
             try:
                 return self._c_step(gyr, acc, mag)  # type: ignore[no-any-return]
             except TypeError:  # not float64 contiguous vectors: convert, checking each one
-                mag = None if mag is None else _one_sample(mag, "mag")
-                return self._c_step(_one_sample(gyr, "gyr"), _one_sample(acc, "acc"), mag)  # type: ignore[no-any-return]
+                g, a = _one_sample(gyr, "gyr"), _one_sample(acc, "acc")
+                m = None if mag is None else _one_sample(mag, "mag")
+                return self._c_step(g, a, m)  # type: ignore[no-any-return]
         try:
             row = self._kernel(self._buf, gyr, acc, self._nomag if mag is None else mag)
         except TypeError:  # not float64 contiguous vectors: convert, checking each argument
@@ -590,8 +593,7 @@ class RotorFilter:
 
     @functools.cached_property
     def _kernel(self) -> Any:
-        """The numba per-sample kernel, loaded on first use (with the C fast path, only
-        conversions and rare cases need it)."""
+        """The numba per-sample kernel, loaded on first use (only without the C extension)."""
         return _update_kernel(self._spec)
 
     def _new_block(self) -> None:

@@ -92,8 +92,9 @@ ROTOR_FIRST, ROTOR_THIRD, ROTOR_EXACT = 1, 3, 0
 # which corrections run) as the bits of one integer. The kernels read them through
 # isqrt_of / rotor_of / switch: from the coefficients when SPEC is -1 (the generic build, which
 # serves every configuration, the pure-Python twin and the operation counts), or from SPEC
-# itself in a build specialised for one configuration (specialized(fn, spec_of(cf))), where
-# they are compile-time constants and the code of every switched-off feature disappears.
+# itself in a build for one combination (_jit.specialize(fn, dtype, {"SPEC": spec_of(cf)});
+# fuse and RotorFilter make one for the presets' combinations), where they are compile-time
+# constants and the code of every switched-off feature disappears.
 SPEC = -1
 SPEC_ISQRT = 3  # bits 0–1: _scalar.ISQRT_*
 SPEC_ROTOR_SHIFT = 2  # bits 2–3: ROTOR_*
@@ -102,12 +103,12 @@ SPEC_SPLIT = 32
 SPEC_REST = 64
 SPEC_BIAS_KI = 128
 SPEC_ACC_LP = 256
-
-# the output rotor's non-zero components (cf[C_FRAME]): w (NWU), w and z (ENU), x (NED), any
-FRAME_ANY, FRAME_W, FRAME_WZ, FRAME_X = 0, 1, 2, 3
 #: coefficient → bit of the on/off switches (on when the coefficient is not 0)
 SPEC_SWITCHES = {C_STATEFUL: SPEC_STATEFUL, C_SPLIT: SPEC_SPLIT, C_REST: SPEC_REST,
                  C_BIAS_KI: SPEC_BIAS_KI, C_ACC_LP: SPEC_ACC_LP}
+
+# the output rotor's non-zero components (cf[C_FRAME]): w (NWU), w and z (ENU), x (NED), any
+FRAME_ANY, FRAME_W, FRAME_WZ, FRAME_X = 0, 1, 2, 3
 
 # layout of the streaming filter's buffer (rotorfusion.RotorFilter), read by update_sample:
 # a header, then BLOCK output rows of 4, one per sample, each handed out once
