@@ -28,8 +28,9 @@ from numba.extending import intrinsic
 # 'nnan' and 'ninf' are left out on purpose: the step tests samples for NaN and inf, and those
 # flags would let LLVM delete the tests. 'reassoc' is left out too: it lets LLVM regroup sums
 # and products differently where the step is compiled into the batch loop and where it is
-# compiled for one sample (RotorFilter.update), so that the two would no longer agree to the
-# bit; without it they do, and the batch loop is as fast (benchmarks/results/speed_notes.md).
+# compiled for one sample (RotorFilter.update), in every sum and product; without it the two
+# differ only where 'contract' fuses a multiply–add in one copy and not in the other (~1e-16),
+# and the batch loop is as fast (benchmarks/results/speed_notes.md).
 FASTMATH = {"nsz", "arcp", "contract", "afn"}
 
 _PYTHON_TWIN: dict[int, Callable[..., Any]] = {}
