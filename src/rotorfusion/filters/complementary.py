@@ -126,8 +126,21 @@ def _coefficients_cached(params: FilterParams, frame: Frame, has_mag: bool) -> n
     cf[K.C_GYR_RANGE] = np.radians(params.gyr_range_dps)
     cf[K.C_ACC_RANGE] = params.acc_range
     cf[K.C_FRAME] = K.frame_code(cf[K.C_FW:K.C_FZ + 1])
+    # yaw 0 of the output frame before any heading is known (6-axis start): the sensor axis
+    # along the output frame's north is the one seen as north in sensor coordinates
+    cf[K.C_NX:K.C_NZ + 1] = _north_in(frame)
+    # the corrections remember about tau + acc_lp_tau; the residual's direction holds while the
+    # sensor turns less than a radian in that time
+    cf[K.C_BIAS_RATE] = 1.0 / (params.tau + params.acc_lp_tau)
+    cf[K.C_HARD] = 0.0 if params.hard_iron_tau is None else 1.0 / params.hard_iron_tau
     cf.flags.writeable = False
     return cf
+
+
+def _north_in(frame: Frame) -> np.ndarray:
+    """North in the coordinates of ``frame`` (unit vector)."""
+    return {Frame.ENU: np.array([0.0, 1.0, 0.0]), Frame.NED: np.array([1.0, 0.0, 0.0]),
+            Frame.NWU: np.array([1.0, 0.0, 0.0])}[frame]
 
 
 def _weight(tau: float, dt: np.ndarray) -> np.ndarray:

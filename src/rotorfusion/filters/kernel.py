@@ -34,7 +34,18 @@ S_MREJ_T = 18  # time the magnetometer has been rejected, s
 S_GATE_I, S_GATE_H = 19, 20  # the last sample's inclination and heading gate, [0, 1]
 S_AEX, S_AEY, S_AEZ = 21, 22, 23  # acc low-passed in the earth frame (NWU), m/s²
 S_AREJ_T = 24  # time the acc has been implausible against its reference norm, s
-NSTATE = 25
+S_NI, S_NH = 25, 26  # start-up weights of the inclination and heading corrections (1/n; 0: settled)
+S_MREF = 27  # 1 once a magnetic reference (norm and dip) has been accepted
+S_MCN, S_MCD, S_MCT = 28, 29, 30  # candidate field: norm, dip sine, time it has been steady, s
+S_REST_SEEN = 31  # 1 once rest was detected (the gravity reference is then a measured one)
+# online hard-iron estimate: a recursive least-squares sphere fit |m − h|² = r² of the field,
+# in units of the first field norm S_HS: θ = (h, r² − |h|²) and its 4×4 covariance (upper half)
+S_HS = 32  # scale of the fit: the norm of the first field, µT (0 until the first sample)
+S_HX, S_HY, S_HZ, S_HC = 33, 34, 35, 36  # θ: hard iron / S_HS, and r² − |h|² (/ S_HS²)
+S_HP = 37  # P00 P01 P02 P03 P11 P12 P13 P22 P23 P33: 37 … 46
+S_HVR, S_HVC, S_HMR = 47, 48, 49  # low-passed squared spread of |m| raw and corrected; mean |m|
+S_HOK = 50  # 1 while the corrected field is steadier than the raw one (the estimate is applied)
+NSTATE = 51
 
 #: After this long implausible, the current acc (mag) norm becomes the reference, s: a first
 #: sample that was a glitch cannot lock the corrections out for ever.
@@ -65,7 +76,10 @@ C_GAP = 23  # a time step longer than this re-initialises the filter, s
 C_GYR_RANGE = 24  # gyro full scale, rad/s: a component at or beyond it is saturated
 C_ACC_RANGE = 25  # accelerometer full scale, m/s²
 C_FRAME = 26  # which components of the output rotor C_F* are not 0: FRAME_*
-NCOEF = 27
+C_NX, C_NY, C_NZ = 27, 28, 29  # north in sensor axes at yaw 0 of the output frame (6-axis start)
+C_HARD = 30  # forgetting rate of the hard-iron fit, 1/s (0: no estimate)
+C_BIAS_RATE = 31  # rate at which the bias estimation in motion stops, rad/s
+NCOEF = 32
 
 #: |acc| and |mag| outside [1/PLAUSIBLE, PLAUSIBLE] times their reference are not measurements
 #: of gravity or of the earth field (free fall, a shock, a magnet on the sensor, a glitch).
@@ -73,6 +87,33 @@ PLAUSIBLE = 8.0
 
 #: The fast renormalisation takes one Newton step from 1 while | |q|² − 1 | is below this.
 RENORM_NEWTON = 0.0625
+
+#: |acc| up to this many times the gravity reference feeds the earth-frame low-pass (beyond it, a
+#: glitch rather than a reading).
+FEED_PLAUSIBLE = 32.0
+
+#: The first magnetic reference is the first field that stays steady this long, s.
+MAG_FIRST_S = 5.0
+
+#: 1 / time constant with which the candidate field follows a steady field, 1/s.
+MAG_CANDIDATE_LP = 1.0
+
+#: The heading gate on the acceleration (``acc_tol``) never falls below this.
+HEADING_ACC_FLOOR = 0.25
+
+#: Prior variance of the hard-iron fit's parameters, in units of the first field norm (squared).
+HARD_IRON_P0 = 1.0
+
+#: The spreads that decide whether the hard-iron estimate is applied are averaged over this
+#: fraction of the fit's memory.
+HARD_IRON_SPREAD = 4.0
+
+#: The hard-iron estimate is applied once the variance of each offset component is below this
+#: many time steps (in seconds) times the first field norm squared …
+HARD_IRON_EXCITED = 0.3
+
+#: … and dropped when the corrected norm's spread grows past this fraction of the raw one's.
+HARD_IRON_KEEP = 0.8
 
 # per-sample flags
 FLAG_GYR_INVALID = 1  # non-finite gyro: the state was held
@@ -264,7 +305,7 @@ def detect_rest(st, cf, gx, gy, gz, ax, ay, az, dt):  # type: ignore[no-untyped-
     dax, day, daz = ax - st[S_ALX], ay - st[S_ALY], az - st[S_ALZ]
     still = (dgx * dgx + dgy * dgy + dgz * dgz < cf[C_REST_GYR2]
              and st[S_GLX] * st[S_GLX] + st[S_GLY] * st[S_GLY] + st[S_GLZ] * st[S_GLZ]
-             < cf[C_REST_GYR2]
+             < cf[C_BIAS_CLIP] * cf[C_BIAS_CLIP]
              and dax * dax + day * day + daz * daz < cf[C_REST_ACC2])
     if still:
         st[S_REST_T] += dt
@@ -296,6 +337,7 @@ def step(st, cf, gx, gy, gz, ax, ay, az, mx, my, mz, dt, k, kh):  # type: ignore
     qw, qx, qy, qz = st[S_QW], st[S_QX], st[S_QY], st[S_QZ]
     init = st[S_INIT] != ZERO
     isqrt = isqrt_of(cf)
+    split = switch(cf, C_SPLIT)
     if init and dt > cf[C_GAP]:  # do not integrate across a gap: start again from the measurement
         init = False
         flags |= FLAG_GAP
@@ -315,9 +357,12 @@ def step(st, cf, gx, gy, gz, ax, ay, az, mx, my, mz, dt, k, kh):  # type: ignore
         qw, qx, qy, qz = _scalar.qmul(qw, qx, qy, qz, rw, rx, ry, rz)
     na = ax * ax + ay * ay + az * az
     acc_ok = np.isfinite(na) and na > ZERO
+    acc_finite = acc_ok
     if acc_ok and st[S_GNORM] == ZERO:  # no reference yet (e.g. started from q0): this one
         st[S_GNORM] = np.sqrt(na)
         st[S_AEX], st[S_AEY], st[S_AEZ] = ZERO, ZERO, st[S_GNORM]
+    # plausible for the earth-frame low-pass: anything an accelerometer can really read
+    acc_feed = acc_ok and na < FEED_PLAUSIBLE * FEED_PLAUSIBLE * st[S_GNORM] * st[S_GNORM]
     if acc_ok:  # plausible against the reference norm
         g2 = st[S_GNORM] * st[S_GNORM]
         acc_ok = g2 < PLAUSIBLE * PLAUSIBLE * na and na < PLAUSIBLE * PLAUSIBLE * g2
@@ -325,12 +370,13 @@ def step(st, cf, gx, gy, gz, ax, ay, az, mx, my, mz, dt, k, kh):  # type: ignore
             st[S_AREJ_T] = ZERO
         else:
             st[S_AREJ_T] += dt
-            if st[S_AREJ_T] > REFERENCE_RESET_S:
+            if st[S_AREJ_T] > REFERENCE_RESET_S and st[S_REST_SEEN] == ZERO:
                 st[S_GNORM] = np.sqrt(na)
                 st[S_AREJ_T] = ZERO
     if abs(ax) >= cf[C_ACC_RANGE] or abs(ay) >= cf[C_ACC_RANGE] or abs(az) >= cf[C_ACC_RANGE]:
         flags |= FLAG_SATURATED
         acc_ok = False
+        acc_feed = False
     nm = mx * mx + my * my + mz * mz
     mag_ok = cf[C_HAS_MAG] != ZERO and np.isfinite(nm) and nm > ZERO
     if mag_ok and st[S_MNORM] == ZERO and acc_ok:
@@ -355,23 +401,25 @@ def step(st, cf, gx, gy, gz, ax, ay, az, mx, my, mz, dt, k, kh):  # type: ignore
             st[S_BZ] += kb * (st[S_GLZ] - st[S_BZ])
             clip_bias(st, cf)
             st[S_GNORM] += kb * (np.sqrt(ax * ax + ay * ay + az * az) - st[S_GNORM])
+            st[S_REST_SEEN] = ONE
     # 3. the measured rotor, eqs. (5)–(10)
     ok = False
     sw, sx, sy, sz = ONE, ZERO, ZERO, ZERO
-    if acc_ok and (not init or not switch(cf, C_SPLIT)):
+    if acc_ok and (not init or not split):
         if mag_ok:
             sw, sx, sy, sz, ok = dcm_nwu(ax, ay, az, mx, my, mz, isqrt)
         if not ok:
             if cf[C_HAS_MAG] != ZERO:
                 flags |= FLAG_MAG_INVALID
-            # inclination only: the heading of the prediction stands in for the magnetometer
+            # inclination only: the heading of the prediction stands in for the magnetometer,
+            # and before the first orientation the yaw 0 of the output frame
             if init:
                 vx, vy, vz = north_in_sensor(qw, qx, qy, qz)
             else:
-                vx, vy, vz = ONE, ZERO, ZERO
+                vx, vy, vz = cf[C_NX], cf[C_NY], cf[C_NZ]
             sw, sx, sy, sz, ok = dcm_nwu(ax, ay, az, vx, vy, vz, isqrt)
             if not ok:  # acc along the stand-in (only possible before initialisation)
-                sw, sx, sy, sz, ok = dcm_nwu(ax, ay, az, ZERO, ONE, ZERO, isqrt)
+                sw, sx, sy, sz, ok = dcm_nwu(ax, ay, az, vy, vx, vz, isqrt)
     if not init:
         if not ok:
             return flags | FLAG_UNINITIALIZED
@@ -381,10 +429,13 @@ def step(st, cf, gx, gy, gz, ax, ay, az, mx, my, mz, dt, k, kh):  # type: ignore
         flags |= FLAG_INITIALIZED
         st[S_GNORM] = np.sqrt(ax * ax + ay * ay + az * az)
         st[S_AEX], st[S_AEY], st[S_AEZ] = ZERO, ZERO, st[S_GNORM]
-        if mag_ok:
+        if split:  # the corrections start as the mean of the first samples
+            st[S_NI] = ONE
+            st[S_NH] = ONE
+        if mag_ok and st[S_MREF] == ZERO:
             st[S_MNORM] = np.sqrt(mx * mx + my * my + mz * mz)
             st[S_MDIP] = (ax * mx + ay * my + az * mz) / (st[S_GNORM] * st[S_MNORM])
-    elif not switch(cf, C_SPLIT):
+    elif not split:
         if ok:
             if switch(cf, C_STATEFUL):  # eqs. (3)–(4) against the prediction (Fig. 5)
                 sw, sx, sy, sz = stateful_scalar(sw, sx, sy, sz, qw, qx, qy, qz)
@@ -400,9 +451,9 @@ def step(st, cf, gx, gy, gz, ax, ay, az, mx, my, mz, dt, k, kh):  # type: ignore
             qx = a * qx + k * sx
             qy = a * qy + k * sy
             qz = a * qz + k * sz
-    elif acc_ok:
-        qw, qx, qy, qz = split_correction(st, cf, qw, qx, qy, qz, ax, ay, az, mx, my, mz,
-                                          mag_ok, dt, k, kh, isqrt)
+    elif acc_finite:
+        qw, qx, qy, qz = split_correction(st, cf, qw, qx, qy, qz, gx, gy, gz, ax, ay, az,
+                                          mx, my, mz, acc_ok, acc_feed, mag_ok, dt, k, kh, isqrt)
         if st[S_GATE_H] < ZERO:  # the heading rotor could not be formed
             st[S_GATE_H] = ZERO
             if cf[C_HAS_MAG] != ZERO:
@@ -434,8 +485,142 @@ def pull_towards(qw, qx, qy, qz, pw, px, py, pz, sw, sx, sy, sz, g, w):  # type:
 
 
 @kernel
-def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, mag_ok, dt, k, kh,
-                     isqrt):  # type: ignore[no-untyped-def]
+def startup_weight(st, index, k):  # type: ignore[no-untyped-def]
+    """The weight of a correction during start-up: ``max(k, 1/n)`` at its n-th use, so that
+    the first estimate is the mean of the first measurements; then ``k`` for ever."""
+    n = st[index]
+    if n == ZERO:
+        return k
+    nxt = n / (n + ONE)
+    st[index] = nxt if nxt > k else ZERO
+    return n if n > k else k
+
+
+@kernel
+def mag_gate(st, cf, mn, dip, dt):  # type: ignore[no-untyped-def]
+    """The heading gate from the field's norm ``mn`` and dip sine ``dip``, in [0, 1].
+
+    A candidate field follows where the field is now; it becomes the reference once it has
+    been steady for ``MAG_FIRST_S`` (the first one: until then every field is trusted) or,
+    while the reference is rejected, for ``cf[C_MAG_REJ_T]`` (a lasting change of the field,
+    after which the heading converges again as at start-up).
+    """
+    tol_n, tol_d = cf[C_MAG_TOL], cf[C_DIP_TOL]
+    if st[S_MCN] == ZERO:
+        st[S_MCN], st[S_MCD], st[S_MCT] = mn, dip, ZERO
+    elif (gate(mn / st[S_MCN] - ONE, tol_n) > ZERO and gate(dip - st[S_MCD], tol_d) > ZERO):
+        kc = dt * MAG_CANDIDATE_LP
+        st[S_MCN] += kc * (mn - st[S_MCN])
+        st[S_MCD] += kc * (dip - st[S_MCD])
+        st[S_MCT] += dt
+    else:
+        st[S_MCN], st[S_MCD], st[S_MCT] = mn, dip, ZERO
+    if st[S_MREF] <= ZERO:  # no reference yet (0: at start, trust the field; -1: do not)
+        g = ONE if st[S_MREF] == ZERO else ZERO
+        if st[S_MCT] >= MAG_FIRST_S:
+            st[S_MNORM], st[S_MDIP], st[S_MREF] = st[S_MCN], st[S_MCD], ONE
+            st[S_NH] = ONE
+        return g
+    g = gate(mn / st[S_MNORM] - ONE, tol_n) * gate(dip - st[S_MDIP], tol_d)
+    if g > HALF:  # undisturbed: follow slow changes of the field
+        km = dt * cf[C_MAG_REF_LP]
+        st[S_MNORM] += km * (mn - st[S_MNORM])
+        st[S_MDIP] += km * (dip - st[S_MDIP])
+        st[S_MREJ_T] = ZERO
+    else:
+        st[S_MREJ_T] += dt
+        if st[S_MREJ_T] >= cf[C_MAG_REJ_T] and st[S_MCT] >= cf[C_MAG_REJ_T]:
+            st[S_MNORM], st[S_MDIP] = st[S_MCN], st[S_MCD]  # a lasting change: the new field
+            st[S_MREJ_T] = ZERO
+            st[S_NH] = ONE
+    return g
+
+
+@kernel
+def hard_iron(st, cf, mx, my, mz, dt):  # type: ignore[no-untyped-def]
+    """Update the hard-iron fit with one field sample; returns the field to use, µT.
+
+    The earth field's norm is constant while the sensor rotates, so the readings lie on a
+    sphere ``|m − h| = r`` about the hard-iron offset ``h`` (an isotropic scale only changes
+    ``r``). Written as ``|m|² = 2 m·h + (r² − |h|²)`` the fit is linear in
+    ``θ = (h, r² − |h|²)``: recursive least squares with forgetting ``exp(−dt·cf[C_HARD])``,
+    starting from ``h = 0``. The estimate is applied while it makes the field's norm steadier
+    than the raw readings are (rotation about one axis alone cannot fix ``h``; then it stays
+    near its prior 0 and the raw field is used).
+    """
+    if st[S_HS] == ZERO:  # first sample: the scale of the fit, a prior r = 1, h = 0
+        st[S_HS] = np.sqrt(mx * mx + my * my + mz * mz)
+        st[S_HC] = ONE
+        st[S_HP] = st[S_HP + 4] = st[S_HP + 7] = HARD_IRON_P0
+        st[S_HP + 9] = HARD_IRON_P0
+        st[S_HMR] = ONE
+        return mx, my, mz
+    sc = ONE / st[S_HS]
+    x, y, z = mx * sc, my * sc, mz * sc
+    f0, f1, f2, f3 = TWO * x, TWO * y, TWO * z, ONE  # regressor φ
+    p00, p01, p02, p03 = st[S_HP], st[S_HP + 1], st[S_HP + 2], st[S_HP + 3]
+    p11, p12, p13 = st[S_HP + 4], st[S_HP + 5], st[S_HP + 6]
+    p22, p23, p33 = st[S_HP + 7], st[S_HP + 8], st[S_HP + 9]
+    k0 = p00 * f0 + p01 * f1 + p02 * f2 + p03 * f3  # P φ
+    k1 = p01 * f0 + p11 * f1 + p12 * f2 + p13 * f3
+    k2 = p02 * f0 + p12 * f1 + p22 * f2 + p23 * f3
+    k3 = p03 * f0 + p13 * f1 + p23 * f2 + p33 * f3
+    lam = ONE - dt * cf[C_HARD]
+    den = lam + f0 * k0 + f1 * k1 + f2 * k2 + f3 * k3
+    r2 = x * x + y * y + z * z
+    err = r2 - (f0 * st[S_HX] + f1 * st[S_HY] + f2 * st[S_HZ] + f3 * st[S_HC])
+    if not (den > ZERO and np.isfinite(err)):
+        return mx, my, mz
+    e = err / den
+    st[S_HX] += k0 * e
+    st[S_HY] += k1 * e
+    st[S_HZ] += k2 * e
+    st[S_HC] += k3 * e
+    il, idn = ONE / lam, ONE / den
+    st[S_HP] = (p00 - k0 * k0 * idn) * il
+    st[S_HP + 1] = (p01 - k0 * k1 * idn) * il
+    st[S_HP + 2] = (p02 - k0 * k2 * idn) * il
+    st[S_HP + 3] = (p03 - k0 * k3 * idn) * il
+    st[S_HP + 4] = (p11 - k1 * k1 * idn) * il
+    st[S_HP + 5] = (p12 - k1 * k2 * idn) * il
+    st[S_HP + 6] = (p13 - k1 * k3 * idn) * il
+    st[S_HP + 7] = (p22 - k2 * k2 * idn) * il
+    st[S_HP + 8] = (p23 - k2 * k3 * idn) * il
+    st[S_HP + 9] = (p33 - k3 * k3 * idn) * il
+    # is the corrected field steadier than the raw one? compare low-passed squared spreads
+    hx, hy, hz = st[S_HX], st[S_HY], st[S_HZ]
+    rr = st[S_HC] + hx * hx + hy * hy + hz * hz  # r²
+    ka = dt * cf[C_HARD] * HARD_IRON_SPREAD
+    raw = np.sqrt(r2)
+    st[S_HMR] += ka * (raw - st[S_HMR])
+    dx, dy, dz = x - hx, y - hy, z - hz
+    cor = np.sqrt(dx * dx + dy * dy + dz * dz)
+    rad = np.sqrt(rr) if rr > ZERO else cor
+    st[S_HVR] += ka * ((raw - st[S_HMR]) * (raw - st[S_HMR]) - st[S_HVR])
+    st[S_HVC] += ka * ((cor - rad) * (cor - rad) - st[S_HVC])
+    # applied once the rotations seen fix h (its variance small: several axes, tens of
+    # seconds) and it makes the norm clearly steadier; dropped when it no longer does
+    pmax = HARD_IRON_EXCITED * dt
+    excited = st[S_HP] < pmax and st[S_HP + 4] < pmax and st[S_HP + 7] < pmax
+    if st[S_HOK] == ZERO:
+        use = ONE if excited and st[S_HVC] < HALF * st[S_HVR] else ZERO
+    else:
+        use = ONE if st[S_HVC] < HARD_IRON_KEEP * st[S_HVR] else ZERO
+    if use != st[S_HOK]:  # another field from now on: learn its reference, converge again
+        st[S_HOK] = use
+        st[S_MREF] = -ONE  # re-learn the reference, trusting no field until one is steady
+        st[S_MCN] = ZERO
+        st[S_MREJ_T] = ZERO
+        st[S_NH] = ONE
+    if use == ZERO:
+        return mx, my, mz
+    s0 = st[S_HS]
+    return mx - hx * s0, my - hy * s0, mz - hz * s0
+
+
+@kernel
+def split_correction(st, cf, pw, px, py, pz, gx, gy, gz, ax, ay, az, mx, my, mz, acc_ok,
+                     acc_feed, mag_ok, dt, k, kh, isqrt):  # type: ignore[no-untyped-def]
     """Separate, gated inclination and heading corrections: a three-way stateful blend.
 
     ``s_i = dcm(acc, north of p)`` differs from the prediction ``p`` only in inclination and
@@ -446,59 +631,73 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, mag_ok, dt,
     the gyro bias estimate.
     """
     an = np.sqrt(ax * ax + ay * ay + az * az)
-    gi = gate(an - st[S_GNORM], cf[C_ACC_TOL])
     # the rows of the rotation matrix of p: north, west and up of the prediction in the sensor
     # frame (computed once for the rotor references and the earth-frame low-pass)
     vx, vy, vz = north_in_sensor(pw, px, py, pz)
     ux, uy, uz = up_in_sensor(pw, px, py, pz)
+    ki = startup_weight(st, S_NI, k)
     if switch(cf, C_ACC_LP):
-        # low-pass the acc in the earth frame, where linear accelerations average out, and use
-        # the filtered vector, seen from the predicted sensor attitude, for the inclination
+        # low-pass the acc in the earth frame, where linear accelerations average out (every
+        # reading an accelerometer can give is averaged, not only the plausible ones: the mean
+        # of a linear acceleration is zero only over all of it), and use the filtered vector,
+        # seen from the predicted sensor attitude, for the inclination
         wx, wy, wz = west_in_sensor(pw, px, py, pz)
-        ka = dt * cf[C_ACC_LP]
-        st[S_AEX] += ka * (vx * ax + vy * ay + vz * az - st[S_AEX])
-        st[S_AEY] += ka * (wx * ax + wy * ay + wz * az - st[S_AEY])
-        st[S_AEZ] += ka * (ux * ax + uy * ay + uz * az - st[S_AEZ])
-        ax = vx * st[S_AEX] + wx * st[S_AEY] + ux * st[S_AEZ]
-        ay = vy * st[S_AEX] + wy * st[S_AEY] + uy * st[S_AEZ]
-        az = vz * st[S_AEX] + wz * st[S_AEY] + uz * st[S_AEZ]
-    sw, sx, sy, sz, ok = triad_rotor(ax, ay, az, vx, vy, vz, False, isqrt)
+        if acc_feed:
+            ka = dt * cf[C_ACC_LP]
+            if ki > ka:
+                ka = ki
+            st[S_AEX] += ka * (vx * ax + vy * ay + vz * az - st[S_AEX])
+            st[S_AEY] += ka * (wx * ax + wy * ay + wz * az - st[S_AEY])
+            st[S_AEZ] += ka * (ux * ax + uy * ay + uz * az - st[S_AEZ])
+        fx = vx * st[S_AEX] + wx * st[S_AEY] + ux * st[S_AEZ]
+        fy = vy * st[S_AEX] + wy * st[S_AEY] + uy * st[S_AEZ]
+        fz = vz * st[S_AEX] + wz * st[S_AEY] + uz * st[S_AEZ]
+        fn = np.sqrt(st[S_AEX] * st[S_AEX] + st[S_AEY] * st[S_AEY] + st[S_AEZ] * st[S_AEZ])
+        if st[S_NI] > ZERO:  # start-up: gravity is the norm of the mean, not of one sample
+            st[S_GNORM] = fn
+        gi = ONE
+    else:
+        fx, fy, fz = ax, ay, az
+        gi = gate(an - st[S_GNORM], cf[C_ACC_TOL]) if acc_ok else ZERO
+    sw, sx, sy, sz, ok = triad_rotor(fx, fy, fz, vx, vy, vz, False, isqrt)
     qw, qx, qy, qz = pw, px, py, pz
     ex, ey, ez = ZERO, ZERO, ZERO
-    if ok:
+    if ok and gi > ZERO:
         qw, qx, qy, qz, ex, ey, ez = pull_towards(qw, qx, qy, qz, pw, px, py, pz,
-                                                  sw, sx, sy, sz, gi, gi * k)
+                                                  sw, sx, sy, sz, gi, gi * ki)
     else:
         gi = ZERO
     gh = -ONE  # "no heading rotor"
-    if mag_ok:
+    if mag_ok and cf[C_HARD] != ZERO:
+        mx, my, mz = hard_iron(st, cf, mx, my, mz, dt)
+    if mag_ok and acc_ok:
         mn = np.sqrt(mx * mx + my * my + mz * mz)
         if mn > ZERO:
-            dip = (ax * mx + ay * my + az * mz) / (an * mn)
-            gh = gi * gate(mn / st[S_MNORM] - ONE, cf[C_MAG_TOL]) * gate(dip - st[S_MDIP],
-                                                                        cf[C_DIP_TOL])
-            if gh > HALF:  # undisturbed: follow slow changes of the field
-                km = dt * cf[C_MAG_REF_LP]
-                st[S_MNORM] += km * (mn - st[S_MNORM])
-                st[S_MDIP] += km * (dip - st[S_MDIP])
-                st[S_MREJ_T] = ZERO
-            else:
-                st[S_MREJ_T] += dt
-                if st[S_MREJ_T] > cf[C_MAG_REJ_T]:  # a lasting change: take the new field
-                    st[S_MNORM] = mn
-                    st[S_MDIP] = dip
-                    st[S_MREJ_T] = ZERO
+            # the dip against the predicted up: a linear acceleration does not change it
+            dip = (ux * mx + uy * my + uz * mz) / mn
+            # while the acc is far from g the predicted up may be off, and the heading rotor
+            # with it (a tilt error δ turns the magnetic heading by about δ·tan(dip)): trust it
+            # less, but never stop correcting the heading for long accelerations
+            ga = gate(an - st[S_GNORM], cf[C_ACC_TOL])
+            if ga < HEADING_ACC_FLOOR:
+                ga = HEADING_ACC_FLOOR
+            gh = ga * mag_gate(st, cf, mn, dip, dt)
             hw, hx, hy, hz, okh = triad_rotor(ux, uy, uz, mx, my, mz, True, isqrt)
             if okh:
+                khe = startup_weight(st, S_NH, kh) if gh > HALF else kh
                 qw, qx, qy, qz, fx, fy, fz = pull_towards(qw, qx, qy, qz, pw, px, py, pz,
-                                                          hw, hx, hy, hz, gh, gh * kh)
+                                                          hw, hx, hy, hz, gh, gh * khe)
                 ex += fx
                 ey += fy
                 ez += fz
             else:
                 gh = -ONE
     if switch(cf, C_BIAS_KI):
-        kb = TWO * dt * cf[C_BIAS_KI]
+        # the residuals measure the bias only while the sensor turns little during the
+        # corrections' memory: faster, their direction in the sensor frame no longer matches
+        # the drift that caused them (the estimate would walk away)
+        rx, ry, rz = gx - st[S_BX], gy - st[S_BY], gz - st[S_BZ]
+        kb = TWO * dt * cf[C_BIAS_KI] * gate(np.sqrt(rx * rx + ry * ry + rz * rz), cf[C_BIAS_RATE])
         st[S_BX] -= kb * ex
         st[S_BY] -= kb * ey
         st[S_BZ] -= kb * ez

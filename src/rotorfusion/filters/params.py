@@ -26,6 +26,7 @@ def _check_number(name: str, value: Any, *, positive: bool) -> None:
 _EXTENSIONS_OFF: dict[str, Any] = {
     "tau_heading": None, "rest_bias": False, "bias_tau_motion": math.inf, "acc_tol": 0.0,
     "mag_norm_tol": 0.0, "dip_tol": 0.0, "acc_lp_tau": 0.0, "gap_s": math.inf,
+    "hard_iron_tau": None,
 }
 
 
@@ -143,13 +144,14 @@ class FilterParams:
     rest_filter_tau: float = 0.5
     bias_tau_rest: float = 1.0
     bias_tau_motion: float = math.inf
-    bias_clip_dps: float = 2.0
-    acc_tol: float = 0.0
+    bias_clip_dps: float = 5.0
+    acc_tol: float = 2.0
     mag_norm_tol: float = 0.1
     dip_tol: float = 0.1
     mag_ref_tau: float = 10.0
     mag_reject_s: float = 60.0
     acc_lp_tau: float = 1.5
+    hard_iron_tau: float | None = 300.0
     gap_s: float = 1.0
     gyr_range_dps: float = math.inf
     acc_range: float = math.inf
@@ -178,6 +180,8 @@ class FilterParams:
             _check_number(name, getattr(self, name), positive=False)
         if self.tau_heading is not None:
             _check_number("tau_heading", self.tau_heading, positive=True)
+        if self.hard_iron_tau is not None:
+            _check_number("hard_iron_tau", self.hard_iron_tau, positive=True)
         if not isinstance(self.rest_bias, bool):
             raise TypeError(f"rest_bias must be a bool, got {type(self.rest_bias).__name__}")
         if self.inv_sqrt not in ISQRT_METHODS:
