@@ -5,7 +5,7 @@ sensor-to-earth orientations, ENU by default; gyroscope rad/s, accelerometer m/s
 magnetometer µT, time s.
 """
 
-from . import conventions, fastmath, io, metrics, quaternion, simulate, stateful, vectors
+from . import conventions, fastmath, io, metrics, perturb, quaternion, simulate, stateful, vectors
 from .conventions import Frame
 from .filters import FilterParams, FusionResult, RotorFilter, fuse
 
@@ -21,6 +21,7 @@ __all__ = [
     "fuse",
     "io",
     "metrics",
+    "perturb",
     "quaternion",
     "simulate",
     "stateful",
