@@ -73,6 +73,10 @@ class FusionResult:
     gate : ndarray (N, 2)
         Inclination and heading gates after each sample, in [0, 1]: the fraction of the nominal
         correction applied (1 when gating is off or with a single blend).
+    mag_offset : ndarray (3,) or None
+        The online hard-iron estimate at the end of the recording, µT, sensor frame (``mag``
+        minus this is what the heading used), zeros while it was not applied
+        (``FilterParams.hard_iron_tau``); (S, 3) for S sensors.
     """
 
     quat: FloatArray
@@ -80,6 +84,7 @@ class FusionResult:
     frame: Frame
     bias: FloatArray
     gate: FloatArray
+    mag_offset: FloatArray | None = None
 
     @property
     def valid(self) -> np.ndarray:
@@ -126,21 +131,20 @@ def _coefficients_cached(params: FilterParams, frame: Frame, has_mag: bool) -> n
     cf[K.C_GYR_RANGE] = np.radians(params.gyr_range_dps)
     cf[K.C_ACC_RANGE] = params.acc_range
     cf[K.C_FRAME] = K.frame_code(cf[K.C_FW:K.C_FZ + 1])
-    # yaw 0 of the output frame before any heading is known (6-axis start): the sensor axis
-    # along the output frame's north is the one seen as north in sensor coordinates
-    cf[K.C_NX:K.C_NZ + 1] = _north_in(frame)
-    # the corrections remember about tau + acc_lp_tau; the residual's direction holds while the
-    # sensor turns less than a radian in that time
-    cf[K.C_BIAS_RATE] = 1.0 / (params.tau + params.acc_lp_tau)
+    # yaw 0 of the output frame before any heading is known (6-axis start): the DCM rotor with
+    # sensor x as north, turned about the vertical to where the output frame's yaw 0 points
+    cf[K.C_YAW_W], cf[K.C_YAW_Z] = _yaw_zero_rotor(frame)
     cf[K.C_HARD] = 0.0 if params.hard_iron_tau is None else 1.0 / params.hard_iron_tau
     cf.flags.writeable = False
     return cf
 
 
-def _north_in(frame: Frame) -> np.ndarray:
-    """North in the coordinates of ``frame`` (unit vector)."""
-    return {Frame.ENU: np.array([0.0, 1.0, 0.0]), Frame.NED: np.array([1.0, 0.0, 0.0]),
-            Frame.NWU: np.array([1.0, 0.0, 0.0])}[frame]
+def _yaw_zero_rotor(frame: Frame) -> tuple[float, float]:
+    """(w, z) of the NWU rotation about up that turns "sensor x to north" into yaw 0 of
+    ``frame`` (ENU: x to east, a turn by −90°; NED and NWU: x to north already)."""
+    if frame == Frame.ENU:
+        return math.sqrt(0.5), -math.sqrt(0.5)
+    return 1.0, 0.0
 
 
 def _weight(tau: float, dt: np.ndarray) -> np.ndarray:
@@ -318,7 +322,8 @@ def _as_dtype(res: FusionResult, dtype: np.dtype) -> FusionResult:
     if res.quat.dtype == dtype:
         return res
     return FusionResult(quat=res.quat.astype(dtype), flags=res.flags, frame=res.frame,
-                        bias=res.bias.astype(dtype), gate=res.gate.astype(dtype))
+                        bias=res.bias.astype(dtype), gate=res.gate.astype(dtype),
+                        mag_offset=res.mag_offset)
 
 
 @functools.cache
@@ -367,7 +372,14 @@ def run_pass(g: FloatArray, a: FloatArray, m: FloatArray | None, dt: np.ndarray,
                                 out_bias, out_gate)
     if s is not st:
         st[:] = s
-    return FusionResult(quat=out_q, flags=out_flags, frame=frame, bias=out_bias, gate=out_gate)
+    return FusionResult(quat=out_q, flags=out_flags, frame=frame, bias=out_bias, gate=out_gate,
+                        mag_offset=mag_offset_of(st))
+
+
+def mag_offset_of(st: np.ndarray) -> FloatArray:
+    """The applied hard-iron estimate of a state vector (or (S, NSTATE) states), µT."""
+    h = st[..., K.S_HX:K.S_HZ + 1] * st[..., K.S_HS, None]
+    return np.where(st[..., K.S_HOK, None] != 0, h, 0.0).astype(np.float64)
 
 
 def _check_stack(x: Any, name: str, shape: tuple[int, ...], dtype: np.dtype) -> FloatArray:
@@ -405,7 +417,10 @@ def _fuse_sensors(g: FloatArray, acc: Any, mag: Any, rate: Any, timestamps: Any,
         return _as_dtype(FusionResult(quat=np.stack([r.quat for r in parts]),
                                       flags=np.stack([r.flags for r in parts]), frame=frame,
                                       bias=np.stack([r.bias for r in parts]),
-                                      gate=np.stack([r.gate for r in parts])), dtype)
+                                      gate=np.stack([r.gate for r in parts]),
+                                      mag_offset=np.stack([np.zeros(3) if r.mag_offset is None
+                                                           else r.mag_offset for r in parts])),
+                         dtype)
     k = _measurement_weight(params, dt).astype(dtype, copy=False)
     cf = _coefficients(params, frame, m is not None).astype(dtype, copy=False)
     out_q = np.empty((ns, n, 4), dtype=dtype)
@@ -413,10 +428,12 @@ def _fuse_sensors(g: FloatArray, acc: Any, mag: Any, rate: Any, timestamps: Any,
     out_bias = np.empty((ns, n, 3), dtype=dtype)
     out_gate = np.empty((ns, n, 2), dtype=dtype)
     mm = np.zeros((1, 1, 3), dtype=dtype) if m is None else m
+    sts = st.astype(dtype)
     with numba.parallel_chunksize(1):  # threads take sensors one by one: a busy core does fewer
-        _batch_kernel(K.run_many, dtype, cf)(g, a, mm, dt.astype(dtype), k, cf, st.astype(dtype),
+        _batch_kernel(K.run_many, dtype, cf)(g, a, mm, dt.astype(dtype), k, cf, sts,
                                          out_q, out_flags, out_bias, out_gate)
-    return FusionResult(quat=out_q, flags=out_flags, frame=frame, bias=out_bias, gate=out_gate)
+    return FusionResult(quat=out_q, flags=out_flags, frame=frame, bias=out_bias, gate=out_gate,
+                        mag_offset=mag_offset_of(sts))
 
 
 def _update_kernel(constants: dict[str, int]) -> Any:
@@ -636,6 +653,7 @@ class RotorFilter:
             "quat_nwu": [float(v) for v in self._st[K.S_QW:K.S_QZ + 1]],
             "gyr_bias": [float(v) for v in self._st[K.S_BX:K.S_BZ + 1]],
             "initialized": bool(self._st[K.S_INIT] != 0.0),
+            "mag_offset_ut": [float(v) for v in mag_offset_of(self._st)],
             "internal": [float(v) for v in self._st],
             "params": self._params.to_dict(),
             "frame": self._frame.value,

@@ -76,10 +76,9 @@ C_GAP = 23  # a time step longer than this re-initialises the filter, s
 C_GYR_RANGE = 24  # gyro full scale, rad/s: a component at or beyond it is saturated
 C_ACC_RANGE = 25  # accelerometer full scale, m/s²
 C_FRAME = 26  # which components of the output rotor C_F* are not 0: FRAME_*
-C_NX, C_NY, C_NZ = 27, 28, 29  # north in sensor axes at yaw 0 of the output frame (6-axis start)
-C_HARD = 30  # forgetting rate of the hard-iron fit, 1/s (0: no estimate)
-C_BIAS_RATE = 31  # rate at which the bias estimation in motion stops, rad/s
-NCOEF = 32
+C_YAW_W, C_YAW_Z = 27, 28  # rotor (w, 0, 0, z) about NWU up from x-north to yaw 0 of the output
+C_HARD = 29  # forgetting rate of the hard-iron fit, 1/s (0: no estimate)
+NCOEF = 30
 
 #: |acc| and |mag| outside [1/PLAUSIBLE, PLAUSIBLE] times their reference are not measurements
 #: of gravity or of the earth field (free fall, a shock, a magnet on the sensor, a glitch).
@@ -114,6 +113,10 @@ HARD_IRON_EXCITED = 0.3
 
 #: … and dropped when the corrected norm's spread grows past this fraction of the raw one's.
 HARD_IRON_KEEP = 0.8
+
+#: Only a raw norm that varies by more than this fraction of the field (rms) is corrected: a
+#: calibrated magnetometer's norm varies by its noise and a percent or so, and is left alone.
+HARD_IRON_MIN_SPREAD = 0.03
 
 # per-sample flags
 FLAG_GYR_INVALID = 1  # non-finite gyro: the state was held
@@ -290,7 +293,7 @@ def detect_rest(st, cf, gx, gy, gz, ax, ay, az, dt):  # type: ignore[no-untyped-
     """Update the rest detector; True when the sensor has been still for long enough.
 
     Still means: the gyro and the acc stay within the thresholds of their low-passed values,
-    and the low-passed gyro itself is small (a constant rotation is not rest).
+    and the low-passed gyro itself is a plausible offset (a faster steady rotation is not rest).
     """
     k = dt * cf[C_REST_LP]
     if k > ONE:
@@ -411,15 +414,18 @@ def step(st, cf, gx, gy, gz, ax, ay, az, mx, my, mz, dt, k, kh):  # type: ignore
         if not ok:
             if cf[C_HAS_MAG] != ZERO:
                 flags |= FLAG_MAG_INVALID
-            # inclination only: the heading of the prediction stands in for the magnetometer,
-            # and before the first orientation the yaw 0 of the output frame
+            # inclination only: the heading of the prediction stands in for the magnetometer
+            # (before the first orientation: sensor x to north, turned below to yaw 0)
             if init:
                 vx, vy, vz = north_in_sensor(qw, qx, qy, qz)
             else:
-                vx, vy, vz = cf[C_NX], cf[C_NY], cf[C_NZ]
+                vx, vy, vz = ONE, ZERO, ZERO
             sw, sx, sy, sz, ok = dcm_nwu(ax, ay, az, vx, vy, vz, isqrt)
             if not ok:  # acc along the stand-in (only possible before initialisation)
-                sw, sx, sy, sz, ok = dcm_nwu(ax, ay, az, vy, vx, vz, isqrt)
+                sw, sx, sy, sz, ok = dcm_nwu(ax, ay, az, ZERO, ONE, ZERO, isqrt)
+            if ok and not init:  # the first orientation has yaw 0 in the output frame
+                sw, sx, sy, sz = _scalar.qmul(cf[C_YAW_W], ZERO, ZERO, cf[C_YAW_Z],
+                                              sw, sx, sy, sz)
     if not init:
         if not ok:
             return flags | FLAG_UNINITIALIZED
@@ -452,8 +458,8 @@ def step(st, cf, gx, gy, gz, ax, ay, az, mx, my, mz, dt, k, kh):  # type: ignore
             qy = a * qy + k * sy
             qz = a * qz + k * sz
     elif acc_finite:
-        qw, qx, qy, qz = split_correction(st, cf, qw, qx, qy, qz, gx, gy, gz, ax, ay, az,
-                                          mx, my, mz, acc_ok, acc_feed, mag_ok, dt, k, kh, isqrt)
+        qw, qx, qy, qz = split_correction(st, cf, qw, qx, qy, qz, ax, ay, az, mx, my, mz,
+                                          acc_ok, acc_feed, mag_ok, dt, k, kh, isqrt)
         if st[S_GATE_H] < ZERO:  # the heading rotor could not be formed
             st[S_GATE_H] = ZERO
             if cf[C_HAS_MAG] != ZERO:
@@ -518,8 +524,9 @@ def mag_gate(st, cf, mn, dip, dt):  # type: ignore[no-untyped-def]
     if st[S_MREF] <= ZERO:  # no reference yet (0: at start, trust the field; -1: do not)
         g = ONE if st[S_MREF] == ZERO else ZERO
         if st[S_MCT] >= MAG_FIRST_S:
+            if st[S_MREF] < ZERO:  # after a switch of the hard-iron estimate: converge again
+                st[S_NH] = ONE
             st[S_MNORM], st[S_MDIP], st[S_MREF] = st[S_MCN], st[S_MCD], ONE
-            st[S_NH] = ONE
         return g
     g = gate(mn / st[S_MNORM] - ONE, tol_n) * gate(dip - st[S_MDIP], tol_d)
     if g > HALF:  # undisturbed: follow slow changes of the field
@@ -543,10 +550,12 @@ def hard_iron(st, cf, mx, my, mz, dt):  # type: ignore[no-untyped-def]
     The earth field's norm is constant while the sensor rotates, so the readings lie on a
     sphere ``|m − h| = r`` about the hard-iron offset ``h`` (an isotropic scale only changes
     ``r``). Written as ``|m|² = 2 m·h + (r² − |h|²)`` the fit is linear in
-    ``θ = (h, r² − |h|²)``: recursive least squares with forgetting ``exp(−dt·cf[C_HARD])``,
-    starting from ``h = 0``. The estimate is applied while it makes the field's norm steadier
-    than the raw readings are (rotation about one axis alone cannot fix ``h``; then it stays
-    near its prior 0 and the raw field is used).
+    ``θ = (h, r² − |h|²)``: recursive least squares with forgetting ``1 − dt·cf[C_HARD]``,
+    starting from ``h = 0``. The estimate is applied once the rotations seen fix ``h`` (rotation
+    about one axis alone cannot; then it stays near its prior 0), the raw norm varies by more
+    than ``HARD_IRON_MIN_SPREAD`` and the corrected norm varies by less than half as much; it
+    is dropped when the corrected norm's spread grows past ``HARD_IRON_KEEP`` of the raw one's.
+    Each switch makes the heading learn its magnetic reference anew.
     """
     if st[S_HS] == ZERO:  # first sample: the scale of the fit, a prior r = 1, h = 0
         st[S_HS] = np.sqrt(mx * mx + my * my + mz * mz)
@@ -603,7 +612,8 @@ def hard_iron(st, cf, mx, my, mz, dt):  # type: ignore[no-untyped-def]
     pmax = HARD_IRON_EXCITED * dt
     excited = st[S_HP] < pmax and st[S_HP + 4] < pmax and st[S_HP + 7] < pmax
     if st[S_HOK] == ZERO:
-        use = ONE if excited and st[S_HVC] < HALF * st[S_HVR] else ZERO
+        use = ONE if (excited and st[S_HVC] < HALF * st[S_HVR]
+                      and st[S_HVR] > HARD_IRON_MIN_SPREAD * HARD_IRON_MIN_SPREAD) else ZERO
     else:
         use = ONE if st[S_HVC] < HARD_IRON_KEEP * st[S_HVR] else ZERO
     if use != st[S_HOK]:  # another field from now on: learn its reference, converge again
@@ -619,8 +629,8 @@ def hard_iron(st, cf, mx, my, mz, dt):  # type: ignore[no-untyped-def]
 
 
 @kernel
-def split_correction(st, cf, pw, px, py, pz, gx, gy, gz, ax, ay, az, mx, my, mz, acc_ok,
-                     acc_feed, mag_ok, dt, k, kh, isqrt):  # type: ignore[no-untyped-def]
+def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok, acc_feed, mag_ok,
+                     dt, k, kh, isqrt):  # type: ignore[no-untyped-def]
     """Separate, gated inclination and heading corrections: a three-way stateful blend.
 
     ``s_i = dcm(acc, north of p)`` differs from the prediction ``p`` only in inclination and
@@ -657,7 +667,7 @@ def split_correction(st, cf, pw, px, py, pz, gx, gy, gz, ax, ay, az, mx, my, mz,
             st[S_GNORM] = fn
         gi = ONE
     else:
-        fx, fy, fz = ax, ay, az
+        fx, fy, fz, fn = ax, ay, az, an
         gi = gate(an - st[S_GNORM], cf[C_ACC_TOL]) if acc_ok else ZERO
     sw, sx, sy, sz, ok = triad_rotor(fx, fy, fz, vx, vy, vz, False, isqrt)
     qw, qx, qy, qz = pw, px, py, pz
@@ -673,8 +683,9 @@ def split_correction(st, cf, pw, px, py, pz, gx, gy, gz, ax, ay, az, mx, my, mz,
     if mag_ok and acc_ok:
         mn = np.sqrt(mx * mx + my * my + mz * mz)
         if mn > ZERO:
-            # the dip against the predicted up: a linear acceleration does not change it
-            dip = (ux * mx + uy * my + uz * mz) / mn
+            # the dip against the low-passed acc, seen from the prediction: linear accelerations
+            # average out there, and an error of the predicted inclination does not enter
+            dip = (fx * mx + fy * my + fz * mz) / (fn * mn)
             # while the acc is far from g the predicted up may be off, and the heading rotor
             # with it (a tilt error δ turns the magnetic heading by about δ·tan(dip)): trust it
             # less, but never stop correcting the heading for long accelerations
@@ -693,11 +704,7 @@ def split_correction(st, cf, pw, px, py, pz, gx, gy, gz, ax, ay, az, mx, my, mz,
             else:
                 gh = -ONE
     if switch(cf, C_BIAS_KI):
-        # the residuals measure the bias only while the sensor turns little during the
-        # corrections' memory: faster, their direction in the sensor frame no longer matches
-        # the drift that caused them (the estimate would walk away)
-        rx, ry, rz = gx - st[S_BX], gy - st[S_BY], gz - st[S_BZ]
-        kb = TWO * dt * cf[C_BIAS_KI] * gate(np.sqrt(rx * rx + ry * ry + rz * rz), cf[C_BIAS_RATE])
+        kb = TWO * dt * cf[C_BIAS_KI]
         st[S_BX] -= kb * ex
         st[S_BY] -= kb * ey
         st[S_BZ] -= kb * ez

@@ -56,4 +56,5 @@ def smooth(g: FloatArray, a: FloatArray, m: FloatArray | None, dt: np.ndarray,
     q = quat.normalize(fwd.quat + stateful_sign(qb, fwd.quat))
     bias = 0.5 * (fwd.bias - back.bias[::-1])
     gate = 0.5 * (fwd.gate + back.gate[::-1])
-    return FusionResult(quat=q, flags=fwd.flags, frame=frame, bias=bias, gate=gate)
+    return FusionResult(quat=q, flags=fwd.flags, frame=frame, bias=bias, gate=gate,
+                        mag_offset=fwd.mag_offset)

@@ -34,9 +34,11 @@ _EXTENSIONS_OFF: dict[str, Any] = {
 class FilterParams:
     """Parameters of :class:`rotorfusion.RotorFilter` and :func:`rotorfusion.fuse`.
 
-    The defaults are the configuration tuned on the ten BROAD trials of the developer subset
-    (one parameter set for all trials; ``benchmarks/tuning.py`` records the grid search and the
-    leave-one-out check). :meth:`paper` gives the paper's method without extensions.
+    The defaults are set from physics and sensor datasheets where one applies (bias range,
+    plausible field changes, the acceleration gate) and otherwise from the ten BROAD developer
+    trials, checked leave-one-out and leave-one-group-out and under perturbations of those trials
+    (gyro bias, a start in mid-motion, 50 Hz, no magnetometer, an uncalibrated magnetometer) in
+    ``benchmarks/generalise.py``. :meth:`paper` gives the paper's method without extensions.
 
     Attributes
     ----------
@@ -72,8 +74,10 @@ class FilterParams:
     rest_bias : bool, default True
         Estimate the gyro bias while the sensor is at rest.
     rest_gyr_dps : float, default 2.0
-        Rest threshold on the gyro, °/s: the rate and its deviation from its low-pass must both
-        stay below it.
+        Rest threshold on the gyro, °/s: the deviation of the rate from its low-pass must stay
+        below it (the noise of a still gyro). The low-passed rate itself must stay within
+        ``bias_clip_dps``: a gyro whose own offset is up to that large still rests, a steady
+        rotation faster than any plausible bias does not.
     rest_acc : float, default 0.5
         Rest threshold on the accelerometer's deviation from its low-pass, m/s².
     rest_min_s : float, default 1.5
@@ -84,32 +88,48 @@ class FilterParams:
         Time constant of the bias update at rest, s.
     bias_tau_motion : float, default inf
         Bias estimation in motion from the correction residuals (an integral term with gain
-        ``1/bias_tau_motion²``), s; ``inf`` turns it off. Off by default: on BROAD it changes
-        nothing measurable, and over many hours of continuous rotation without rest the
-        estimate walks away (the earth-frame acc low-pass delays the residual it integrates);
-        ``benchmarks/tuning.py`` measures both for inf, 100, 50, 30 and 15 s.
-    bias_clip_dps : float, default 2.0
-        Largest bias magnitude the estimate may take, °/s.
-    acc_tol : float, default 0.0
-        Inclination gate: the correction weight falls linearly to zero as ``| |acc| − g |``
-        grows to ``acc_tol`` m/s² (``g`` is learned at rest, else the first sample); 0 disables
-        it. The heading gate includes it, since a disturbed acc also tilts the heading rotor.
+        ``1/bias_tau_motion²``), s; ``inf`` turns it off. Off by default: over many hours of
+        continuous rotation without rest the estimate walks away (the residuals are delayed by
+        the corrections' memory, ``tau + acc_lp_tau``, while the sensor turns, so their direction
+        in the sensor frame no longer matches the drift that caused them).
+    bias_clip_dps : float, default 5.0
+        Largest bias magnitude the estimate may take, °/s: the zero-rate offset consumer MEMS
+        gyroscopes are specified to (±3–5 °/s).
+    acc_tol : float, default 2.0
+        Acceleration gate, m/s²: as ``| |acc| − g |`` grows to ``acc_tol`` the heading
+        correction's weight falls linearly to a quarter (never to zero, so that long
+        accelerations cannot leave the heading uncorrected), since the predicted up is then less
+        certain and a tilt error δ turns the magnetic heading by about δ·tan(dip). ``g`` is the
+        mean specific force of the first seconds, then learned at rest. With the earth-frame
+        low-pass (``acc_lp_tau``) the inclination needs no gate: every reading is averaged there.
+        Without it, the inclination correction's weight falls to zero instead. 0 disables it.
     mag_norm_tol : float, default 0.1
         Heading gate on ``|mag|`` relative to its reference (a fraction, e.g. 0.1); 0 disables.
+        The first reference is the first field that stays this steady for 5 s while it is
+        trusted (``kernel.MAG_FIRST_S``); after that the reference follows slow changes.
     dip_tol : float, default 0.1
-        Heading gate on the sine of the dip angle (``â·m̂``) against its reference; 0 disables.
+        Heading gate on the sine of the dip angle (``up·m̂``, with the predicted up, which a
+        linear acceleration does not move) against its reference; 0 disables.
     mag_ref_tau : float, default 10.0
         Time constant with which the magnetic reference (norm and dip) follows the field while
         the heading gate is open, s.
     mag_reject_s : float, default 60.0
-        After the magnetometer has been rejected this long, the current field becomes the new
-        reference (a lasting change, not a passing disturbance), s.
+        After the magnetometer has been rejected this long while the field stayed steady, the
+        steady field becomes the new reference (a lasting change, not a passing disturbance)
+        and the heading converges to it as at start-up, s.
     acc_lp_tau : float, default 1.5
         Time constant of a low-pass filter applied to the accelerometer in the earth frame
         (rotated by the prediction), s, before it forms the inclination rotor. Linear
         accelerations average out there (their integral is a bounded velocity), so this rejects
-        them with a second-order roll-off together with ``tau``. 0 disables it. Needs
-        ``tau_heading``.
+        them with a second-order roll-off together with ``tau``. Every reading up to 32 g (in
+        units of the gravity reference) is averaged, also the implausible ones: the mean of a
+        linear acceleration vanishes only over all of it. 0 disables it. Needs ``tau_heading``.
+    hard_iron_tau : float or None, default 300.0
+        Memory of the online hard-iron estimate, s: a recursive least-squares fit of the sphere
+        ``|mag − h| = r`` on which a rotating sensor's readings lie (an isotropic scale only
+        changes ``r``). Applied once the rotations seen fix ``h`` and the corrected norm is
+        clearly steadier than the raw one; the magnetic reference is then learned anew.
+        ``FusionResult.mag_offset`` and ``RotorFilter.state`` report it. ``None`` disables it.
 
     Robustness (not part of the method; :meth:`paper` keeps ``gap_s`` off so that the paper's
     filter is reproduced exactly):

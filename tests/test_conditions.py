@@ -1,0 +1,146 @@
+"""The filter under the conditions users meet (issue 13), on simulations with known truth.
+
+Each test is a failure the earlier defaults had: a gyro whose offset is near or beyond the old
+rest threshold, seconds of 10 g linear acceleration, a start in the middle of a movement, an
+uncalibrated magnetometer, and the 6-axis start. Truth comes from the simulated trajectory.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+import rotorfusion as rf
+from rotorfusion import metrics
+from rotorfusion import simulate as S
+from rotorfusion.filters import kernel as K
+
+RATE = 100.0
+
+
+def _errors(q_est: np.ndarray, q_true: np.ndarray) -> metrics.SampleErrors:
+    return metrics.sample_errors(q_est, q_true)
+
+
+def _still_then_moving(seconds_still: float, seconds_moving: float, seed: int) -> np.ndarray:
+    """A still start (as BROAD's trials have) followed by random motion about changing axes."""
+    motion = S.random_motion(seconds_moving, RATE, max_rate_dps=120.0, seed=seed)
+    still = np.tile(motion[0], (int(seconds_still * RATE), 1))
+    return np.concatenate([still, motion])
+
+
+@pytest.mark.parametrize("bias_dps", [(0.0, 0.0, 2.0), (3.0, -2.0, 2.5), (-4.5, 0.0, 1.0)])
+def test_biased_gyro_rests_and_bias_is_learned(bias_dps: tuple[float, float, float]) -> None:
+    # the old detector thresholded the raw low-passed rate at 2 °/s: a gyro whose own offset is
+    # that large never rested, its bias was never learned and the heading drifted
+    q = _still_then_moving(8.0, 60.0, seed=11)
+    sim = S.imu_from_trajectory(q, RATE, noise=S.SensorNoise.mpu9250(RATE, bias_dps=bias_dps),
+                                seed=2)
+    res = rf.fuse(sim.gyr, sim.acc, sim.mag, rate=RATE)
+    assert (res.flags[: int(8 * RATE)] & K.FLAG_REST).any()
+    learned = np.degrees(res.bias[int(7.5 * RATE)])
+    np.testing.assert_allclose(learned, bias_dps, atol=0.05)
+    e = _errors(res.quat, sim.quat)
+    moving = slice(int(30 * RATE), None)  # once the corrections have settled after the rest
+    assert np.sqrt(np.mean(e.total_deg[moving] ** 2)) < 0.3
+
+
+def test_bias_beyond_clip_is_clipped_not_learned_wrong() -> None:
+    q = _still_then_moving(8.0, 5.0, seed=1)
+    sim = S.imu_from_trajectory(q, RATE, noise=S.SensorNoise(gyr_bias=tuple(np.radians([0, 0, 7.0]))))
+    res = rf.fuse(sim.gyr, sim.acc, sim.mag, rate=RATE)
+    # 7 °/s is beyond the plausible offset range (bias_clip_dps = 5): not rest, no estimate
+    assert not (res.flags & K.FLAG_REST).any()
+    assert np.abs(res.bias).max() == 0.0
+
+
+def test_ten_g_bursts_do_not_tilt_the_estimate() -> None:
+    # seconds of back-and-forth translation peaking at 10 g: the old defaults tilted by 12°
+    # (the low-pass saw only the readings below 8 g, so its mean was no longer gravity)
+    sc = S.translation_bursts(120.0, RATE, peak_g=10.0, seed=1)
+    assert np.linalg.norm(sc.lin_acc, axis=1).max() == pytest.approx(10 * 9.81, rel=1e-6)
+    sim = sc.simulate(noise=S.SensorNoise.mpu9250(RATE), seed=4)
+    res = rf.fuse(sim.gyr, sim.acc, sim.mag, rate=RATE)
+    e = _errors(res.quat, sim.quat)
+    assert e.inclination_deg.max() < 2.5
+    assert np.sqrt(np.mean(e.total_deg**2)) < 1.0
+
+
+def test_mid_motion_start_converges() -> None:
+    # started inside a burst of 5 g translation: the first orientation comes from accelerated
+    # samples; the corrections start as the mean of the first samples and the magnetic
+    # reference is the first steady field, so the error is small once the start-up is over
+    sc = S.translation_bursts(90.0, RATE, peak_g=5.0, rest_s=1.0, burst_s=6.0, seed=3)
+    sim = sc.simulate(noise=S.SensorNoise.mpu9250(RATE), seed=5)
+    i0 = int(np.argmax(sc.movement)) + int(2.0 * RATE)  # two seconds into the first burst
+    res = rf.fuse(sim.gyr[i0:], sim.acc[i0:], sim.mag[i0:], rate=RATE)
+    e = _errors(res.quat, sim.quat[i0:])
+    late = slice(int(15 * RATE), None)
+    # the filter started at rest before the burst does about as well (3.5° under 5 g bursts)
+    assert np.sqrt(np.mean(e.total_deg[late] ** 2)) < 6.0
+    assert np.abs(e.heading_deg[late]).max() < 8.0
+
+
+def test_hard_iron_is_found_and_reported() -> None:
+    q = S.random_motion(240.0, RATE, max_rate_dps=90.0, seed=7)
+    sim = S.imu_from_trajectory(q, RATE, noise=S.SensorNoise.mpu9250(RATE, bias_dps=(0, 0, 0)),
+                                seed=3)
+    offset = np.array([15.0, -10.0, 8.0])
+    mag = 1.5 * sim.mag + offset
+    res = rf.fuse(sim.gyr, sim.acc, mag, rate=RATE)
+    np.testing.assert_allclose(res.mag_offset, offset, atol=1.0)
+    e = _errors(res.quat, sim.quat)
+    last = slice(len(q) // 2, None)
+    assert np.sqrt(np.mean(e.total_deg[last] ** 2)) < 1.5
+    # without the estimate the distorted field turns the heading
+    off = rf.fuse(sim.gyr, sim.acc, mag, rate=RATE, params=rf.FilterParams(hard_iron_tau=None))
+    e_off = _errors(off.quat, sim.quat)
+    assert np.sqrt(np.mean(e_off.total_deg[last] ** 2)) > 3 * np.sqrt(np.mean(e.total_deg[last] ** 2))
+    assert np.all(off.mag_offset == 0.0)
+
+
+def test_hard_iron_not_applied_to_a_calibrated_field() -> None:
+    q = S.random_motion(120.0, RATE, max_rate_dps=90.0, seed=8)
+    sim = S.imu_from_trajectory(q, RATE, noise=S.SensorNoise.mpu9250(RATE), seed=1)
+    res = rf.fuse(sim.gyr, sim.acc, sim.mag, rate=RATE)
+    assert np.abs(res.mag_offset).max() < 1.0  # zero, or a tiny estimate of nothing
+
+
+def test_hard_iron_in_stream_state_round_trips() -> None:
+    q = S.random_motion(120.0, RATE, max_rate_dps=90.0, seed=7)
+    sim = S.imu_from_trajectory(q, RATE, seed=3)
+    mag = sim.mag + np.array([20.0, 5.0, -12.0])
+    f = rf.RotorFilter(rate=RATE)
+    for i in range(len(q)):
+        f.update(sim.gyr[i], sim.acc[i], mag[i])
+    batch = rf.fuse(sim.gyr, sim.acc, mag, rate=RATE)
+    np.testing.assert_allclose(f.state["mag_offset_ut"], batch.mag_offset, atol=1e-9)
+    np.testing.assert_allclose(batch.mag_offset, [20.0, 5.0, -12.0], atol=1.0)
+
+
+@pytest.mark.parametrize("frame", ["ENU", "NED", "NWU"])
+def test_six_axis_starts_at_yaw_zero(frame: str) -> None:
+    tilt = Rotation.from_euler("ZYX", [0.0, -20.0, 10.0], degrees=True)  # yaw 0, tilted
+    g = {"ENU": [0, 0, 1], "NED": [0, 0, -1], "NWU": [0, 0, 1]}[frame]
+    acc = tilt.inv().apply(np.array(g, float) * 9.81)  # specific force, sensor frame
+    res = rf.fuse(np.zeros((5, 3)), np.tile(acc, (5, 1)), rate=RATE, frame=frame)
+    yaw = Rotation.from_quat(res.quat[-1], scalar_first=True).as_euler("ZYX", degrees=True)[0]
+    assert yaw == pytest.approx(0.0, abs=1e-6)
+    incl = np.degrees(rf.quaternion.angle_between(res.quat[-1], tilt.as_quat(scalar_first=True)))
+    assert incl == pytest.approx(0.0, abs=1e-6)
+
+
+def test_time_constants_in_seconds_rate_independent() -> None:
+    # the same motion at 50 Hz and 200 Hz: the corrections are defined in seconds, so the two
+    # estimates agree closely (both against the truth and with each other)
+    out = {}
+    for rate in (50.0, 200.0):
+        q = S.random_motion(60.0, rate, max_rate_dps=60.0, seed=5)
+        sim = S.imu_from_trajectory(q, rate, noise=S.SensorNoise.mpu9250(rate), seed=2)
+        res = rf.fuse(sim.gyr, sim.acc, sim.mag, rate=rate)
+        out[rate] = np.sqrt(np.mean(_errors(res.quat, sim.quat).total_deg ** 2))
+    # (the residual error is that of the simulated gyro offset, which no rest reveals here)
+    assert out[50.0] < 3.5
+    assert out[200.0] < 3.5
+    assert abs(out[50.0] - out[200.0]) < 0.1
