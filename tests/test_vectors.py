@@ -226,7 +226,8 @@ def test_tilt_gives_the_inclination_with_zero_yaw(frame):
     np.testing.assert_allclose(quat.rotate(q, acc), up, rtol=0, atol=1e-13)
     # zero ZYX yaw in that frame, and the true roll and pitch
     euler = quat.euler_from_quaternion(q)
-    np.testing.assert_allclose(euler[:, 2], 0.0, rtol=0, atol=1e-14)
+    # the rounding of q itself moves yaw by ~eps / cos(pitch) (1.4e-14 at pitch -89.65°)
+    np.testing.assert_allclose(euler[:, 2] * np.cos(euler[:, 1]), 0.0, rtol=0, atol=1e-15)
     true_yaw_pitch_roll = rotations.as_euler("ZYX")
     np.testing.assert_allclose(euler[:, 1], true_yaw_pitch_roll[:, 1], rtol=0, atol=1e-12)
     np.testing.assert_allclose(euler[:, 0], true_yaw_pitch_roll[:, 2], rtol=0, atol=1e-12)

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from . import _scalar
+from . import _scalar, _scaling
 from ._jit import kernel
 from ._validation import FloatArray, as_float_array, check_quaternions
 
@@ -31,7 +31,8 @@ __all__ = ["BETA", "inv_sqrt", "rotation_angle", "rotation_axis"]
 #: The paper's β of eq. (19).
 BETA = 0.351
 
-#: Below this norm of the vector part the axis of :func:`rotation_axis` is undefined.
+#: Below this norm of the vector part, relative to ``|q|``, the axis of :func:`rotation_axis` is
+#: undefined.
 AXIS_EPS = 1e-9
 #: Axis returned near the identity.
 DEFAULT_AXIS = (0.0, 0.0, 1.0)
@@ -116,14 +117,16 @@ def rotation_axis(q: Any) -> FloatArray:
     """Unit rotation axis ``v / |v|`` of quaternions (eq. 18), shape ``(..., 3)``.
 
     Computed from the vector part alone (not ``1/sqrt(1 − w²)``, which loses all precision near the
-    identity). Where ``|v| < AXIS_EPS`` the axis is undefined and :data:`DEFAULT_AXIS` is returned.
-    The axis follows the sign of ``q``: ``q`` and ``-q`` give opposite axes (and angles θ and
-    2π − θ from :func:`rotation_angle`), which describe the same rotation.
+    identity). Where ``|v| <= AXIS_EPS |q|`` (also for a zero ``q``) the axis is undefined and
+    :data:`DEFAULT_AXIS` is returned; a ``q`` with NaN or inf gives NaN. The axis follows the sign
+    of ``q``: ``q`` and ``-q`` give opposite axes (and angles θ and 2π − θ from
+    :func:`rotation_angle`), which describe the same rotation; ``c q`` gives the axis of ``q`` for
+    any finite ``c > 0``, of any magnitude.
     """
-    q = check_quaternions(q, "q")
+    q = _scaling.scaled(check_quaternions(q, "q"))  # exact powers of two: |v| cannot overflow
     v = q[..., 1:]
     n = np.linalg.norm(v, axis=-1, keepdims=True)
-    safe = n > AXIS_EPS
-    with np.errstate(invalid="ignore", divide="ignore"):
-        axis = v / np.where(safe, n, 1.0)
-    return np.where(safe, axis, np.asarray(DEFAULT_AXIS))
+    safe = n > AXIS_EPS * np.linalg.norm(q, axis=-1, keepdims=True)
+    axis = np.where(safe, _scaling.unit(v), np.asarray(DEFAULT_AXIS))
+    axis[~np.isfinite(q).all(axis=-1)] = np.nan
+    return axis

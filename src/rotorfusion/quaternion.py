@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from . import _scalar
+from . import _scalar, _scaling
 from ._jit import rebuild
 from ._validation import FloatArray, as_float_array, check_quaternions, check_vectors
 
@@ -42,8 +42,10 @@ _qrotate = rebuild(_scalar.qrotate)
 
 #: Axis returned for a rotation by (numerically) zero angle, where the axis is undefined.
 DEFAULT_AXIS = (0.0, 0.0, 1.0)
-#: ``1 − |sin pitch|`` below which :func:`euler_from_quaternion` treats pitch as ±90°.
-_GIMBAL_EPS = 1e-15
+#: Distance of pitch from ±90° (rad) below which :func:`euler_from_quaternion` treats it as gimbal
+#: lock: the rounding of an exactly locked quaternion moves pitch by ~1e-16 rad; inside the band the
+#: canonical roll = 0 moves the rotation by at most this times |roll| (≤ 3e-12 rad).
+_GIMBAL_EPS = 1e-12
 
 
 def _components(q: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
@@ -89,13 +91,19 @@ def conjugate(q: Any) -> FloatArray:
 
 
 def normalize(q: Any) -> FloatArray:
-    """Scale quaternions to unit norm, shape ``(..., 4)``; a zero or non-finite one becomes NaN."""
-    q = check_quaternions(q, "q")
-    norm = np.linalg.norm(q, axis=-1, keepdims=True)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        out = q / norm
-    out[~np.isfinite(norm[..., 0]) | (norm[..., 0] == 0.0)] = np.nan
-    return out
+    """Scale quaternions to unit norm, shape ``(..., 4)``; a zero or non-finite one becomes NaN.
+
+    Every finite non-zero quaternion, from the subnormals to ~1e308 and with components of mixed
+    magnitudes, is normalised to rounding: it is divided by a power of two near its largest
+    component before the norm squares it (exact, so ordinary inputs give the same bits as
+    ``q / np.linalg.norm(q)``).
+
+    Examples
+    --------
+    >>> normalize([0.0, 3e200, 0.0, 4e200])
+    array([0. , 0.6, 0. , 0.8])
+    """
+    return _scaling.unit(check_quaternions(q, "q"))
 
 
 def rotate(q: Any, v: Any) -> FloatArray:
@@ -120,7 +128,15 @@ def rotate(q: Any, v: Any) -> FloatArray:
 def matrix_from_quaternion(q: Any) -> FloatArray:
     """Rotation matrices ``R`` with ``R @ v == rotate(q, v)``, shape ``(..., 3, 3)``.
 
-    ``q`` is normalised first, so any non-zero quaternion gives an orthogonal matrix.
+    ``q`` is normalised first (by :func:`normalize`), so any finite non-zero quaternion, of any
+    magnitude, gives an orthogonal matrix; a zero or non-finite one gives NaN.
+
+    Examples
+    --------
+    >>> (15 * matrix_from_quaternion(np.array([2.0, -3, 4, 1]) * 1e200)).round(12)
+    array([[ -2., -14.,   5.],
+           [-10.,   5.,  10.],
+           [-11.,  -2., -10.]])
     """
     w, x, y, z = _components(normalize(q))
     return np.stack(
@@ -166,15 +182,14 @@ def quaternion_from_axis_angle(axis: Any, angle: Any) -> FloatArray:
     Parameters
     ----------
     axis : array_like, shape (..., 3)
-        Rotation axis, normalised here; a zero axis gives the identity.
+        Rotation axis, normalised here (any finite magnitude); a zero axis gives the identity.
     angle : array_like, shape (...)
         Angle in radians; any real value (2π is ``-identity``, as eq. (1) of the paper gives).
     """
     axis = check_vectors(axis, "axis")
     angle = as_float_array(angle, "angle")
-    norm = np.linalg.norm(axis, axis=-1, keepdims=True)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        n = np.where(norm > 0, axis / np.where(norm > 0, norm, 1.0), 0.0)
+    n = _scaling.unit(axis)
+    n[(axis == 0.0).all(axis=-1)] = 0.0
     half = 0.5 * angle[..., None]
     return np.concatenate([np.cos(half), n * np.sin(half)], axis=-1)
 
@@ -182,30 +197,39 @@ def quaternion_from_axis_angle(axis: Any, angle: Any) -> FloatArray:
 def axis_angle_from_quaternion(q: Any) -> tuple[FloatArray, FloatArray]:
     """Axis ``(..., 3)`` and angle ``(...)`` in ``[0, π]`` of unit quaternions.
 
-    ``q`` and ``-q`` give the same result. Where the angle is zero the axis is undefined and
-    :data:`DEFAULT_AXIS` is returned.
+    ``q`` and ``-q`` give the same result, and so does ``c q`` for any ``c != 0``. Where the angle
+    is zero the axis is undefined and :data:`DEFAULT_AXIS` is returned. Angles down to the
+    subnormals keep their value (the norm of the vector part is taken without squaring it to
+    zero); a zero or non-finite ``q`` gives NaN.
     """
     q = normalize(q)
     q = q * np.where(q[..., :1] < 0, -1.0, 1.0)
     v = q[..., 1:]
-    s = np.linalg.norm(v, axis=-1)
+    s = _scaling.norm(v)
     angle = 2.0 * np.arctan2(s, q[..., 0])
-    with np.errstate(invalid="ignore", divide="ignore"):
-        axis = np.where(s[..., None] > 0, v / np.where(s > 0, s, 1.0)[..., None],
-                        np.asarray(DEFAULT_AXIS))
+    axis = np.where(s[..., None] > 0, _scaling.unit(v), np.asarray(DEFAULT_AXIS))
     return axis, angle
 
 
 def quaternion_from_rotation_vector(rotvec: Any) -> FloatArray:
-    """Exponential map: rotation by ``|r|`` rad about ``r/|r|``, shape ``(..., 4)``."""
+    """Exponential map: rotation by ``|r|`` rad about ``r/|r|``, shape ``(..., 4)``.
+
+    Any finite ``r``: ``|r|`` is taken without overflow or underflow (also beyond ~1e154 rad,
+    and its half even where ``|r|`` itself exceeds the float64 range).
+    """
     r = check_vectors(rotvec, "rotvec")
-    angle = np.linalg.norm(r, axis=-1)
-    half = 0.5 * angle
-    # sin(half)/angle, with its Taylor series near zero to stay exact at the identity
+    e = _scaling.exponent(r)
+    r_scaled = np.ldexp(r, -e)  # |r| = 2**e |r_scaled|, exactly
+    norm_scaled = np.linalg.norm(r_scaled, axis=-1)
+    half = np.ldexp(norm_scaled, e[..., 0] - 1)
+    large = half > 0.5e-6
+    # r sin(half)/|r|, and near zero its Taylor series r (1/2 − |r|²/48), exact at the identity
     with np.errstate(invalid="ignore", divide="ignore"):
-        k = np.where(angle > 1e-6, np.sin(half) / np.where(angle > 0, angle, 1.0),
-                     0.5 - angle * angle / 48.0)
-    return np.concatenate([np.cos(half)[..., None], r * k[..., None]], axis=-1)
+        k_scaled = np.sin(half) / norm_scaled
+    small_half = np.where(large, 0.0, half)
+    vec = np.where(large[..., None], r_scaled * k_scaled[..., None],
+                   r * (0.5 - small_half * small_half / 12.0)[..., None])
+    return np.concatenate([np.cos(half)[..., None], vec], axis=-1)
 
 
 def rotation_vector_from_quaternion(q: Any) -> FloatArray:
@@ -220,12 +244,13 @@ def rotation_vector_from_quaternion(q: Any) -> FloatArray:
 def angle_between(p: Any, q: Any) -> FloatArray:
     """Angle in radians, in ``[0, π]``, of the rotation that takes orientation ``q`` to ``p``.
 
-    Insensitive to the sign of either quaternion (``q`` and ``-q`` are the same attitude).
+    Insensitive to the sign and the norm of either quaternion (``q``, ``-q`` and ``c q`` are the
+    same attitude, any finite ``c != 0``); a zero or non-finite one gives NaN.
     """
     p = normalize(p)
     q = normalize(q)
     w, x, y, z = _qmul(*_components(p), q[..., 0], -q[..., 1], -q[..., 2], -q[..., 3])
-    return 2.0 * np.arctan2(np.sqrt(x * x + y * y + z * z), np.abs(w))
+    return 2.0 * np.arctan2(_scaling.norm(np.stack([x, y, z], axis=-1)), np.abs(w))
 
 
 def euler_from_quaternion(q: Any, *, degrees: bool = False) -> FloatArray:
@@ -234,23 +259,38 @@ def euler_from_quaternion(q: Any, *, degrees: bool = False) -> FloatArray:
     ``q = qz(yaw) ⊗ qy(pitch) ⊗ qx(roll)``, the same as scipy's
     ``Rotation.from_euler("ZYX", [yaw, pitch, roll])``. Roll and yaw in ``[-π, π]``, pitch in
     ``[-π/2, π/2]``. At pitch ±90° (gimbal lock) roll and yaw are not separable: there roll is
-    0 and yaw holds their combination (``yaw − roll`` at +90°, ``yaw + roll`` at −90°).
+    0 and yaw holds their combination (``yaw − roll`` at +90°, ``yaw + roll`` at −90°); this
+    holds within ``_GIMBAL_EPS`` (1e-12 rad) of ±90°.
+
+    All three angles come from half-angle ``arctan2`` forms (Bernardes & Viollet 2022, as in
+    scipy), which stay accurate to rounding everywhere, at and next to gimbal lock included;
+    ``q`` may have any finite non-zero norm. A zero or non-finite ``q`` gives NaN.
     """
     w, x, y, z = _components(normalize(q))
-    sin_pitch = np.clip(2 * (w * y - z * x), -1.0, 1.0)
-    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
-    pitch = np.arcsin(sin_pitch)
-    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-    # At gimbal lock both arguments of each arctan2 above are rounding noise; only
-    # yaw ∓ roll is defined there: keep it in yaw, with roll = 0.
-    s = np.where(sin_pitch < 0, -1.0, 1.0)
-    lock = 1.0 - np.abs(sin_pitch) < _GIMBAL_EPS
-    locked_yaw = 2 * np.arctan2(z - s * x, w + s * y)
-    locked_yaw = np.arctan2(np.sin(locked_yaw), np.cos(locked_yaw))
-    roll = np.where(lock, 0.0, roll)
-    yaw = np.where(lock, locked_yaw, yaw)
+    # q = qz(yaw) qy(pitch) qx(roll) is, up to the norm, (a, b, c, d) = (w − y, x + z, w + y,
+    # z − x) = √2 (cos h cos s, cos h sin s, sin h cos d, sin h sin d) with h = pitch/2 + π/4,
+    # s = (yaw + roll)/2 and d = (yaw − roll)/2.
+    a, b, c, d = w - y, x + z, w + y, z - x
+    ab, cd = np.hypot(a, b), np.hypot(c, d)
+    half_sum = np.arctan2(b, a)
+    half_diff = np.arctan2(d, c)
+    pitch = 2.0 * np.arctan2(cd, ab) - 0.5 * np.pi
+    # At gimbal lock one of the two half angles is rounding noise and only yaw ∓ roll is
+    # defined: keep it in yaw, with roll = 0.
+    up = 0.5 * np.pi - pitch < _GIMBAL_EPS
+    down = pitch + 0.5 * np.pi < _GIMBAL_EPS
+    roll = np.where(up | down, 0.0, half_sum - half_diff)
+    yaw = np.where(up, 2.0 * half_diff, np.where(down, 2.0 * half_sum, half_sum + half_diff))
+    roll = _wrap_pi(roll)
+    yaw = _wrap_pi(yaw)
     out = np.stack([roll, pitch, yaw], axis=-1)
     return np.degrees(out) if degrees else out
+
+
+def _wrap_pi(angle: FloatArray) -> FloatArray:
+    """Angles in ``(-2π, 2π]`` (sums of two half angles) moved into ``[-π, π]``."""
+    return np.where(angle > np.pi, angle - 2.0 * np.pi,
+                    np.where(angle < -np.pi, angle + 2.0 * np.pi, angle))
 
 
 def quaternion_from_euler(euler: Any, *, degrees: bool = False) -> FloatArray:

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from . import _scaling
 from ._jit import kernel
 from ._validation import FloatArray, check_quaternions
 
@@ -24,7 +25,12 @@ __all__ = ["make_stateful", "stateful_sign"]
 
 @kernel
 def stateful_scalar(w, x, y, z, rw, rx, ry, rz):  # type: ignore[no-untyped-def]
-    """(w, x, y, z) or its negative, whichever has a non-negative dot with the reference."""
+    """(w, x, y, z) or its negative, whichever has a non-negative dot with the reference.
+
+    The dot product is taken as it comes: the filter calls this with unit rotors. The public
+    :func:`stateful_sign` and :func:`make_stateful` scale their inputs by powers of two first,
+    so that it cannot overflow or underflow for any finite magnitude.
+    """
     if w * rw + x * rx + y * ry + z * rz < 0.0:  # eq. (3); eq. (4) with sign(0) = +1
         return -w, -x, -y, -z
     return w, x, y, z
@@ -36,7 +42,9 @@ def stateful_sign(q: Any, reference: Any) -> FloatArray:
     Parameters
     ----------
     q, reference : array_like, shape (..., 4)
-        Scalar-first quaternions; leading axes broadcast. Neither needs unit norm.
+        Scalar-first quaternions; leading axes broadcast. Neither needs unit norm: any finite
+        magnitudes (the sign of ``J`` is found after scaling both by powers of two, so it
+        neither overflows nor underflows).
 
     Returns
     -------
@@ -51,19 +59,24 @@ def stateful_sign(q: Any, reference: Any) -> FloatArray:
     """
     q = check_quaternions(q, "q")
     reference = check_quaternions(reference, "reference")
-    j = np.sum(q * reference, axis=-1, keepdims=True)
+    j = np.sum(_scaling.scaled(q) * _scaling.scaled(reference), axis=-1, keepdims=True)
     return np.where(j < 0.0, -q, q)
 
 
 @kernel
-def _make_stateful_loop(quats, rw, rx, ry, rz, out):  # type: ignore[no-untyped-def]
+def _make_stateful_loop(quats, scaled, rw, rx, ry, rz, out):  # type: ignore[no-untyped-def]
+    # the signs are chosen on ``scaled`` (``quats`` times a power of two per row) and applied
+    # to ``quats``
     for i in range(quats.shape[0]):
-        w, x, y, z = quats[i, 0], quats[i, 1], quats[i, 2], quats[i, 3]
+        w, x, y, z = scaled[i, 0], scaled[i, 1], scaled[i, 2], scaled[i, 3]
         if not (np.isfinite(w) and np.isfinite(x) and np.isfinite(y) and np.isfinite(z)):
             out[i, 0] = out[i, 1] = out[i, 2] = out[i, 3] = np.nan
             continue
-        rw, rx, ry, rz = stateful_scalar(w, x, y, z, rw, rx, ry, rz)
-        out[i, 0], out[i, 1], out[i, 2], out[i, 3] = rw, rx, ry, rz
+        sw, sx, sy, sz = stateful_scalar(w, x, y, z, rw, rx, ry, rz)
+        kept = sw == w and sx == x and sy == y and sz == z
+        for j in range(4):
+            out[i, j] = quats[i, j] if kept else -quats[i, j]
+        rw, rx, ry, rz = sw, sx, sy, sz
 
 
 def make_stateful(quats: Any, initial: Any = None) -> FloatArray:
@@ -75,7 +88,8 @@ def make_stateful(quats: Any, initial: Any = None) -> FloatArray:
     Parameters
     ----------
     quats : array_like, shape (N, 4)
-        A time series of scalar-first quaternions (any norm).
+        A time series of scalar-first quaternions (any norm, any finite magnitude: the dot
+        products are taken after scaling each sample by a power of two).
     initial : array_like, shape (4,), optional
         The state before the first sample, ``q̂_0`` of the paper. Defaults to the first finite
         sample, so that sample keeps its sign.
@@ -106,5 +120,7 @@ def make_stateful(quats: Any, initial: Any = None) -> FloatArray:
         if not np.isfinite(ref).all():
             raise ValueError(f"initial must be finite, got {ref}")
     if q.shape[0]:
-        _make_stateful_loop(np.ascontiguousarray(q), ref[0], ref[1], ref[2], ref[3], out)
+        ref = _scaling.scaled(ref)
+        _make_stateful_loop(np.ascontiguousarray(q), np.ascontiguousarray(_scaling.scaled(q)),
+                            ref[0], ref[1], ref[2], ref[3], out)
     return out

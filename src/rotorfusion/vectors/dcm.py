@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from .. import _scalar
+from .. import _scalar, _scaling
 from .._jit import kernel
 from .._scalar import HALF, ONE, ZERO
 from ._common import finish, prepare
@@ -36,6 +36,9 @@ def dcm_nwu(ax, ay, az, mx, my, mz, isqrt):  # type: ignore[no-untyped-def]
     ``(w, x, y, z, ok)``; when ``ok`` is False (a non-finite or zero vector, acc parallel
     to mag, or — with a fast inverse square root — a squared norm outside float32's normal
     range) the rotor is the identity and must not be used.
+
+    The squared norms are taken as they come (see :func:`triad_rotor`): the filter calls this
+    with sensor-range values; :func:`dcm` scales its inputs first.
     """
     return triad_rotor(ax, ay, az, mx, my, mz, False, isqrt)
 
@@ -50,6 +53,12 @@ def triad_rotor(ax, ay, az, vx, vy, vz, unit, isqrt):  # type: ignore[no-untyped
     up axis of the prediction, of unit length) the first one is skipped. Rejects zero,
     non-finite or parallel vectors and, with a fast inverse square root, squared norms outside
     float32's normal range; returns ``(w, x, y, z, ok)``.
+
+    This is the filter's own normalisation, kept in its fast form: ``na * nv`` squares the
+    squared norms, so it overflows for ``|a|, |v|`` above ~1e77 and underflows below ~1e-81,
+    far outside the range of any sensor, where it rejects the sample (``ok`` False) rather than
+    spend a scaling on the filter's critical path. The public :func:`dcm` scales ``acc`` and
+    ``mag`` by powers of two first (exactly), so it holds for every finite magnitude.
     """
     na = ax * ax + ay * ay + az * az
     nv = vx * vx + vy * vy + vz * vz
@@ -111,10 +120,11 @@ def dcm(acc: Any, mag: Any, *, frame: Any = "ENU", inv_sqrt: str = "exact") -> n
     Parameters
     ----------
     acc : array_like, shape (..., 3)
-        Specific force in the sensor frame (reads +g along up at rest); any unit.
+        Specific force in the sensor frame (reads +g along up at rest); any unit and any
+        finite magnitude (subnormal to ~1e308: each sample is scaled by a power of two first).
     mag : array_like, shape (..., 3)
-        Magnetic field in the sensor frame; any unit. Only its component orthogonal to ``acc``
-        is used (the dip angle does not matter).
+        Magnetic field in the sensor frame; any unit and magnitude. Only its component
+        orthogonal to ``acc`` is used (the dip angle does not matter).
     frame : Frame or str, default "ENU"
         Earth frame of the result. Magnetic north is taken as geographic north.
     inv_sqrt : {"exact", "quake", "moroz"}
@@ -125,9 +135,10 @@ def dcm(acc: Any, mag: Any, *, frame: Any = "ENU", inv_sqrt: str = "exact") -> n
     ndarray, shape (..., 4)
         Unit quaternions (to the inverse square root's precision). The sign follows eq. (9) and
         jumps between hemispheres along a motion; use :func:`rotorfusion.stateful.make_stateful`
-        for continuity. Samples with a zero-length or non-finite vector, with acc parallel to
-        mag, or (fast ``inv_sqrt``) with a squared norm outside float32's normal range are NaN
-        (never an exception).
+        for continuity. Samples with a zero-length or non-finite vector or with acc parallel to
+        mag (``sin²`` of their angle below :data:`PARALLEL_EPS`) are NaN (never an exception).
+        The scaling of each sample by a power of two makes every squared norm lie in float32's
+        normal range, so the fast ``inv_sqrt`` methods also work at any magnitude.
 
     Raises
     ------
@@ -145,5 +156,6 @@ def dcm(acc: Any, mag: Any, *, frame: Any = "ENU", inv_sqrt: str = "exact") -> n
             f"inv_sqrt must be one of {sorted(_scalar.ISQRT_METHODS)}, got {inv_sqrt!r}"
         )
     out = np.empty((a.shape[0], 4))
-    _dcm_loop(a, m, _scalar.ISQRT_METHODS[inv_sqrt], out)
+    # powers of two: exact, so ordinary magnitudes give the same bits as unscaled input
+    _dcm_loop(_scaling.scaled(a), _scaling.scaled(m), _scalar.ISQRT_METHODS[inv_sqrt], out)
     return finish(out, shape, frame_q)

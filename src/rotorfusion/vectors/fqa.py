@@ -12,6 +12,7 @@ from typing import Any
 
 import numpy as np
 
+from .. import _scaling
 from .. import quaternion as quat
 from .._validation import FloatArray
 from ._common import finish, prepare
@@ -31,7 +32,8 @@ def fqa(acc: Any, mag: Any, *, frame: Any = "ENU") -> FloatArray:
     Parameters
     ----------
     acc, mag : array_like, shape (..., 3)
-        Specific force (+g up at rest) and magnetic field in the sensor frame; any units.
+        Specific force (+g up at rest) and magnetic field in the sensor frame; any units and any
+        finite magnitudes.
     frame : Frame or str, default "ENU"
         Earth frame of the result (computed in NWU and rotated).
 
@@ -43,8 +45,8 @@ def fqa(acc: Any, mag: Any, *, frame: Any = "ENU") -> FloatArray:
     """
     a, m, shape, frame_q = prepare(acc, mag, frame)
     with np.errstate(invalid="ignore", divide="ignore"):
-        a = a / np.linalg.norm(a, axis=-1, keepdims=True)
-        m = m / np.linalg.norm(m, axis=-1, keepdims=True)
+        a = _scaling.unit(a)  # any finite non-zero magnitude
+        m = _scaling.unit(m)
         sin_p = -a[:, 0]  # elevation: the accelerometer reads (-sin p, sin r cos p, cos r cos p)
         cos_p = np.sqrt(np.clip(1.0 - sin_p * sin_p, 0.0, 1.0))
         sin_r = a[:, 1] / cos_p

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from .. import _scaling
 from .._validation import FloatArray
 from ._common import finish, prepare
 
@@ -33,7 +34,8 @@ def saam(acc: Any, mag: Any, *, frame: Any = "ENU") -> FloatArray:
     Parameters
     ----------
     acc, mag : array_like, shape (..., 3)
-        Specific force (+g up at rest) and magnetic field in the sensor frame; any units.
+        Specific force (+g up at rest) and magnetic field in the sensor frame; any units and any
+        finite magnitudes.
     frame : Frame or str, default "ENU"
         Earth frame of the result (computed in NWU and rotated).
 
@@ -46,8 +48,8 @@ def saam(acc: Any, mag: Any, *, frame: Any = "ENU") -> FloatArray:
     """
     a, m, shape, frame_q = prepare(acc, mag, frame)
     with np.errstate(invalid="ignore", divide="ignore"):
-        a = a / np.linalg.norm(a, axis=-1, keepdims=True)
-        m = m / np.linalg.norm(m, axis=-1, keepdims=True)
+        a = _scaling.unit(a)  # any finite non-zero magnitude
+        m = _scaling.unit(m)
         ax, ay, az = a[:, 0], a[:, 1], a[:, 2]
         mx, my, mz = m[:, 0], m[:, 1], m[:, 2]
         m_d = ax * mx + ay * my + az * mz
