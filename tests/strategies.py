@@ -61,6 +61,11 @@ def batches(draw: st.DrawFn, *kinds: str) -> tuple[np.ndarray, ...]:
     return tuple(draw(_KINDS[kind](shape)) for kind in kinds)
 
 
+def magnitudes(low: float = -300.0, high: float = 300.0) -> st.SearchStrategy[float]:
+    """Positive scale factors ``10**k``, ``k`` uniform in ``[low, high]`` (log-uniform magnitudes)."""
+    return st.floats(low, high, allow_nan=False, width=64).map(lambda k: float(10.0 ** k))
+
+
 #: Any float64, including NaN, ±inf, subnormals and huge values: for bad-input fuzzing.
 any_float = st.floats(allow_nan=True, allow_infinity=True, allow_subnormal=True, width=64)
 
