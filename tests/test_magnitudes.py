@@ -265,7 +265,7 @@ def test_dcm_scaled_by_powers_of_two_gives_the_same_bits(q, k, j, method):
 def test_fqa_and_saam_are_scale_invariant_at_every_magnitude(q, s, t):
     rotations, acc, mag = _readings(q)
     truth = from_scipy(rotations, (N,))
-    pitch = rotations.as_euler("ZYX")[:, 1]
+    pitch = quat.euler_from_quaternion(q)[:, 1]
     ok = np.abs(pitch) < np.radians(80.0)  # FQA's roll is 0/0 at ±90°
     # FQA's half-angle formulas sqrt((1 − cos θ)/2) lose half the digits near θ = 0, at any scale
     assert_same_rotation(fqa(s * acc, t * mag, frame="NWU")[ok], truth[ok], 3e-8)

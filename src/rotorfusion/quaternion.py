@@ -219,9 +219,9 @@ def quaternion_from_rotation_vector(rotvec: Any) -> FloatArray:
     """
     r = check_vectors(rotvec, "rotvec")
     e = _scaling.exponent(r)
-    r_scaled = np.ldexp(r, -e)  # |r| = 2**e |r_scaled|, exactly
+    r_scaled = np.ldexp(r, -e[..., None])  # |r| = 2**e |r_scaled|, exactly
     norm_scaled = np.linalg.norm(r_scaled, axis=-1)
-    half = np.ldexp(norm_scaled, e[..., 0] - 1)
+    half = np.ldexp(norm_scaled, e - 1)
     large = half > 0.5e-6
     # r sin(half)/|r|, and near zero its Taylor series r (1/2 − |r|²/48), exact at the identity
     with np.errstate(invalid="ignore", divide="ignore"):

@@ -13,11 +13,12 @@ P3 = c_x + m'_y``. Negating the three N gives the earth-to-sensor rotor.
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
 
-from .. import _scalar, _scaling
+from .. import _scalar
 from .._jit import kernel
 from .._scalar import HALF, ONE, ZERO
 from ._common import finish, prepare
@@ -26,6 +27,10 @@ __all__ = ["dcm"]
 
 #: acc and mag closer to parallel than this (|â × m̂|², i.e. sin² of their angle) are rejected.
 PARALLEL_EPS = 1e-12
+#: :func:`dcm` passes readings whose largest component lies in ``[SCALE_LOW, SCALE_HIGH]`` as they
+#: are and brings the others into ``[1, 2)`` by a power of two (see :func:`_reading_in_range`).
+SCALE_LOW = 2.0 ** -16
+SCALE_HIGH = 2.0 ** 16
 
 
 @kernel
@@ -38,7 +43,7 @@ def dcm_nwu(ax, ay, az, mx, my, mz, isqrt):  # type: ignore[no-untyped-def]
     range) the rotor is the identity and must not be used.
 
     The squared norms are taken as they come (see :func:`triad_rotor`): the filter calls this
-    with sensor-range values; :func:`dcm` scales its inputs first.
+    with sensor-range values; :func:`dcm` brings its inputs into range first.
     """
     return triad_rotor(ax, ay, az, mx, my, mz, False, isqrt)
 
@@ -57,8 +62,9 @@ def triad_rotor(ax, ay, az, vx, vy, vz, unit, isqrt):  # type: ignore[no-untyped
     This is the filter's own normalisation, kept in its fast form: ``na * nv`` squares the
     squared norms, so it overflows for ``|a|, |v|`` above ~1e77 and underflows below ~1e-81,
     far outside the range of any sensor, where it rejects the sample (``ok`` False) rather than
-    spend a scaling on the filter's critical path. The public :func:`dcm` scales ``acc`` and
-    ``mag`` by powers of two first (exactly), so it holds for every finite magnitude.
+    spend a scaling on the filter's critical path. The public :func:`dcm` brings ``acc`` and
+    ``mag`` into range by powers of two first (exactly, :func:`_reading_in_range`), so it holds
+    for every finite magnitude.
     """
     na = ax * ax + ay * ay + az * az
     nv = vx * vx + vy * vy + vz * vz
@@ -104,10 +110,28 @@ def dcm_rotor(nx, ny, nz, cx, cy, cz, ax, ay, az, isqrt):  # type: ignore[no-unt
 
 
 @kernel
+def _reading_in_range(x, y, z):  # type: ignore[no-untyped-def]
+    """``(x, y, z)``, times a power of two if its largest component is outside ``[2**-16, 2**16]``.
+
+    That factor brings the largest component into ``[1, 2)``; a power of two is exact, so the
+    rotor is the same to the bit. Inside the range (every sensor's, in any unit or raw counts)
+    the squared norms and the parallel test of :func:`triad_rotor` can neither overflow nor
+    underflow, and lie in float32's normal range for the fast inverse square roots; there, and
+    for zero or non-finite vectors (which :func:`triad_rotor` rejects), nothing is done.
+    """
+    m = max(abs(x), abs(y), abs(z))
+    if ZERO < m < np.inf and not (SCALE_LOW <= m <= SCALE_HIGH):
+        e = math.frexp(m)[1] - 1
+        return math.ldexp(x, -e), math.ldexp(y, -e), math.ldexp(z, -e)
+    return x, y, z
+
+
+@kernel
 def _dcm_loop(acc, mag, isqrt, out):  # type: ignore[no-untyped-def]
     for i in range(acc.shape[0]):
-        w, x, y, z, ok = dcm_nwu(acc[i, 0], acc[i, 1], acc[i, 2],
-                                 mag[i, 0], mag[i, 1], mag[i, 2], isqrt)
+        ax, ay, az = _reading_in_range(acc[i, 0], acc[i, 1], acc[i, 2])
+        mx, my, mz = _reading_in_range(mag[i, 0], mag[i, 1], mag[i, 2])
+        w, x, y, z, ok = dcm_nwu(ax, ay, az, mx, my, mz, isqrt)
         if ok:
             out[i, 0], out[i, 1], out[i, 2], out[i, 3] = w, x, y, z
         else:
@@ -121,7 +145,8 @@ def dcm(acc: Any, mag: Any, *, frame: Any = "ENU", inv_sqrt: str = "exact") -> n
     ----------
     acc : array_like, shape (..., 3)
         Specific force in the sensor frame (reads +g along up at rest); any unit and any
-        finite magnitude (subnormal to ~1e308: each sample is scaled by a power of two first).
+        finite magnitude (subnormal to ~1e308: readings outside ``[2**-16, 2**16]`` are
+        scaled by a power of two first, exactly).
     mag : array_like, shape (..., 3)
         Magnetic field in the sensor frame; any unit and magnitude. Only its component
         orthogonal to ``acc`` is used (the dip angle does not matter).
@@ -156,6 +181,5 @@ def dcm(acc: Any, mag: Any, *, frame: Any = "ENU", inv_sqrt: str = "exact") -> n
             f"inv_sqrt must be one of {sorted(_scalar.ISQRT_METHODS)}, got {inv_sqrt!r}"
         )
     out = np.empty((a.shape[0], 4))
-    # powers of two: exact, so ordinary magnitudes give the same bits as unscaled input
-    _dcm_loop(_scaling.scaled(a), _scaling.scaled(m), _scalar.ISQRT_METHODS[inv_sqrt], out)
+    _dcm_loop(a, m, _scalar.ISQRT_METHODS[inv_sqrt], out)
     return finish(out, shape, frame_q)
