@@ -129,10 +129,13 @@ def sample_errors(q_est: Any, q_ref: Any) -> SampleErrors:
     e = error_quaternion(q_est, q_ref)
     aw = np.abs(e[:, 0])
     az = np.abs(e[:, 3])
-    total = 2.0 * np.arccos(np.clip(aw, 0.0, 1.0))
+    axy = np.hypot(e[:, 1], e[:, 2])
+    # BROAD's 2 arccos|w| and 2 arccos sqrt(w² + z²), written as the equal arctan2 forms, which
+    # keep full precision for small errors (arccos near 1 loses half the digits)
+    total = 2.0 * np.arctan2(np.hypot(axy, az), aw)
     # arctan2(|z|, |w|) is arctan(|z/w|) without the division (finite at w = 0)
     heading = 2.0 * np.arctan2(az, aw)
-    inclination = 2.0 * np.arccos(np.clip(np.sqrt(aw * aw + az * az), 0.0, 1.0))
+    inclination = 2.0 * np.arctan2(axy, np.hypot(aw, az))
     return SampleErrors(total_deg=np.degrees(total), heading_deg=np.degrees(heading),
                         inclination_deg=np.degrees(inclination))
 

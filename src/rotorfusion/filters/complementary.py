@@ -220,7 +220,9 @@ def fuse(
         is used).
     mag : array_like, shape (N, 3), optional
         Magnetic field in the sensor frame, µT (any unit). Without it (6-axis mode) the heading
-        comes from the gyroscope alone and only the inclination is corrected.
+        comes from the gyroscope alone and only the inclination is corrected; the first
+        orientation then has yaw 0 in ``frame`` (sensor x towards east in ENU, north in NED and
+        NWU).
         With S sensors, ``acc`` and ``mag`` have the shape of ``gyr``.
     rate : float, optional
         Sampling rate, Hz. Exactly one of ``rate`` and ``timestamps`` must be given.

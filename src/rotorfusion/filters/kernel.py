@@ -466,7 +466,9 @@ def step(st, cf, gx, gy, gz, ax, ay, az, mx, my, mz, dt, k, kh):  # type: ignore
                 flags |= FLAG_MAG_INVALID
     # 4. renormalise every step (without it |q| decays and eq. (19) returns NaN). |q|² is within
     # a few 1e-3 of 1 here, so the fast modes take one Newton step from the guess 1 — still
-    # multiply–add, and accurate to O((|q|² − 1)²) instead of the bit trick's 1.8e-3 bias
+    # multiply–add, and accurate to O((|q|² − 1)²) instead of the bit trick's 1.8e-3 bias. The
+    # filter's own norms see unit rotors and sensor-range vectors, so they keep this fast form;
+    # quaternion.normalize is the one that holds for every finite magnitude
     n2 = qw * qw + qx * qx + qy * qy + qz * qz
     if isqrt == _scalar.ISQRT_EXACT:
         n = ONE / np.sqrt(n2)
