@@ -327,9 +327,10 @@ def md_means(results: dict[str, Any], ev: evaluation.Evaluation) -> list[str]:
                                   f"({ev.mean(m).total_deg:.2f}°)" for m in compare)
                       + ". It estimates no gyro bias and rejects no disturbance."]
     lines += ["", "The library defaults (`FilterParams()`, `FilterParams.offline_default()`) were "
-              "chosen by `benchmarks/tuning.py` on these same trials: those rows are in-sample "
-              "(see its leave-one-out). The peers run with their own defaults or BROAD's shared "
-              "gains; only τ of the paper's filter is tuned here.",
+              "developed on these same trials: those rows are in-sample (see the leave-one-out "
+              "below and `benchmarks/generalise.py` for held-out and perturbed figures). The "
+              "peers run with their own defaults or BROAD's shared gains; only τ of the paper's "
+              "filter is tuned here.",
               "", "µs/sample: wall time of the method on all trials / samples (after one warm-up "
               "run; ahrs and imufusion are fed one sample per Python call)."]
     return lines
