@@ -50,9 +50,12 @@ def test_bias_beyond_clip_is_clipped_not_learned_wrong() -> None:
     q = _still_then_moving(8.0, 5.0, seed=1)
     sim = S.imu_from_trajectory(q, RATE, noise=S.SensorNoise(gyr_bias=tuple(np.radians([0, 0, 7.0]))))
     res = rf.fuse(sim.gyr, sim.acc, sim.mag, rate=RATE)
-    # 7 °/s is beyond the plausible offset range (bias_clip_dps = 5): not rest, no estimate
+    # 7 °/s is beyond the plausible offset range (bias_clip_dps = 5): not rest, and the
+    # estimate (here from the residuals in motion) never exceeds the range
     assert not (res.flags & K.FLAG_REST).any()
-    assert np.abs(res.bias).max() == 0.0
+    norm = np.degrees(np.linalg.norm(res.bias, axis=1))
+    assert norm.max() <= 5.0 + 1e-9
+    assert np.degrees(res.bias[-1, 2]) > 0.0  # what it learned points the right way
 
 
 def test_ten_g_bursts_do_not_tilt_the_estimate() -> None:

@@ -679,6 +679,8 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok, acc
                                                   sw, sx, sy, sz, gi, gi * ki)
     else:
         gi = ZERO
+    bx_lp, by_lp, bz_lp = ex, ey, ez  # the inclination's part of the residuals
+    fx_lp, fy_lp, fz_lp = fx, fy, fz  # the low-passed acc in the sensor frame
     gh = -ONE  # "no heading rotor"
     if mag_ok and cf[C_HARD] != ZERO:
         mx, my, mz = hard_iron(st, cf, mx, my, mz, dt)
@@ -706,6 +708,24 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok, acc
             else:
                 gh = -ONE
     if switch(cf, C_BIAS_KI):
+        if switch(cf, C_ACC_LP):
+            # the bias integral needs the tilt error of *now* (Mahony's argument: then the drift
+            # a bias error causes and the integral's push cancel in the error's energy, whatever
+            # the rotation); the low-passed acc gives it late, and while the sensor turns its
+            # direction in the sensor frame no longer matches the drift, so the estimate walked
+            # away over hours. The raw acc gives it now, where it agrees with its low-pass
+            # (elsewhere a linear acceleration, even one that hardly changes |acc|)
+            ex, ey, ez = ex - bx_lp, ey - by_lp, ez - bz_lp
+            if acc_ok:
+                rw, rx, ry, rz, okr = triad_rotor(ax, ay, az, vx, vy, vz, False, isqrt)
+                if okr:
+                    dx, dy, dz = ax - fx_lp, ay - fy_lp, az - fz_lp
+                    ga = gate(np.sqrt(dx * dx + dy * dy + dz * dz), cf[C_ACC_TOL])
+                    _, _, _, _, fx, fy, fz = pull_towards(pw, px, py, pz, pw, px, py, pz,
+                                                          rw, rx, ry, rz, ga, ZERO)
+                    ex += fx
+                    ey += fy
+                    ez += fz
         kb = TWO * dt * cf[C_BIAS_KI]
         st[S_BX] -= kb * ex
         st[S_BY] -= kb * ey

@@ -86,12 +86,16 @@ class FilterParams:
         Time constant of the rest detector's low-pass filters, s.
     bias_tau_rest : float, default 1.0
         Time constant of the bias update at rest, s.
-    bias_tau_motion : float, default inf
-        Bias estimation in motion from the correction residuals (an integral term with gain
-        ``1/bias_tau_motion²``), s; ``inf`` turns it off. Off by default: over many hours of
-        continuous rotation without rest the estimate walks away (the residuals are delayed by
-        the corrections' memory, ``tau + acc_lp_tau``, while the sensor turns, so their direction
-        in the sensor frame no longer matches the drift that caused them).
+    bias_tau_motion : float, default 30.0
+        Bias estimation in motion, s: an integral of the correction residuals with gain
+        ``1/bias_tau_motion²``; ``inf`` turns it off. The inclination's part is the tilt error of
+        the raw acc against the prediction (used where the raw acc agrees with its earth-frame
+        low-pass within ``acc_tol``, i.e. without a linear acceleration), the heading's part the
+        gated magnetic residual: errors of *now*, so that the drift a bias error causes and the
+        integral's push cancel whatever the rotation (Mahony's argument). An integral of the
+        low-passed acc's residual instead walked away over hours of rotation (its direction in
+        the sensor frame lags the drift that caused it). Converges in minutes of motion without
+        rest; over 6 h of continuous rotation the estimate stays at the simulated offset.
     bias_clip_dps : float, default 5.0
         Largest bias magnitude the estimate may take, °/s: the zero-rate offset consumer MEMS
         gyroscopes are specified to (±3–5 °/s).
@@ -163,7 +167,7 @@ class FilterParams:
     rest_min_s: float = 1.5
     rest_filter_tau: float = 0.5
     bias_tau_rest: float = 1.0
-    bias_tau_motion: float = math.inf
+    bias_tau_motion: float = 30.0
     bias_clip_dps: float = 5.0
     acc_tol: float = 2.0
     mag_norm_tol: float = 0.1
