@@ -147,3 +147,34 @@ def test_time_constants_in_seconds_rate_independent() -> None:
     assert out[50.0] < 3.5
     assert out[200.0] < 3.5
     assert abs(out[50.0] - out[200.0]) < 0.1
+
+
+def test_bias_learned_in_motion_without_rest() -> None:
+    # continuous motion, never still: the offset is learned from the corrections' residuals
+    q = S.random_motion(1200.0, RATE, max_rate_dps=90.0, seed=3)
+    bias_dps = (2.0, -3.0, 1.5)
+    sim = S.imu_from_trajectory(q, RATE, noise=S.SensorNoise.mpu9250(RATE, bias_dps=bias_dps),
+                                seed=1)
+    res = rf.fuse(sim.gyr, sim.acc, sim.mag, rate=RATE)
+    assert not (res.flags & K.FLAG_REST).any()
+    np.testing.assert_allclose(np.degrees(res.bias[-1]), bias_dps, atol=0.3)
+    e = _errors(res.quat, sim.quat)
+    last = slice(-len(q) // 5, None)
+    assert np.sqrt(np.mean(e.total_deg[last] ** 2)) < 1.5
+    off = rf.fuse(sim.gyr, sim.acc, sim.mag, rate=RATE,
+                  params=rf.FilterParams(bias_tau_motion=float("inf")))
+    assert np.sqrt(np.mean(_errors(off.quat, sim.quat).total_deg[last] ** 2)) > 8.0
+
+
+def test_bias_in_motion_does_not_walk_away_over_an_hour() -> None:
+    rate = 50.0
+    q = S.random_motion(3600.0, rate, max_rate_dps=90.0, seed=9)
+    sim = S.imu_from_trajectory(q, rate, noise=S.SensorNoise.mpu9250(rate), seed=1)
+    res = rf.fuse(sim.gyr, sim.acc, sim.mag, rate=rate)
+    truth = np.radians([0.5, -0.3, 0.4])  # SensorNoise.mpu9250's residual offset
+    n = len(q)
+    assert np.degrees(np.abs(res.bias[n // 2:] - truth)).max() < 0.05  # after half an hour
+    e = _errors(res.quat, sim.quat).total_deg
+    second, last = e[n // 3: n // 2], e[-n // 6:]
+    assert np.sqrt(np.mean(last**2)) < 1.2 * np.sqrt(np.mean(second**2))
+    assert np.sqrt(np.mean(last**2)) < 0.2
