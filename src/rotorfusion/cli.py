@@ -2,20 +2,21 @@
 
 Each sub-command lives in its own module, which provides ``add_parser(subparsers)``; the parser
 it adds sets ``func``, called with the parsed arguments and returning the exit status. Errors
-that the user can fix are :class:`CliError`: one clear line on stderr and exit status 2.
+that the user can fix are :class:`~rotorfusion.errors.CliError` (a leaf module, so the
+sub-commands import it without importing this one): one clear line on stderr and exit status 2.
 """
 
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from collections.abc import Sequence
 
+from . import evaluation, reproduce, run_cli
+from .errors import CliError
+
 __all__ = ["CliError", "main"]
-
-
-class CliError(Exception):
-    """A problem with the user's input: printed as one line, exit status 2."""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -35,32 +36,59 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-_COMMAND_MODULES: list = []  # filled below; each module: add_parser(subparsers)
+_COMMAND_MODULES = (evaluation, run_cli, reproduce)  # each: add_parser(subparsers)
+
+
+class _Terminated(KeyboardInterrupt):
+    """SIGTERM or SIGHUP, raised where the program is, so that it unwinds as after Ctrl-C."""
+
+    def __init__(self, signum: int) -> None:
+        super().__init__(signum)
+        self.signum = signum
+
+
+def _raise_terminated(signum: int, frame: object) -> None:
+    raise _Terminated(signum)
+
+
+def _catch_termination() -> dict[int, object]:
+    """Make SIGTERM and SIGHUP unwind like SIGINT (temporary files removed); the old handlers."""
+    old: dict[int, object] = {}
+    for name in ("SIGTERM", "SIGHUP"):
+        signum = getattr(signal, name, None)
+        if signum is None:  # (no SIGHUP on Windows)
+            continue
+        try:
+            old[signum] = signal.signal(signum, _raise_terminated)
+        except ValueError:  # not the main thread (main() called from a thread): leave them
+            pass
+    return old
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``rotorfusion`` script; returns the exit status."""
+    """Entry point of the ``rotorfusion`` script; returns the exit status.
+
+    SIGINT (Ctrl-C), SIGTERM and SIGHUP end a command the same way: whatever it was writing is
+    removed (outputs are written to a temporary file and renamed only when complete), one line
+    on stderr, exit status 128 + the signal number (130 for Ctrl-C).
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
+    old = _catch_termination()
     try:
         return int(args.func(args) or 0)
     except CliError as exc:
         print(f"rotorfusion: error: {exc}", file=sys.stderr)
         return 2
+    except _Terminated as exc:
+        print(f"rotorfusion: terminated ({signal.Signals(exc.signum).name})", file=sys.stderr)
+        return 128 + exc.signum
     except KeyboardInterrupt:
         print("rotorfusion: interrupted", file=sys.stderr)
         return 130
-
-
-from . import evaluation  # noqa: E402  (the `evaluate` sub-command; it imports CliError)
-
-_COMMAND_MODULES.append(evaluation)
-from . import run_cli  # noqa: E402  (the `run` and `stream` sub-commands; it imports CliError)
-
-_COMMAND_MODULES.append(run_cli)
-from . import reproduce  # noqa: E402  (the `reproduce` sub-command)
-
-_COMMAND_MODULES.append(reproduce)
+    finally:
+        for signum, handler in old.items():
+            signal.signal(signum, handler)  # type: ignore[arg-type]
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -27,7 +27,7 @@ import numpy as np
 
 from . import metrics
 from . import peers as peer_mod
-from .cli import CliError
+from .errors import CliError
 from .filters import FilterParams, fuse
 from .io import Recording
 from .io.broad import find_broad_files, load_broad

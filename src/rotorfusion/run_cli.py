@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from .cli import CliError
+from .errors import CliError
 
 __all__ = ["DEG_S_SUSPECT_RAD_S", "DEG_S_SUSPECT_SAMPLES", "PROGRESS_MIN_ROWS", "add_parser",
            "looks_like_deg_s"]

@@ -123,7 +123,7 @@ def run(out: str | Path, *, quick: bool = False, command: str | None = None) -> 
 
 
 def _main(args: argparse.Namespace) -> int:
-    from ..cli import CliError
+    from ..errors import CliError
 
     try:
         import matplotlib  # noqa: F401
