@@ -14,11 +14,11 @@ $(BIN)/python:
 	$(BIN)/python -m pip install --quiet --upgrade pip
 
 $(STAMP): pyproject.toml setup.py src/rotorfusion/_fastupdate.c | $(BIN)/python
-	$(BIN)/python -m pip install --quiet -e ".[dev,plot,data]"
+	$(BIN)/python -m pip install --quiet -e ".[dev,plot,data,parquet]"
 	touch $(STAMP)
 
 $(BENCH_STAMP): $(STAMP)
-	$(BIN)/python -m pip install --quiet -e ".[dev,plot,data,bench]"
+	$(BIN)/python -m pip install --quiet -e ".[dev,plot,data,parquet,bench]"
 	touch $(BENCH_STAMP)
 
 install: $(STAMP)

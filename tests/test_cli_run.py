@@ -103,7 +103,7 @@ def test_run_csv_matches_fuse(tmp_path: Path) -> None:
     assert "6-axis" not in proc.stderr
     assert "warning" not in proc.stderr
     out = read_table(tmp_path / "out.csv")
-    assert list(out) == ["time", "qw", "qx", "qy", "qz", "valid"]
+    assert list(out) == ["time", "qw", "qx", "qy", "qz", "valid", "flags"]
     expected = rf.fuse(d["gyr"], d["acc"], d["mag"], timestamps=d["time"])
     np.testing.assert_array_equal(out["time"], d["time"])
     np.testing.assert_allclose(quats(out), expected.quat, rtol=0, atol=5e-10)
@@ -132,7 +132,7 @@ def test_run_euler_columns_match_scipy(tmp_path: Path) -> None:
     proc = run("run", src, "-o", tmp_path / "o.csv", "--euler")
     assert proc.returncode == 0, proc.stderr
     out = read_table(tmp_path / "o.csv")
-    assert list(out) == ["time", "qw", "qx", "qy", "qz", "roll", "pitch", "yaw", "valid"]
+    assert list(out) == ["time", "qw", "qx", "qy", "qz", "roll", "pitch", "yaw", "valid", "flags"]
     expected = rf.fuse(d["gyr"], d["acc"], d["mag"], timestamps=d["time"]).quat
     ypr = Rotation.from_quat(expected, scalar_first=True).as_euler("ZYX", degrees=True)
     got = np.stack([out["yaw"], out["pitch"], out["roll"]], axis=1)
@@ -155,20 +155,24 @@ def test_run_six_axis_mode_said_once(tmp_path: Path) -> None:
     np.testing.assert_allclose(quats(read_table(tmp_path / "o9.csv")), expected.quat, atol=5e-10)
 
 
-def test_run_warns_when_gyro_looks_like_deg_s(tmp_path: Path) -> None:
+def test_run_detects_gyro_in_deg_s_converts_and_says_so(tmp_path: Path) -> None:
     d = simulated(seed=4)
     deg = sensor_columns(d, scale={"gyr": 180.0 / math.pi})
     src = write_csv_file(tmp_path / "deg.csv", deg)
     proc = run("run", src, "-o", tmp_path / "a.csv")
-    assert proc.returncode == 0
-    warnings = [ln for ln in proc.stderr.splitlines() if "warning" in ln]
-    assert len(warnings) == 1
-    assert "--gyr-unit deg/s" in warnings[0]
+    assert proc.returncode == 0, proc.stderr
+    notes = [ln for ln in proc.stderr.splitlines() if "note:" in ln]
+    assert len(notes) == 1
+    assert "gyro looks like deg/s" in notes[0]
+    assert "converting" in notes[0]
+    assert "--gyr-unit" in notes[0]
     proc = run("run", src, "-o", tmp_path / "b.csv", "--gyr-unit", "deg/s")
     assert proc.returncode == 0
+    assert "note:" not in proc.stderr
     assert "warning" not in proc.stderr
     expected = rf.fuse(np.radians(deg_array(deg, "gyr")), d["acc"], d["mag"], timestamps=d["time"])
     np.testing.assert_allclose(quats(read_table(tmp_path / "b.csv")), expected.quat, atol=5e-10)
+    np.testing.assert_allclose(quats(read_table(tmp_path / "a.csv")), expected.quat, atol=5e-10)
 
 
 def deg_array(cols: dict[str, np.ndarray], sensor: str) -> np.ndarray:
@@ -335,13 +339,6 @@ def _case_length_mismatch(tmp_path: Path) -> list[str]:
     return ["in.npz"]
 
 
-def _case_non_increasing(tmp_path: Path) -> list[str]:
-    d = _small(tmp_path)
-    d["time"][2] = d["time"][1]
-    write_csv_file(tmp_path / "in.csv", sensor_columns(d))
-    return ["in.csv"]
-
-
 def _case_no_time(tmp_path: Path) -> list[str]:
     write_csv_file(tmp_path / "in.csv", sensor_columns(_small(tmp_path), time_name=None))
     return ["in.csv"]
@@ -354,7 +351,6 @@ ERROR_CASES = {
     "binary garbage": (_case_binary, ["not UTF-8"]),
     "missing columns": (_case_missing_columns, ["no gyr columns", "'time', 'foo', 'bar'"]),
     "length mismatch": (_case_length_mismatch, ["'acc' has 9 rows but 'gyr' has 10 rows"]),
-    "non-increasing time": (_case_non_increasing, ["in.csv, line 4: the time ('time') does not increase"]),
     "no time, no rate": (_case_no_time, ["no time column", "--rate"]),
 }
 
@@ -372,7 +368,7 @@ def test_run_error_is_one_line_exit_2(tmp_path: Path, case: str) -> None:
 ARGUMENT_ERRORS = {
     "unknown column": (["--gyr", "a,b,c"], ["no column named 'a'", "'gyr_x'"]),
     "output is input": (["-o", "{dir}/in.csv"], ["is the input file"]),
-    "bad output suffix": (["-o", "{dir}/out.txt"], ["must end in .csv or .npz"]),
+    "bad output suffix": (["-o", "{dir}/out.txt"], ["must end in .csv, .npz or .parquet"]),
     "missing folder": (["-o", "{dir}/no/such/out.csv"], ["does not exist"]),
     "bad plot suffix": (["--plot", "{dir}/p.gif"], ["must end in .png"]),
     "bad tau": (["--tau", "-1"], ["--tau", "tau must be positive"]),
@@ -441,6 +437,12 @@ def test_run_progress_bar_above_threshold(tmp_path: Path, monkeypatch: pytest.Mo
     pytest.importorskip("tqdm")
     src = write_csv_file(tmp_path / "in.csv", sensor_columns(simulated(seed=15)))
     monkeypatch.setattr(run_cli, "PROGRESS_MIN_ROWS", 100)
+    # on a log file or a pipe: no bar (it would be \r noise)
+    assert cli.main(["run", str(src), "-o", str(tmp_path / "o.csv")]) == 0
+    err = capsys.readouterr().err
+    assert "reading" not in err
+    assert "\r" not in err
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True, raising=False)
     assert cli.main(["run", str(src), "-o", str(tmp_path / "o.csv")]) == 0
     err = capsys.readouterr().err
     assert "reading" in err
@@ -471,7 +473,7 @@ def test_stream_matches_fuse(tmp_path: Path) -> None:
     path = tmp_path / "s.csv"
     path.write_text(proc.stdout)
     out = read_table(path)
-    assert list(out) == ["time", "qw", "qx", "qy", "qz", "roll", "pitch", "yaw", "valid"]
+    assert list(out) == ["time", "qw", "qx", "qy", "qz", "roll", "pitch", "yaw", "valid", "flags"]
     expected = rf.fuse(d["gyr"], d["acc"], d["mag"], timestamps=d["time"])
     np.testing.assert_array_equal(out["time"], d["time"])
     np.testing.assert_allclose(quats(out), expected.quat, atol=5e-10)

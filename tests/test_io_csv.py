@@ -32,7 +32,7 @@ def sample_data(n: int, seed: int = 0) -> dict[str, np.ndarray]:
     rng = np.random.default_rng(seed)
     return {
         "time": np.cumsum(rng.uniform(0.005, 0.015, n)),
-        "gyr": rng.normal(0.0, 1.0, (n, 3)),
+        "gyr": rng.normal(0.0, 1e-3, (n, 3)),  # still: the unit check has nothing to contradict
         "acc": rng.normal(0.0, 1.0, (n, 3)) + np.array([0.0, 0.0, 9.81]),
         "mag": rng.normal(0.0, 5.0, (n, 3)) + np.array([0.0, 20.0, -40.0]),
     }
@@ -93,9 +93,11 @@ def test_read_csv_sniffs_delimiter(tmp_path: Path, delimiter: str) -> None:
 def test_read_csv_unit_suffixes_convert(tmp_path: Path) -> None:
     d = sample_data(20, seed=2)
     header = ["time_ms"] + [f"g{a}_dps" for a in AXES] + [f"acc_{a}_g" for a in AXES]
+    d["time"] *= 1000.0
+    d["acc"] /= 9.80665
     rows = table(d, "time", "gyr", "acc")
     rec = read_csv(write_text_csv(tmp_path / "u.csv", header, rows))
-    assert rec.meta["units"] == {"gyr": "deg/s", "acc": "g", "time": "ms"}
+    assert rec.meta["units"] == {"gyr": "deg/s", "acc": "g", "mag": None, "time": "ms"}
     np.testing.assert_allclose(rec.gyr, np.radians(d["gyr"]), rtol=1e-15)
     np.testing.assert_allclose(rec.acc, d["acc"] * 9.80665, rtol=1e-15)
     np.testing.assert_allclose(rec.timestamps, d["time"] / 1000.0, rtol=1e-15)
@@ -110,8 +112,10 @@ def test_read_csv_explicit_units_override_suffixes(tmp_path: Path) -> None:
     np.testing.assert_array_equal(rec.gyr, d["gyr"])
     np.testing.assert_allclose(rec.acc, d["acc"] * 9.80665, rtol=1e-15)
     np.testing.assert_array_equal(rec.timestamps, d["time"])
-    rec_us = read_csv(tmp_path / "u.csv")
-    np.testing.assert_allclose(rec_us.timestamps, d["time"] * 1e-6, rtol=1e-15)
+    # without the explicit unit the name's "us" is contradicted by the data (10 ms steps as µs
+    # would be 100 kHz): refused, naming the option, never read as µs
+    with pytest.raises(ValueError, match=r"column name says us.*--time-unit"):
+        read_csv(tmp_path / "u.csv", gyr_unit="rad/s")
 
 
 def test_read_csv_explicit_mapping(tmp_path: Path) -> None:
@@ -172,24 +176,24 @@ def test_read_csv_reference_and_movement(tmp_path: Path) -> None:
 
 def test_read_csv_empty_field_is_nan(tmp_path: Path) -> None:
     path = tmp_path / "e.csv"
-    path.write_text("t,gx,gy,gz,ax,ay,az\n0,1,2,3,4,5,6\n1,1,,3,4,5,6\n2, nan ,2,3,4,5,6\n")
-    rec = read_csv(path)
+    path.write_text("t,gx,gy,gz,ax,ay,az\n0,1,2,3,4,5,6\n0.01,1,,3,4,5,6\n0.02, nan ,2,3,4,5,6\n")
+    rec = read_csv(path, gyr_unit="rad/s")
     expected = np.array([[1.0, 2, 3], [1, math.nan, 3], [math.nan, 2, 3]])
     np.testing.assert_array_equal(rec.gyr, expected)
 
 
 def test_read_csv_skips_comments_blank_lines_and_bom(tmp_path: Path) -> None:
     path = tmp_path / "c.csv"
-    path.write_text("\ufeff# logger v1\n# 100 Hz\nt;gx;gy;gz;ax;ay;az\n0;1;2;3;4;5;6\n\n1;1;2;3;4;5;6\n",
+    path.write_text("\ufeff# logger v1\n# 100 Hz\nt;gx;gy;gz;ax;ay;az\n0;1;2;3;4;5;6\n\n0.01;1;2;3;4;5;6\n",
                     encoding="utf-8")
-    rec = read_csv(path)
+    rec = read_csv(path, gyr_unit="rad/s")
     assert len(rec) == 2
     np.testing.assert_array_equal(rec.meta["lines"], [4, 6])
 
 
 def test_read_csv_ragged_row_names_line(tmp_path: Path) -> None:
     path = tmp_path / "bad.csv"
-    path.write_text("t,gx,gy,gz,ax,ay,az\n0,1,2,3,4,5,6\n\n1,1,2,3,4,5\n")
+    path.write_text("t,gx,gy,gz,ax,ay,az\n0,1,2,3,4,5,6\n\n1,1,2,3,4,5\n2,1,2,3,4,5,6\n")
     with pytest.raises(CsvError, match="line 4: 6 fields, but the header has 7") as info:
         read_csv(path)
     assert info.value.line == 4
@@ -208,15 +212,18 @@ def test_read_csv_bad_number_late_in_file_names_line(tmp_path: Path) -> None:
     assert "column 'ax': 'oops' is not a number" in str(info.value)
 
 
-def test_read_csv_non_increasing_time_names_line(tmp_path: Path) -> None:
+def test_read_csv_repeated_or_backwards_time_is_held_not_refused(tmp_path: Path) -> None:
     path = tmp_path / "t.csv"
-    path.write_text("t,gx,gy,gz,ax,ay,az\n0,1,2,3,4,5,6\n0.1,1,2,3,4,5,6\n0.1,1,2,3,4,5,6\n")
-    with pytest.raises(CsvError, match=r"line 4: the time \('t'\) does not increase") as info:
-        read_csv(path)
-    assert "line 3" in str(info.value)
-    path.write_text("t,gx,gy,gz,ax,ay,az\n0,1,2,3,4,5,6\n,1,2,3,4,5,6\n")
-    with pytest.raises(CsvError, match="line 3: the time"):
-        read_csv(path)
+    path.write_text("t,gx,gy,gz,ax,ay,az\n0,0,0,0,0,0,9.8\n0.01,0,0,0,0,0,9.8\n0.01,0,0,0,0,0,9.8\n"
+                    "0.005,0,0,0,0,0,9.8\n,0,0,0,0,0,9.8\n0.02,0,0,0,0,0,9.8\n")
+    rec = read_csv(path)
+    assert rec.held.tolist() == [False, False, True, True, True, False]
+    np.testing.assert_array_equal(rec.timestamps[[0, 1, 5]], [0.0, 0.01, 0.02])
+    note = next(n for n in rec.meta["notes"] if "held" in n)
+    assert note.startswith("line 4: the time ('t') does not advance: 0.01 after 0.01 on line 3")
+    assert "3 rows like it held" in note
+    assert "--rate" in note
+    assert "np." not in note
 
 
 @pytest.mark.parametrize(
@@ -225,7 +232,7 @@ def test_read_csv_non_increasing_time_names_line(tmp_path: Path) -> None:
      (b"t,gx,gy,gz,ax,ay,az\n", "no data rows"),
      (b"t,gx,gy,gz,ax,ay,az\n0,1,2,3,4,5,6\n", "single data row"),
      (b"t,gx,gy,gz,ax,ay,az\n0,1,2,3,4,5,6\n\xff\xfe\x00garbage\n", "not UTF-8"),
-     (b"t,gx,gy,gz,ax,ay,az\n0,1,2,3,4,5,6\n1,1\x00,2,3,4,5,6\n", "line 3"),
+     (b"t,gx,gy,gz,ax,ay,az\n0,1,2,3,4,5,6\n1,1\x00,2,3,4,5,6\n2,1,2,3,4,5,6\n", "line 3"),
      (b"onlyonecolumn\n1\n2\n", "delimiter")],
 )
 def test_read_csv_unreadable_content_raises(tmp_path: Path, content: bytes, match: str) -> None:
@@ -267,7 +274,7 @@ def test_find_columns_reports_suffix_units() -> None:
     assert (c.gyr, c.acc, c.mag, c.time, c.ref) == ((1, 2, 3), (4, 5, 6), None, 0, (7, 8, 9, 10))
     assert c.suffix_units == {"gyr": "deg/s", "time": "ms"}
     units = resolve_units(c, acc_unit="g")
-    assert units == {"gyr": "deg/s", "acc": "g", "time": "ms"}
+    assert units == {"gyr": "deg/s", "acc": "g", "mag": "uT", "time": "ms"}
     with pytest.raises(ValueError, match="gyr_unit must be one of"):
         resolve_units(c, gyr_unit="rpm")
 

@@ -110,7 +110,8 @@ def test_read_recording_dispatches_by_suffix(tmp_path: Path) -> None:
     lines = ["t,gx,gy,gz,ax,ay,az"] + [
         ",".join(repr(float(v)) for v in (a["time"][i], *a["gyr"][i], *a["acc"][i])) for i in range(10)]
     (tmp_path / "r.csv").write_text("\n".join(lines) + "\n")
-    from_npz, from_csv = read_recording(tmp_path / "r.npz"), read_recording(tmp_path / "r.csv")
+    from_npz = read_recording(tmp_path / "r.npz")
+    from_csv = read_recording(tmp_path / "r.csv", gyr_unit="rad/s", time_unit="s")
     np.testing.assert_array_equal(from_npz.gyr, from_csv.gyr)
     np.testing.assert_array_equal(from_npz.timestamps, from_csv.timestamps)
     assert from_csv.mag is None

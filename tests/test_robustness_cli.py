@@ -188,6 +188,40 @@ def _csv_time_duplicated(tmp: Path) -> tuple[str, list[str]]:
     return "in.csv", ["in.csv, line 32: the time ('time') does not increase", "on line 31"]
 
 
+KEPT_CASES: dict[str, Callable[[Path], tuple[str, list[str]]]] = {
+    "csv cut mid-row": _csv_cut_mid_row,
+    "csv empty time": _csv_nan_time,
+    "csv time backwards": _csv_time_backwards,
+    "csv time duplicated": _csv_time_duplicated,
+}
+
+
+@pytest.mark.parametrize("case", list(KEPT_CASES))
+def test_run_damaged_csv_keeps_good_rows_and_says_which(tmp_path: Path, case: str) -> None:
+    # A cut last line is dropped, a bad time is a held (flagged) row: the rest is fused as
+    # `fuse` fuses the good rows, and one note names the line.
+    name, _ = KEPT_CASES[case](tmp_path)
+    proc = run("run", name, "-o", "o.csv", cwd=tmp_path, text=True)
+    assert proc.returncode == 0, proc.stderr
+    notes = [ln for ln in proc.stderr.splitlines() if "note:" in ln]
+    assert len(notes) == 1, proc.stderr
+    assert ("dropped" in notes[0]) == (case == "csv cut mid-row")
+    assert "np." not in proc.stderr
+    out = read_output(tmp_path / "o.csv")
+    d = recording()
+    t_ok = (out["flags"].astype(np.int64) & 256) == 0
+    n = len(out["time"])
+    assert n == (39 if case == "csv cut mid-row" else 40)
+    expected = rf.fuse(d["gyr"][:n][t_ok], d["acc"][:n][t_ok], d["mag"][:n][t_ok],
+                       timestamps=out["time"][t_ok])
+    np.testing.assert_allclose(quats(out)[t_ok], expected.quat, atol=5e-9)
+    held = np.flatnonzero(~t_ok)
+    assert (out["valid"][held] == 0).all()
+    assert held.size == (0 if case == "csv cut mid-row" else 1)
+    for i in held:  # a held row repeats the orientation of the row before
+        np.testing.assert_array_equal(quats(out)[i], quats(out)[i - 1])
+
+
 def _npz_cut_in_half(tmp: Path) -> tuple[str, list[str]]:
     b = npz_bytes(recording(), compress=False)
     (tmp / "in.npz").write_bytes(b[:len(b) // 2])
@@ -272,7 +306,6 @@ def _hdf5_no_rows(tmp: Path) -> tuple[str, list[str]]:
 
 
 ERROR_CASES: dict[str, Callable[[Path], tuple[str, list[str]]]] = {
-    "csv cut mid-row": _csv_cut_mid_row,
     "csv too many fields": _csv_too_many_fields,
     "csv too few fields": _csv_too_few_fields,
     "csv binary garbage": _csv_binary_garbage,
@@ -280,9 +313,6 @@ ERROR_CASES: dict[str, Callable[[Path], tuple[str, list[str]]]] = {
     "csv one-column text": _csv_one_column_text,
     "csv empty": _csv_empty,
     "csv header only": _csv_header_only,
-    "csv empty time": _csv_nan_time,
-    "csv time backwards": _csv_time_backwards,
-    "csv time duplicated": _csv_time_duplicated,
     "npz cut in half": _npz_cut_in_half,
     "npz compressed cut in half": _npz_compressed_cut_in_half,
     "npz binary garbage": _npz_binary_garbage,
@@ -346,7 +376,8 @@ def test_run_disk_full_while_writing_keeps_old_output(tmp_path: Path, out_name: 
     write_lines(tmp_path / "in.csv", csv_lines(d))
     (tmp_path / out_name).write_bytes(b"an earlier result\n")
     before = snapshot(tmp_path)
-    proc = run("run", "in.csv", "-o", out_name, "-q", cwd=tmp_path, text=True,
+    # (noise for a gyro: its unit is given, the data could not tell it)
+    proc = run("run", "in.csv", "-o", out_name, "-q", "--gyr-unit", "rad/s", cwd=tmp_path, text=True,
                preexec_fn=_limit_file_size(1 << 20))
     assert_one_line_error(proc.returncode, proc.stderr, [f"cannot write {out_name}", "too large"])
     assert snapshot(tmp_path) == before
@@ -397,16 +428,18 @@ def test_run_100_mb_csv_gives_every_row(tmp_path: Path) -> None:
     assert src.stat().st_size >= 100e6
     digest = hashlib.sha256(src.read_bytes()).hexdigest()
     start = time.perf_counter()
-    proc = run("run", src, "-o", tmp_path / "big_q.csv", "-q", cwd=tmp_path, text=True)
+    proc = run("run", src, "-o", tmp_path / "big_q.csv", "-q", "--gyr-unit", "rad/s", cwd=tmp_path,
+               text=True)
     seconds = time.perf_counter() - start
     assert proc.returncode == 0, proc.stderr
     assert proc.stderr == ""
     out = np.loadtxt(tmp_path / "big_q.csv", delimiter=",", skiprows=1)
-    assert out.shape == (n, 6)
+    assert out.shape == (n, 7)
     np.testing.assert_array_equal(out[:, 0], x[:, 0])  # %.17g reads back exactly
     expected = rf.fuse(x[:, 1:4], x[:, 4:7], x[:, 7:10], timestamps=x[:, 0])
     np.testing.assert_allclose(out[:, 1:5], expected.quat, rtol=0, atol=5e-10)
     np.testing.assert_array_equal(out[:, 5] == 1, expected.valid)
+    np.testing.assert_array_equal(out[:, 6], expected.flags)
     assert hashlib.sha256(src.read_bytes()).hexdigest() == digest
     assert sorted(p.name for p in tmp_path.iterdir()) == ["big.csv", "big_q.csv"]
     print(f"rotorfusion run on {src.stat().st_size / 1e6:.1f} MB ({n} rows): {seconds:.1f} s")

@@ -1,10 +1,14 @@
 """The ``rotorfusion run`` and ``rotorfusion stream`` commands: a recording in, orientations out.
 
-``run INPUT`` reads a CSV, NPZ or BROAD HDF5 recording (:func:`rotorfusion.io.read_recording`),
-fuses it with :func:`rotorfusion.fuse` and writes one row per input row, in order: ``time`` (s),
-``qw, qx, qy, qz`` (sensor-to-earth, scalar first), with ``--euler`` ``roll, pitch, yaw`` (degrees,
-z-y'-x''), and ``valid`` (1 when the row's sensors were usable and the filter initialised,
-:attr:`rotorfusion.FusionResult.valid`). Invalid rows are flagged, never dropped. The output and
+``run INPUT`` reads a CSV (also compressed, or ``-`` for stdin), NPZ, Parquet or BROAD HDF5
+recording, or several per-sensor files (a folder, a ``.zip``) merged onto the gyroscope's clock
+(:func:`rotorfusion.io.read_recording`), fuses it and writes one row per input row, in order:
+``time`` (s), ``qw, qx, qy, qz`` (sensor-to-earth, scalar first), with ``--euler`` ``roll, pitch,
+yaw`` (degrees, z-y'-x''), ``valid`` (1 when the row's sensors were usable and the filter
+initialised, :attr:`rotorfusion.FusionResult.valid`) and ``flags`` (the bit set of
+``rotorfusion.filters.kernel.FLAG_*`` and :data:`rotorfusion.io.recording.FLAG_HELD`; see
+docs/bad_data.md). Invalid rows are flagged, never dropped. Units and clocks that are neither
+given nor stated by the column names are found from the data, with one ``note:`` line each. The output and
 the plot are written to a temporary file and renamed, so a failure never leaves a partial file;
 the input is only read.
 
@@ -43,7 +47,7 @@ DEG_S_SUSPECT_SAMPLES = 10
 
 _QUAT_FORMAT = "%.9f"
 _EULER_FORMAT = "%.6f"
-_OUTPUT_SUFFIXES = (".csv", ".npz")
+_OUTPUT_SUFFIXES = (".csv", ".npz", ".parquet")
 _PLOT_SUFFIXES = (".png", ".pdf", ".svg")
 
 
@@ -54,6 +58,11 @@ def _warn(msg: str) -> None:
 def _note(msg: str, quiet: bool) -> None:
     if not quiet:
         print(f"rotorfusion: {msg}", file=sys.stderr)
+
+
+def _found(msg: str, quiet: bool) -> None:
+    """A unit, clock or damage the reader found and acted on: ``rotorfusion: note: …``."""
+    _note(f"note: {msg}", quiet)
 
 
 def looks_like_deg_s(gyr: Any) -> bool:
@@ -95,33 +104,39 @@ def _six_axis_note(no_mag: bool) -> str:
 
 # --- arguments ------------------------------------------------------------------------------
 
-def _add_common(p: argparse.ArgumentParser, *, with_ref: bool) -> None:
+def _add_common(p: argparse.ArgumentParser, *, with_ref: bool, offline: bool) -> None:
     cols = p.add_argument_group("columns (CSV; found by name when not given)")
-    cols.add_argument("--gyr", metavar="COLS", help="gyroscope x,y,z column names, comma-separated")
-    cols.add_argument("--acc", metavar="COLS", help="accelerometer x,y,z column names")
-    cols.add_argument("--mag", metavar="COLS", help="magnetometer x,y,z column names")
-    cols.add_argument("--time", metavar="COL", help="time column name")
+    cols.add_argument("--gyr", metavar="COLS",
+                      help="gyroscope x,y,z columns, comma-separated: names, or 0-based indices "
+                           "(--gyr 3,4,5; needed for a file without a header row)")
+    cols.add_argument("--acc", metavar="COLS", help="accelerometer x,y,z columns (names or indices)")
+    cols.add_argument("--mag", metavar="COLS", help="magnetometer x,y,z columns (names or indices)")
+    cols.add_argument("--time", metavar="COL", help="time column (name or 0-based index)")
     if with_ref:
         cols.add_argument("--ref", metavar="COLS",
                           help="reference quaternion w,x,y,z column names (in the --frame frame)")
     cols.add_argument("--no-mag", action="store_true", help="ignore the magnetometer (6-axis mode)")
     cols.add_argument("--delimiter", metavar="CHAR",
                       help="field delimiter: one character, or tab, space (default: guessed)")
-    units = p.add_argument_group("units")
-    units.add_argument("--gyr-unit", choices=("rad/s", "deg/s"),
-                       help="gyroscope unit (default: from the column names, else rad/s)")
-    units.add_argument("--acc-unit", choices=("m/s2", "g"),
-                       help="accelerometer unit (default: from the column names, else m/s2)")
-    units.add_argument("--time-unit", choices=("s", "ms", "us", "ns"),
-                       help="time unit (default: from the column name, else s)")
+    cols.add_argument("--decimal", choices=(".", ","),
+                      help="decimal mark (default: guessed; ',' for 0,25 with ; as delimiter)")
+    units = p.add_argument_group(
+        "units" + (" (default: from the column names, else rad/s, m/s2, uT, s)" if not offline
+                   else " (default: from the column names, else found from the data; a unit "
+                        "that cannot be told exits 2 naming the option)"))
+    units.add_argument("--gyr-unit", choices=("rad/s", "deg/s"), help="gyroscope unit")
+    units.add_argument("--acc-unit", choices=("m/s2", "g", "mg"), help="accelerometer unit")
+    units.add_argument("--mag-unit", choices=("uT", "nT", "G", "mG"), help="magnetometer unit")
+    units.add_argument("--time-unit", choices=("s", "ms", "us", "ns"), help="time unit")
     units.add_argument("--rate", type=float, metavar="HZ",
                        help="sampling rate; the time column is then ignored")
     filt = p.add_argument_group("filter")
     filt.add_argument("--frame", choices=("ENU", "NED", "NWU"), type=str.upper, default="ENU",
                       help="earth frame of the output (default ENU)")
     filt.add_argument("--preset", choices=("default", "paper"), default="default",
-                      help="the library's default parameters (for --offline: its offline "
-                           "default) or FilterParams.paper() (default: default)")
+                      help=("the library's default parameters (for --offline: its offline "
+                            "default) or FilterParams.paper() (default: default)") if offline else
+                      "the library's default parameters or FilterParams.paper() (default: default)")
     filt.add_argument("--tau", type=float, metavar="S", help="time constant of the filter, s")
     out = p.add_argument_group("output")
     out.add_argument("--euler", action="store_true", help="add roll, pitch, yaw columns (degrees)")
@@ -130,12 +145,17 @@ def _add_common(p: argparse.ArgumentParser, *, with_ref: bool) -> None:
 def add_parser(subparsers: Any) -> None:
     """Add the ``run`` and ``stream`` sub-commands to the ``rotorfusion`` parser."""
     run = subparsers.add_parser(
-        "run", help="orientation of a recording (CSV, NPZ, BROAD HDF5) to a CSV or NPZ file",
+        "run", help="orientation of a recording (CSV, NPZ, Parquet, BROAD HDF5, per-sensor files)",
         description="Fuse a recording and write one orientation row per input row.")
-    run.add_argument("input", metavar="INPUT", help="recording: .csv, .npz, .hdf5/.h5 (BROAD)")
+    run.add_argument("input", metavar="INPUT", nargs="+",
+                     help="recording: .csv (also .gz/.bz2/.xz, or - for stdin), .npz, .parquet, "
+                          ".hdf5/.h5 (BROAD); or several per-sensor files (Gyroscope.csv "
+                          "Accelerometer.csv Magnetometer.csv), a folder or a .zip of them "
+                          "(phyphox, Sensor Logger), merged onto the gyroscope's clock")
     run.add_argument("-o", "--output", metavar="OUT",
-                     help="output .csv or .npz (default: INPUT's name + _orientation.csv)")
-    _add_common(run, with_ref=True)
+                     help="output .csv, .npz or .parquet (default: INPUT's name + "
+                          "_orientation.csv; needed for stdin and several files)")
+    _add_common(run, with_ref=True, offline=True)
     run.add_argument("--offline", action="store_true",
                      help="non-causal processing of the whole recording (fuse(offline=True))")
     run.add_argument("--plot", metavar="FILE", help="also draw roll/pitch/yaw to FILE (.png/.pdf/.svg)")
@@ -145,7 +165,7 @@ def add_parser(subparsers: Any) -> None:
         "stream", help="orientation of CSV rows from stdin, one row out per row in",
         description="Read CSV rows (header first) from stdin and write one orientation row per "
                     "row to stdout, flushed, with the filter state carried across rows.")
-    _add_common(stream, with_ref=False)
+    _add_common(stream, with_ref=False, offline=False)
     stream.add_argument("-q", "--quiet", action="store_true", help="no notes on stderr")
     stream.set_defaults(func=_stream)
 
@@ -181,15 +201,19 @@ def _reader_options(args: argparse.Namespace) -> dict[str, Any]:
     return {"gyr": args.gyr, "acc": args.acc, "mag": args.mag, "time": args.time,
             "ref": getattr(args, "ref", None),
             "no_mag": args.no_mag, "gyr_unit": args.gyr_unit, "acc_unit": args.acc_unit,
-            "time_unit": args.time_unit, "rate": args.rate, "delimiter": args.delimiter}
+            "mag_unit": args.mag_unit, "time_unit": args.time_unit, "rate": args.rate,
+            "delimiter": args.delimiter, "decimal": args.decimal}
 
 
 # --- progress -------------------------------------------------------------------------------
 
 @contextmanager
 def _progress(total: int, desc: str, enabled: bool) -> Iterator[Callable[[int], object] | None]:
-    """A tqdm bar on stderr when enabled and tqdm is installed; yields its update or None."""
-    if not enabled:
+    """A tqdm bar on stderr when enabled, stderr is a terminal and tqdm is installed.
+
+    Yields its update function, or None. (On a log file or a pipe a bar is ``\\r`` noise.)
+    """
+    if not enabled or not (hasattr(sys.stderr, "isatty") and sys.stderr.isatty()):
         yield None
         return
     try:
@@ -214,31 +238,50 @@ def _count_lines(path: Path) -> int:
 
 # --- run --------------------------------------------------------------------------------------
 
-def _paths(args: argparse.Namespace) -> tuple[Path, Path, Path | None]:
-    src = Path(args.input)
-    if not src.exists():
-        raise CliError(f"{src}: no such file")
-    if not src.is_file():
-        raise CliError(f"{src}: not a file")
-    out = Path(args.output) if args.output else src.with_name(f"{src.stem}_orientation.csv")
+def _paths(args: argparse.Namespace) -> tuple[Any, Path, Path | None]:
+    inputs = list(args.input)
+    if inputs.count("-") and len(inputs) > 1:
+        raise CliError("'-' (stdin) must be the only input")
+    for name in inputs:
+        if name != "-" and not Path(name).exists():
+            raise CliError(f"{name}: no such file")
+    if inputs == ["-"] and not args.output:
+        raise CliError("reading stdin ('-'): give the output file with -o")
+    if len(inputs) > 1 and not args.output:
+        raise CliError("several input files: give the output file with -o")
+    first = Path(inputs[0])
+    base = first.name
+    for suffix in (".gz", ".bz2", ".xz", ".csv", ".tsv", ".txt", ".npz", ".parquet", ".hdf5", ".h5",
+                   ".zip"):
+        if base.lower().endswith(suffix):
+            base = base[:-len(suffix)]
+    out = Path(args.output) if args.output else first.with_name(f"{base}_orientation.csv")
     if out.suffix.lower() not in _OUTPUT_SUFFIXES:
-        raise CliError(f"output {out.name!r}: must end in .csv or .npz")
+        raise CliError(f"output {out.name!r}: must end in .csv, .npz or .parquet")
     plot = Path(args.plot) if args.plot else None
     if plot is not None and plot.suffix.lower() not in _PLOT_SUFFIXES:
         raise CliError(f"--plot {plot.name!r}: must end in {', '.join(_PLOT_SUFFIXES)}")
-    for p, what in ((out, "output"), (plot, "--plot")):
-        if p is not None and p.resolve() == src.resolve():
-            raise CliError(f"{what} {p} is the input file; choose another name")
+    for name in inputs:
+        if name == "-":
+            continue
+        for p, what in ((out, "output"), (plot, "--plot")):
+            if p is not None and p.resolve() == Path(name).resolve():
+                raise CliError(f"{what} {p} is the input file; choose another name")
     if plot is not None and plot.resolve() == out.resolve():
         raise CliError("--plot and the output are the same file")
     for p in (out, plot):
         if p is not None and not p.parent.is_dir():
             raise CliError(f"cannot write {p}: the folder {p.parent} does not exist")
+    src: Any = inputs[0] if len(inputs) == 1 else [Path(x) for x in inputs]
+    if isinstance(src, str) and src != "-":
+        src = Path(src)
     return src, out, plot
 
 
 def _fuse(rec: Any, params: Any, frame: str, offline: bool) -> Any:
     import rotorfusion
+
+    from .io.recording import fuse_recording
 
     kwargs: dict[str, Any] = {}
     if offline:
@@ -246,8 +289,7 @@ def _fuse(rec: Any, params: Any, frame: str, offline: bool) -> Any:
             raise CliError("--offline: this version of rotorfusion.fuse has no offline mode")
         kwargs["offline"] = True
     try:
-        return rotorfusion.fuse(rec.gyr, rec.acc, rec.mag, **rec.fuse_kwargs(), params=params,
-                                frame=frame, **kwargs)
+        return fuse_recording(rec, params=params, frame=frame, **kwargs)
     except ValueError as exc:
         raise CliError(f"{rec.meta.get('source', rec.name)}: {exc}") from None
 
@@ -282,8 +324,8 @@ def _run(args: argparse.Namespace) -> int:
             raise CliError("--plot needs matplotlib: pip install rotorfusion[plot]")
     params = _params(args, offline=args.offline)
     options = _reader_options(args)
-    is_csv = src.suffix.lower() in (".csv", ".tsv", ".txt")
-    bar_ok = not args.quiet
+    is_csv = isinstance(src, Path) and src.suffix.lower() in (".csv", ".tsv", ".txt")
+    bar_ok = not args.quiet and hasattr(sys.stderr, "isatty") and sys.stderr.isatty()
     lines = _count_lines(src) if bar_ok and is_csv else 0
     try:
         with _progress(lines, "reading", bar_ok and lines > PROGRESS_MIN_ROWS) as update:
@@ -297,6 +339,8 @@ def _run(args: argparse.Namespace) -> int:
     if len(rec) == 0:
         raise CliError(f"{src}: the recording has no samples")
     result = _fuse(rec, params, args.frame, args.offline)
+    for found in rec.meta.get("notes", ()):
+        _found(found, args.quiet)
     # (notes only once the fusion has worked: a failed run says one line, its error)
     if rec.mag is None:
         _note(_six_axis_note(args.no_mag), args.quiet)
@@ -312,9 +356,14 @@ def _run(args: argparse.Namespace) -> int:
             eul = euler_from_quaternion(q, degrees=True)
         table.update(roll=eul[:, 0], pitch=eul[:, 1], yaw=eul[:, 2])
     table["valid"] = valid
+    table["flags"] = result.flags.astype(np.int64)
     n = len(rec)
     try:
-        if out.suffix.lower() == ".npz":
+        if out.suffix.lower() == ".parquet":
+            from .io.parquet import write_parquet
+
+            write_parquet(out, {**table, "valid": valid})
+        elif out.suffix.lower() == ".npz":
             arrays: dict[str, Any] = {"time": t, "quat": q, "valid": valid, "flags": result.flags,
                                       "frame": np.array(args.frame)}
             if args.euler:
@@ -355,10 +404,11 @@ class _StreamRows:
     """Turns the text lines of a stream into samples, remembering the time of the last good row."""
 
     def __init__(self, names: list[str], cols: Any, units: dict[str, str], delimiter: str,
-                 rate: float | None) -> None:
+                 rate: float | None, decimal: str = ".") -> None:
         from .io.csv import ACC_UNITS, GYR_UNITS, TIME_UNITS
 
         self.names, self.cols, self.delimiter, self.rate = names, cols, delimiter, rate
+        self.decimal = decimal
         self.g_scale, self.a_scale = GYR_UNITS[units["gyr"]], ACC_UNITS[units["acc"]]
         self.t_scale = TIME_UNITS[units["time"]]
         self.picks = [*cols.gyr, *cols.acc, *(cols.mag or ())]
@@ -380,6 +430,8 @@ class _StreamRows:
             return t, None, f"{len(fields)} fields, but the header has {len(self.names)}"
         tc = self.cols.time if self.rate is None else None
         needed = [*(() if tc is None else (tc,)), *self.picks]
+        if self.decimal == ",":
+            fields = [f.replace(",", ".") for f in fields]
         bad = next((i for i in needed if not _is_number(fields[i])), None)
         if tc is not None and bad != tc:
             t = parse_float(fields[tc]) * self.t_scale
@@ -399,8 +451,8 @@ class _StreamRows:
         """The time step to the good row at ``t`` (and remember ``t``)."""
         if self.rate is not None:
             return 1.0 / self.rate
-        # The first row only initialises the filter (the step is not used before that).
-        dt = 1.0 if self.t_prev is None else t - self.t_prev
+        # NaN for the first row: its step is the one to the next row (the caller waits for it)
+        dt = math.nan if self.t_prev is None else t - self.t_prev
         self.t_prev = t
         return dt
 
@@ -427,12 +479,13 @@ def _stream_header(inp: Any, args: argparse.Namespace, delimiter: str | None) ->
     if cols.time is None and args.rate is None:
         raise CliError(f"stdin, line {line_no}: no time column (looked for time, timestamp, t) and "
                        f"no --rate; the columns are {', '.join(map(repr, names))}")
-    return line_no, _StreamRows(names, cols, units, delim, args.rate)
+    return line_no, _StreamRows(names, cols, units, delim, args.rate, args.decimal or ".")
 
 
 def _stream(args: argparse.Namespace) -> int:
     from .filters import RotorFilter
-    from .filters.kernel import FLAGS_INVALID
+    from .filters.kernel import FLAG_GYR_INVALID, FLAG_UNINITIALIZED, FLAGS_INVALID
+    from .io.recording import FLAG_HELD
     from .quaternion import euler_from_quaternion
 
     options = _reader_options(args)
@@ -448,11 +501,34 @@ def _stream(args: argparse.Namespace) -> int:
         _note(_six_axis_note(args.no_mag), args.quiet)
     filt = RotorFilter(params, frame=args.frame)
     euler = ["roll", "pitch", "yaw"] if args.euler else []
-    row_format = ",".join(["%r", *[_QUAT_FORMAT] * 4, *[_EULER_FORMAT] * len(euler), "%d"]) + "\n"
+    row_format = ",".join(["%r", *[_QUAT_FORMAT] * 4, *[_EULER_FORMAT] * len(euler), "%d", "%d"]) + "\n"
     over_run = 0
     warned_deg = rows.g_scale != 1.0  # deg/s was given or stated by the names
+    held_flags = FLAG_HELD | FLAG_GYR_INVALID | FLAG_UNINITIALIZED
+
+    def emit(t: float, q: np.ndarray, flags: int) -> None:
+        row: list[Any] = [float(t), *q.tolist()]
+        if euler:
+            with np.errstate(invalid="ignore"):
+                row.extend(euler_from_quaternion(q, degrees=True).tolist())
+        row.extend((int((flags & FLAGS_INVALID) == 0), flags))
+        out.write(row_format % tuple(row))
+
+    def held(t: float) -> None:
+        emit(t, filt.quat, held_flags if filt.flags & FLAG_UNINITIALIZED or np.isnan(filt.quat[0])
+             else FLAG_HELD | FLAG_GYR_INVALID)
+
+    # With timed rows, the step of the first good row is the one to the second (as `fuse`
+    # takes it). That row is answered at once (it initialises the state from its measurement,
+    # whatever the step); when the second good row arrives, the first is run again from the
+    # saved state with the right step, so what follows equals `run` on the same rows.
+    first: tuple[dict[str, Any], list[float]] | None = None
+
+    def update(v: list[float], dt: float) -> None:
+        filt.update(v[0:3], v[3:6], v[6:9] if has_mag else None, dt=dt)
+
     try:
-        out.write(",".join(["time", "qw", "qx", "qy", "qz", *euler, "valid"]) + "\n")
+        out.write(",".join(["time", "qw", "qx", "qy", "qz", *euler, "valid", "flags"]) + "\n")
         out.flush()
         for raw in inp:
             line_no += 1
@@ -461,22 +537,23 @@ def _stream(args: argparse.Namespace) -> int:
             t, v, problem = rows.parse(raw)
             if v is None:
                 _warn(f"stdin, line {line_no}: {problem}; the orientation is held, valid = 0")
-                q, ok = filt.quat, False
+                held(t)
             else:
-                dt = rows.step(t)
-                q = np.array(filt.update(v[0:3], v[3:6], v[6:9] if has_mag else None, dt=dt))
-                ok = (filt.flags & FLAGS_INVALID) == 0
                 if not warned_deg:
                     over_run = over_run + 1 if math.hypot(*v[0:3]) > DEG_S_SUSPECT_RAD_S else 0
                     if over_run >= DEG_S_SUSPECT_SAMPLES:
                         _warn(_deg_s_warning())
                         warned_deg = True
-            row: list[Any] = [float(t), *q.tolist()]
-            if euler:
-                with np.errstate(invalid="ignore"):
-                    row.extend(euler_from_quaternion(q, degrees=True).tolist())
-            row.append(int(ok))
-            out.write(row_format % tuple(row))
+                dt = rows.step(t)
+                if math.isnan(dt):  # the first good timed row: provisional step
+                    first = (filt.state, v)
+                    dt = 1.0
+                elif first is not None:
+                    filt.set_state(first[0])
+                    update(first[1], dt)
+                    first = None
+                update(v, dt)
+                emit(t, filt.quat, filt.flags)
             out.flush()
     except BrokenPipeError:
         # the reader went away (`| head`): stop quietly, and keep Python from complaining

@@ -1,4 +1,9 @@
-"""One entry point for every recording format: :func:`read_recording` picks the reader by suffix."""
+"""One entry point for every recording format: :func:`read_recording` picks the reader.
+
+By suffix (``.csv``, ``.csv.gz`` …, ``.npz``, ``.hdf5``, ``.parquet``); ``-`` (stdin) and a pipe
+without a suffix (``<(zcat log.csv.gz)``) are CSV text; several files, a folder or a ``.zip`` are
+one recording of per-sensor files (:func:`rotorfusion.io.merge.read_sensor_files`).
+"""
 
 from __future__ import annotations
 
@@ -11,15 +16,18 @@ from .csv import read_csv
 from .npz import read_npz
 from .recording import Recording
 
-__all__ = ["CSV_SUFFIXES", "HDF5_SUFFIXES", "NPZ_SUFFIXES", "read_recording"]
+__all__ = ["COMPRESSION_SUFFIXES", "CSV_SUFFIXES", "HDF5_SUFFIXES", "NPZ_SUFFIXES", "PARQUET_SUFFIXES",
+           "read_recording"]
 
 CSV_SUFFIXES = (".csv", ".tsv", ".txt")
+COMPRESSION_SUFFIXES = (".gz", ".bz2", ".xz")
+PARQUET_SUFFIXES = (".parquet", ".pq")
 NPZ_SUFFIXES = (".npz",)
 HDF5_SUFFIXES = (".hdf5", ".h5")
 
 
 def read_recording(
-    path: str | os.PathLike[str],
+    path: str | os.PathLike[str] | Sequence[str | os.PathLike[str]],
     *,
     gyr: str | Sequence[str] | None = None,
     acc: str | Sequence[str] | None = None,
@@ -29,15 +37,22 @@ def read_recording(
     no_mag: bool = False,
     gyr_unit: str | None = None,
     acc_unit: str | None = None,
+    mag_unit: str | None = None,
     time_unit: str | None = None,
     rate: float | None = None,
     frame: Frame | str | None = None,
     delimiter: str | None = None,
+    decimal: str | None = None,
     progress: Callable[[int], object] | None = None,
 ) -> Recording:
-    """Read a recording from a CSV, NPZ or BROAD HDF5 file, chosen by the file's suffix.
+    """Read a recording from a CSV, NPZ, Parquet or BROAD HDF5 file, or from per-sensor files.
 
-    ``.csv``, ``.tsv``, ``.txt``: :func:`rotorfusion.io.csv.read_csv` (all options apply).
+    ``.csv``, ``.tsv``, ``.txt`` (also ``.gz``, ``.bz2``, ``.xz``; compression is found by
+    content), ``-`` (stdin) and a pipe: :func:`rotorfusion.io.csv.read_csv` (all options apply).
+    ``.parquet``: :func:`rotorfusion.io.parquet.read_parquet` (needs pyarrow; column and unit
+    options apply). Several paths, a folder or a ``.zip``: the per-sensor files of one recording
+    (phyphox, Sensor Logger), merged onto the gyroscope's clock by
+    :func:`rotorfusion.io.merge.read_sensor_files`.
     ``.npz``: :func:`rotorfusion.io.npz.read_npz` (units, ``rate``, ``no_mag``, ``frame``).
     ``.hdf5``, ``.h5``: :func:`rotorfusion.io.load_broad` (SI units, ENU reference; only
     ``no_mag`` applies).
@@ -46,7 +61,8 @@ def read_recording(
     ----------
     path : str or path-like
         The recording.
-    gyr, acc, mag, time, ref, no_mag, gyr_unit, acc_unit, time_unit, rate, delimiter, progress
+    gyr, acc, mag, time, ref, no_mag, gyr_unit, acc_unit, mag_unit, time_unit, rate, delimiter, \
+decimal, progress
         As in :func:`rotorfusion.io.csv.read_csv`.
     frame : Frame or str, optional
         Earth frame of the reference quaternions when the file does not state it (a CSV; an
@@ -65,24 +81,52 @@ def read_recording(
         An unknown suffix, an option that does not apply to the format (named), or the
         reader's own errors.
     """
-    p = Path(path)
-    if not p.is_file():
-        raise FileNotFoundError(f"no such file: {p}")
-    suffix = p.suffix.lower()
     given = {"gyr": gyr, "acc": acc, "mag": mag, "time": time, "ref": ref,
-             "gyr_unit": gyr_unit, "acc_unit": acc_unit, "time_unit": time_unit, "rate": rate,
-             "delimiter": delimiter}
+             "gyr_unit": gyr_unit, "acc_unit": acc_unit, "mag_unit": mag_unit,
+             "time_unit": time_unit, "rate": rate, "delimiter": delimiter, "decimal": decimal}
+    csv_options = {k: v for k, v in given.items()}
+    if not isinstance(path, (str, os.PathLike)):
+        paths = [Path(x) for x in path]
+        if len(paths) != 1:
+            from .merge import read_sensor_files
+
+            return read_sensor_files(paths, no_mag=no_mag, **{k: v for k, v in csv_options.items()
+                                                             if k not in ("ref",)})
+        path = paths[0]
+    if str(path) == "-":
+        return read_csv("-", no_mag=no_mag, frame=Frame.ENU if frame is None else frame,
+                        progress=progress, **csv_options)  # type: ignore[arg-type]
+    p = Path(path)
+    if not p.exists():
+        raise FileNotFoundError(f"no such file: {p}")
+    suffixes = [x.lower() for x in p.suffixes]
+    if suffixes and suffixes[-1] in COMPRESSION_SUFFIXES:
+        suffixes = suffixes[:-1]
+    suffix = suffixes[-1] if suffixes else ""
+    if p.is_dir() or suffix == ".zip":
+        from .merge import read_sensor_files
+
+        return read_sensor_files(p, no_mag=no_mag, **{k: v for k, v in csv_options.items()
+                                                     if k not in ("ref",)})
+    if not p.is_file() and suffix:
+        raise FileNotFoundError(f"not a file: {p}")
 
     def refuse(allowed: Sequence[str], kind: str) -> None:
         bad = [k for k, v in given.items() if v is not None and k not in allowed]
         if bad:
             raise ValueError(f"{p.name}: the option(s) {', '.join(bad)} do not apply to {kind} files")
 
-    if suffix in CSV_SUFFIXES:
-        return read_csv(p, gyr=gyr, acc=acc, mag=mag, time=time, ref=ref, no_mag=no_mag,
-                        gyr_unit=gyr_unit, acc_unit=acc_unit, time_unit=time_unit, rate=rate,
-                        frame=Frame.ENU if frame is None else frame, delimiter=delimiter,
-                        progress=progress)
+    if suffix in CSV_SUFFIXES or not p.is_file():  # (a pipe: /dev/fd/N, a FIFO)
+        return read_csv(p, no_mag=no_mag, frame=Frame.ENU if frame is None else frame,
+                        progress=progress, **csv_options)  # type: ignore[arg-type]
+    if suffix in PARQUET_SUFFIXES:
+        from .parquet import read_parquet
+
+        refuse(("gyr", "acc", "mag", "time", "ref", "gyr_unit", "acc_unit", "mag_unit", "time_unit",
+                "rate"), "Parquet")
+        return read_parquet(p, no_mag=no_mag, frame=Frame.ENU if frame is None else frame,
+                            **{k: v for k, v in csv_options.items()
+                               if k not in ("delimiter", "decimal")})  # type: ignore[arg-type]
     if suffix in NPZ_SUFFIXES:
         refuse(("gyr_unit", "acc_unit", "time_unit", "rate"), "NPZ")
         return read_npz(p, gyr_unit=gyr_unit, acc_unit=acc_unit, time_unit=time_unit, rate=rate,
@@ -97,5 +141,5 @@ def read_recording(
                             timestamps=rec.timestamps, ref_quat=rec.ref_quat,
                             movement=rec.movement, name=rec.name, frame=rec.frame, meta=rec.meta)
         return rec
-    known = ", ".join((*CSV_SUFFIXES, *NPZ_SUFFIXES, *HDF5_SUFFIXES))
+    known = ", ".join((*CSV_SUFFIXES, *NPZ_SUFFIXES, *PARQUET_SUFFIXES, *HDF5_SUFFIXES, ".zip"))
     raise ValueError(f"{p.name}: unknown file type {suffix or '(no suffix)'!r}; expected one of {known}")

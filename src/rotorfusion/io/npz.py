@@ -17,7 +17,7 @@ import numpy as np
 
 from ..conventions import Frame
 from ._atomic import atomic_output
-from .csv import ACC_UNITS, GYR_UNITS, TIME_UNITS
+from .columns import ACC_UNITS, GYR_UNITS, TIME_UNITS
 from .recording import Recording
 
 __all__ = ["read_npz", "write_npz"]

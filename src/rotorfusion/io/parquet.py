@@ -1,0 +1,138 @@
+"""Parquet recordings and outputs (optional: ``pip install rotorfusion[parquet]``, pyarrow).
+
+Columns are found by name as in a CSV (:func:`rotorfusion.io.columns.find_columns`) and units as
+in :func:`rotorfusion.io.csv.read_csv` (given, stated by the names, or found from the data).
+Parquet keeps float64 bit for bit and reads a large recording many times faster than CSV text.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Mapping, Sequence
+from typing import Any
+
+import numpy as np
+
+from ..conventions import Frame
+from ._atomic import atomic_output
+from .columns import find_columns
+from .recording import Recording
+
+__all__ = ["read_parquet", "write_parquet"]
+
+
+def _pyarrow() -> Any:
+    try:
+        import pyarrow as pa
+        import pyarrow.parquet as pq
+    except ModuleNotFoundError as exc:
+        raise ModuleNotFoundError("Parquet needs pyarrow: pip install 'rotorfusion[parquet]'",
+                                  name="pyarrow") from exc
+    return pa, pq
+
+
+def read_parquet(
+    path: str | os.PathLike[str],
+    *,
+    gyr: str | Sequence[str] | None = None,
+    acc: str | Sequence[str] | None = None,
+    mag: str | Sequence[str] | None = None,
+    time: str | None = None,
+    ref: str | Sequence[str] | None = None,
+    no_mag: bool = False,
+    gyr_unit: str | None = None,
+    acc_unit: str | None = None,
+    mag_unit: str | None = None,
+    time_unit: str | None = None,
+    rate: float | None = None,
+    frame: Frame | str = Frame.ENU,
+    progress: Any = None,
+) -> Recording:
+    """Read a Parquet recording: one row per sample, columns named as in a CSV.
+
+    Parameters
+    ----------
+    path : str or path-like
+    gyr, acc, mag, time, ref, no_mag, gyr_unit, acc_unit, mag_unit, time_unit, rate, frame
+        As in :func:`rotorfusion.io.csv.read_csv`.
+    progress : callable, optional
+        Called once with the number of rows read.
+
+    Returns
+    -------
+    Recording
+        In rad/s, m/s², µT, s (``meta["lines"]`` holds the 1-based row numbers).
+
+    Raises
+    ------
+    ModuleNotFoundError
+        Without pyarrow.
+    ValueError
+        An unreadable file, missing or non-numeric columns, units the data cannot settle.
+    """
+    from .csv import CsvError, build_recording
+
+    _, pq = _pyarrow()
+    src = str(path)
+    if time is not None and rate is not None:
+        raise ValueError("give either a time column or a rate, not both")
+    try:
+        table = pq.read_table(path)
+    except Exception as exc:  # pyarrow raises its own ArrowInvalid, OSError …
+        raise ValueError(f"{src}: not a readable Parquet file ({exc})") from None
+    names = [str(n) for n in table.column_names]
+    columns = find_columns(names, gyr=gyr, acc=acc, mag=mag, time=time, ref=ref, no_mag=no_mag)
+    if columns.time is None and rate is None:
+        raise ValueError(f"{src}: no time column and no rate; name the time column (time=..., --time) "
+                         "or give the rate (rate=..., --rate)")
+    picks = [*columns.gyr, *columns.acc, *(columns.mag or ()),
+             *((columns.time,) if rate is None else ()), *(columns.ref or ())]
+    n = table.num_rows
+    if n == 0:
+        raise CsvError(src, None, "no data rows")
+    data = np.empty((n, len(picks)))
+    for j, c in enumerate(picks):
+        col = table.column(c)
+        try:
+            data[:, j] = col.to_numpy(zero_copy_only=False).astype(float)
+        except (TypeError, ValueError):
+            raise ValueError(f"{src}: column {names[c]!r} does not hold numbers ({col.type})") from None
+    mov = None
+    if columns.movement is not None:
+        mov = np.asarray(table.column(columns.movement).to_numpy(zero_copy_only=False)).astype(bool)
+    if progress is not None:
+        progress(n)
+    return build_recording(data, np.arange(1, n + 1), names, columns, mov, src=src, rate=rate,
+                           frame=frame, notes=[], meta={"source": src, "format": "parquet"},
+                           given={"gyr": gyr_unit, "acc": acc_unit, "mag": mag_unit,
+                                  "time": time_unit})
+
+
+def write_parquet(path: str | os.PathLike[str], columns: Mapping[str, Any]) -> None:
+    """Write equally long 1-D columns to a Parquet file, atomically (as :func:`write_csv`).
+
+    Parameters
+    ----------
+    path : str or path-like
+    columns : mapping of str to array_like (N,)
+        Floats stay float64, booleans stay booleans, integers int64.
+
+    Raises
+    ------
+    ModuleNotFoundError
+        Without pyarrow.
+    ValueError
+        Columns of different lengths or not 1-D.
+    """
+    pa, pq = _pyarrow()
+    arrays = {}
+    for name, values in columns.items():
+        arr = np.asarray(values)
+        if arr.ndim != 1:
+            raise ValueError(f"column {name!r} must be 1-D, got shape {arr.shape}")
+        arrays[name] = arr
+    if len({len(a) for a in arrays.values()}) > 1:
+        raise ValueError(f"columns must have equal lengths, got { {k: len(a) for k, a in arrays.items()} }")
+    table = pa.table(arrays)
+    with atomic_output(path, "wb") as f:
+        pq.write_table(table, f)
