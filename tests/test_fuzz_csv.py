@@ -21,6 +21,7 @@ from hypothesis import strategies as st
 
 from rotorfusion.io import CsvError, Recording, read_csv, write_csv
 from rotorfusion.io.csv import find_columns
+from rotorfusion.io.units import UnitError
 
 FUZZ = settings(max_examples=250, deadline=None,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
@@ -58,12 +59,13 @@ def read_or_refuse(path: Path, **kwargs: object) -> Recording | ValueError:
         error = exc
     if isinstance(error, CsvError):
         assert str(error).startswith(str(path))
-        if error.line is None:  # only a file without a header row has no line to name
-            assert str(error).endswith("is empty (no header row)"), error
+        if error.line is None:  # only a file without a header row (or damaged compressed data)
+            assert str(error).endswith("is empty (no header row)") or "data are damaged" in str(error), error
         else:
             assert 1 <= error.line <= physical_lines(path.read_bytes()), error
     else:
-        assert type(error) is ValueError, repr(error)  # e.g. not a UnicodeDecodeError leaking out
+        # a column or unit error (e.g. not a UnicodeDecodeError leaking out)
+        assert type(error) in (ValueError, UnitError), repr(error)
     return error
 
 
@@ -144,27 +146,26 @@ def row_files(draw: st.DrawFn) -> dict:
             "rate": draw(st.sampled_from([None, None, 50.0]))}
 
 
-def _bad_lines(f: dict) -> set[int]:
-    """File lines that break a rule: wrong field count, a field that is not a number, a time that
-    is not finite or does not exceed the previous row's."""
-    bad = set()
-    previous = None
-    for line, fields in f["rows"]:
+def _model(f: dict) -> tuple[set[int], list, bool]:
+    """The documented rules applied to the rows: (lines that make the file fail, rows kept,
+    whether the last row was dropped). A row with the wrong field count or a field that is not
+    a number fails the file, unless it is the last row (cut short: dropped); a time that is not
+    finite or does not exceed every earlier time is a held row, kept."""
+    rows = list(f["rows"])
+    dropped = False
+
+    def breaks(fields: list[str]) -> bool:
         if len(fields) != f["ncols"]:
-            bad.add(line)
-            continue
+            return True
         values = [_value(x) for x in fields]
         if f["rate"] is not None:
             values = values[1:]  # the time column is not read
-        if any(v is None for v in values):
-            bad.add(line)
-            continue
-        if f["rate"] is None:
-            t = values[0]
-            if not math.isfinite(t) or (previous is not None and t <= previous):
-                bad.add(line)
-            previous = t if math.isfinite(t) else previous
-    return bad
+        return any(v is None for v in values)
+
+    if len(rows) >= 2 and breaks(rows[-1][1]) and not any(breaks(x) for _, x in rows[:-1]):
+        rows, dropped = rows[:-1], True
+    bad = {line for line, fields in rows if breaks(fields)}
+    return bad, rows, dropped
 
 
 @FUZZ
@@ -172,34 +173,43 @@ def _bad_lines(f: dict) -> set[int]:
 def test_read_csv_reads_good_rows_exactly_and_names_a_bad_line(folder: Path, f: dict) -> None:
     path = folder / "rows.csv"
     path.write_text(f["text"], encoding="utf-8")
-    out = read_or_refuse(path, rate=f["rate"])
-    bad = _bad_lines(f)
-    rows = f["rows"]
+    # (the units are given: the rows are random numbers, the rules of the rows are tested here)
+    out = read_or_refuse(path, rate=f["rate"], gyr_unit="rad/s", acc_unit="m/s2", mag_unit="uT",
+                         time_unit=None if f["rate"] else "s")
+    bad, rows, dropped = _model(f)
     if bad:
         assert isinstance(out, CsvError), "a file with a bad row was read"
         assert out.line in bad, (out, sorted(bad))
-    elif not rows:
+        return
+    if not rows:
         assert isinstance(out, CsvError)
-        assert "no data rows" in str(out)
-        assert out.line == 2
-    elif len(rows) == 1 and f["rate"] is None:
-        assert isinstance(out, CsvError)
-        assert "single data row" in str(out)
-        assert out.line == rows[0][0]
+        assert "no data rows" in str(out) or "fields, but the header" in str(out)
+        return
+    values = np.array([[math.nan if j == 0 and f["rate"] else _value(x)
+                        for j, x in enumerate(fields)] for _, fields in rows])
+    if f["rate"] is None:
+        t = values[:, 0]
+        before = np.concatenate(([-np.inf], np.maximum.accumulate(np.where(np.isfinite(t), t, -np.inf))[:-1]))
+        advancing = t > before
+        if len(rows) == 1 or advancing.sum() < 2:
+            assert isinstance(out, CsvError), out
+            assert "single data row" in str(out) or "never advances" in str(out)
+            assert out.line == rows[0][0]
+            return
+    assert isinstance(out, Recording), out
+    assert len(out) == len(rows)
+    assert any("dropped" in n for n in out.meta["notes"]) == dropped
+    np.testing.assert_array_equal(out.meta["lines"], [line for line, _ in rows])
+    np.testing.assert_array_equal(out.gyr, values[:, 1:4])
+    np.testing.assert_array_equal(out.acc, values[:, 4:7])
+    if f["ncols"] == 10:
+        np.testing.assert_array_equal(out.mag, values[:, 7:10])
     else:
-        assert isinstance(out, Recording), out
-        values = np.array([[math.nan if j == 0 and f["rate"] else _value(x)
-                            for j, x in enumerate(fields)] for _, fields in rows])
-        assert len(out) == len(rows)
-        np.testing.assert_array_equal(out.meta["lines"], [line for line, _ in rows])
-        np.testing.assert_array_equal(out.gyr, values[:, 1:4])
-        np.testing.assert_array_equal(out.acc, values[:, 4:7])
-        if f["ncols"] == 10:
-            np.testing.assert_array_equal(out.mag, values[:, 7:10])
-        else:
-            assert out.mag is None
-        if f["rate"] is None:
-            np.testing.assert_array_equal(out.timestamps, values[:, 0])
+        assert out.mag is None
+    if f["rate"] is None:
+        np.testing.assert_array_equal(out.timestamps, values[:, 0])
+        held = np.zeros(len(rows), bool) if out.held is None else out.held
+        np.testing.assert_array_equal(held, ~advancing)
 
 
 # --- the writer's files read back exactly -----------------------------------------------------
@@ -242,7 +252,7 @@ def test_write_csv_then_read_csv_round_trips_wild_floats_exactly(folder: Path, r
     path = folder / "written.csv"
     cols = r["columns"]
     write_csv(path, cols, delimiter=r["delimiter"])
-    rec = read_csv(path, gyr_unit=r["gyr_unit"], acc_unit=r["acc_unit"])
+    rec = read_csv(path, gyr_unit=r["gyr_unit"], acc_unit=r["acc_unit"], mag_unit="uT", time_unit="s")
     assert rec.meta["delimiter"] == r["delimiter"]
 
     def stack(prefix: str, axes: str) -> np.ndarray:
@@ -312,7 +322,7 @@ def test_read_csv_huge_readings_become_inf_without_warning(tmp_path: Path) -> No
     # (pytest turns warnings into errors: an overflow warning would fail here)
     path = tmp_path / "h.csv"
     path.write_text("t,gx,gy,gz,ax,ay,az\n-1.5e308,1e308,0,0,1.7e308,0,1\n1.5e308,0,0,0,0,0,-1e308\n")
-    rec = read_csv(path, acc_unit="g", gyr_unit="deg/s")
+    rec = read_csv(path, acc_unit="g", gyr_unit="deg/s", time_unit="s")
     np.testing.assert_array_equal(rec.timestamps, [-1.5e308, 1.5e308])  # increasing: accepted
     np.testing.assert_array_equal(rec.acc[:, 0], [math.inf, 0.0])
     np.testing.assert_array_equal(rec.acc[:, 2], [9.80665, -math.inf])

@@ -324,7 +324,7 @@ def read_csv(
     with open_binary(path) as (head, binary, compression):
         encoding, bad_line = choose_encoding(head)
         if bad_line is not None:
-            found = first_undecodable(head)
+            found = first_undecodable(head, partial=True)
             raise CsvError(src, bad_line, f"is not UTF-8 text (byte 0x{found[1]:02x})"  # type: ignore[index]
                            if found else "is not UTF-8 text")
         if encoding != "utf-8-sig":

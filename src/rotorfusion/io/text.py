@@ -237,8 +237,9 @@ def open_binary(source: str | os.PathLike[str]) -> Iterator[tuple[bytes, IO[byte
         head, stream = _read_head(raw)
         kind = next((k for magic, k in _MAGIC if head.startswith(magic)), None)
         if kind is not None:
-            opener = {"gzip": gzip.GzipFile, "bz2": bz2.BZ2File, "xz": lzma.LZMAFile}[kind]
-            inner = opener(fileobj=stream, mode="rb")  # type: ignore[operator]
+            inner: IO[bytes] = (gzip.GzipFile(fileobj=stream, mode="rb") if kind == "gzip" else  # type: ignore[assignment]
+                                bz2.BZ2File(stream, mode="rb") if kind == "bz2" else
+                                lzma.LZMAFile(stream, mode="rb"))
             try:
                 head, stream = _read_head(inner)
             except (OSError, EOFError, lzma.LZMAError) as exc:
@@ -249,16 +250,17 @@ def open_binary(source: str | os.PathLike[str]) -> Iterator[tuple[bytes, IO[byte
             raw.close()
 
 
-def first_undecodable(data: bytes) -> tuple[int, int] | None:
+def first_undecodable(data: bytes, *, partial: bool = False) -> tuple[int, int] | None:
     """The 1-based line and the value of the first byte of ``data`` that is not UTF-8, or None.
 
-    Lines are counted as the csv module counts them: LF, CRLF or a lone CR ends one. A
-    multi-byte character cut by the end of ``data`` does not count.
+    Lines are counted as the csv module counts them: LF, CRLF or a lone CR ends one. With
+    ``partial`` (``data`` is the first part of a longer text) a multi-byte character cut by the
+    end of ``data`` does not count.
     """
     try:
         data.decode("utf-8")
     except UnicodeDecodeError as exc:
-        if exc.reason == "unexpected end of data":
+        if partial and exc.reason == "unexpected end of data":
             return None
         before = data[:exc.start].replace(b"\r\n", b"\n")
         return 1 + before.count(b"\n") + before.count(b"\r"), data[exc.start]
@@ -272,7 +274,7 @@ def choose_encoding(head: bytes) -> tuple[str, int | None]:
     ``cp1252`` (``latin-1`` if it holds bytes cp1252 leaves undefined), returned with the line
     of the byte. Bytes that are not UTF-8 after the header are an error of the reader.
     """
-    found = first_undecodable(head)
+    found = first_undecodable(head, partial=len(head) >= _HEAD_BYTES)
     if found is None:
         return "utf-8-sig", None
     line, _ = found
