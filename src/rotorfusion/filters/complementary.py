@@ -18,6 +18,7 @@ from __future__ import annotations
 import functools
 import math
 import types
+import warnings
 from dataclasses import dataclass
 from typing import Any
 
@@ -290,7 +291,11 @@ def _check_dtype(dtype: Any) -> np.dtype:
 def _time_steps(rate: Any, timestamps: Any, n: int, name: str) -> np.ndarray:
     """The kernel's ``dt``: one entry for a rate, else one per sample (float64, s)."""
     if rate is not None:
-        return np.array([1.0 / check_positive_finite(rate, "rate")])
+        hz = check_positive_finite(rate, "rate")
+        if hz < 1.0:  # a step given as the rate (rate=0.01 for 100 Hz) makes every step a gap
+            warnings.warn(f"rate={hz:g} Hz is below 1 Hz: rate is in Hz, not the time step in s "
+                          f"(for steps of {hz:g} s pass rate={1.0 / hz:g})", UserWarning, stacklevel=3)
+        return np.array([1.0 / hz])
     t = check_timestamps(timestamps, name, n)
     if n == 1:
         raise ValueError(f"{name} needs at least 2 samples to define a time step")
