@@ -190,9 +190,12 @@ class _Prepended(io.RawIOBase):
         return len(data)
 
 
-def _read_head(stream: IO[bytes]) -> tuple[bytes, IO[bytes]]:
-    """The first bytes of ``stream`` and a stream that still starts at the beginning."""
-    start = stream.tell() if stream.seekable() else None
+def _read_head(stream: IO[bytes], seek: bool = True) -> tuple[bytes, IO[bytes]]:
+    """The first bytes of ``stream`` and a stream that still starts at the beginning.
+
+    ``seek=False`` for a decompressing stream: it says it can seek, but over a pipe it cannot.
+    """
+    start = stream.tell() if seek and stream.seekable() else None
     parts, size = [], 0
     while size < _HEAD_BYTES:
         chunk = stream.read(_HEAD_BYTES - size)
@@ -241,7 +244,7 @@ def open_binary(source: str | os.PathLike[str]) -> Iterator[tuple[bytes, IO[byte
                                 bz2.BZ2File(stream, mode="rb") if kind == "bz2" else
                                 lzma.LZMAFile(stream, mode="rb"))
             try:
-                head, stream = _read_head(inner)
+                head, stream = _read_head(inner, seek=False)
             except (OSError, EOFError, lzma.LZMAError) as exc:
                 raise ValueError(f"{source_name(source)}: not a readable {kind} file ({exc})") from None
         yield head, stream, kind

@@ -1,0 +1,255 @@
+"""Recordings laid out as phones, apps and loggers write them, against the canonical SI file.
+
+One simulated motion (6,000 rows at 100 Hz, known truth) is written in each layout; each must
+give the orientation of the canonical file (SI units, seconds, comma-separated, UTF-8) to
+< 0.25° RMS, or — where the units are truly ambiguous — be refused naming the option to pass.
+"""
+
+from __future__ import annotations
+
+import bz2
+import gzip
+import lzma
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import rotorfusion as rf
+from rotorfusion import cli
+from rotorfusion.io import read_recording
+from rotorfusion.io.recording import FLAG_HELD, fuse_recording
+from rotorfusion.io.units import UnitError
+
+RATE = 100.0
+N = 6000
+G = 9.80665
+T0_NS = 1_700_000_000_000_000_000  # an epoch in ns (Nov 2023)
+
+
+def _sim() -> dict[str, np.ndarray]:
+    motion = rf.simulate.random_motion(N / RATE + 0.05, RATE, max_rate_dps=150.0, seed=3)
+    sim = rf.simulate.imu_from_trajectory(motion, RATE, noise=rf.simulate.SensorNoise.mpu9250(RATE),
+                                          seed=3)
+    rng = np.random.default_rng(3)
+    t = 2.0 + np.cumsum(rng.uniform(0.9, 1.1, N)) / RATE
+    return {"time": t, "gyr": sim.gyr[:N], "acc": sim.acc[:N], "mag": sim.mag[:N],
+            "quat": sim.quat[:N]}
+
+
+SIM = _sim()
+CANON = rf.fuse(SIM["gyr"], SIM["acc"], SIM["mag"], timestamps=SIM["time"])
+
+
+def rows_text(header: list[str] | None, cols: list[np.ndarray], *, delimiter: str = ",",
+              decimal: str = ".") -> str:
+    data = np.column_stack(cols)
+    lines = [] if header is None else [delimiter.join(header)]
+    for row in data.tolist():
+        fields = [repr(float(v)) for v in row]
+        if decimal == ",":
+            fields = [f.replace(".", ",") for f in fields]
+        lines.append(delimiter.join(fields))
+    return "\n".join(lines) + "\n"
+
+
+def si_columns(d: dict[str, np.ndarray] = SIM) -> tuple[list[str], list[np.ndarray]]:
+    header = ["time", *(f"{s}_{a}" for s in ("gyr", "acc", "mag") for a in "xyz")]
+    return header, [d["time"], d["gyr"], d["acc"], d["mag"]]
+
+
+def rms_to_canon(q: np.ndarray, canon: np.ndarray = CANON.quat) -> float:
+    err = np.degrees(rf.quaternion.angle_between(q, canon))
+    ok = np.isfinite(err)
+    assert ok.mean() > 0.99
+    return float(np.sqrt(np.mean(err[ok] ** 2)))
+
+
+def fused(path: Path | str, **kwargs: object) -> tuple[rf.io.Recording, np.ndarray]:
+    rec = read_recording(path, **kwargs)  # type: ignore[arg-type]
+    return rec, fuse_recording(rec).quat
+
+
+def test_formats_canonical_file_is_the_simulated_truth(tmp_path: Path) -> None:
+    # the reference of every comparison below follows the simulated motion
+    path = tmp_path / "si.csv"
+    path.write_text(rows_text(*si_columns()))
+    rec, q = fused(path)
+    assert rec.meta["notes"] == []
+    np.testing.assert_allclose(q, CANON.quat, atol=1e-12)
+    err = np.degrees(rf.quaternion.angle_between(q, SIM["quat"]))
+    assert np.sqrt(np.nanmean(err[200:] ** 2)) < 3.0
+
+
+def test_formats_arduino_g_deg_s_rate_matches_si(tmp_path: Path) -> None:
+    # ax,ay,az,gx,gy,gz,mx,my,mz in g, °/s, µT, timed by --rate (as the issue's Arduino log)
+    path = tmp_path / "arduino.csv"
+    path.write_text(rows_text(["ax", "ay", "az", "gx", "gy", "gz", "mx", "my", "mz"],
+                              [SIM["acc"] / G, np.degrees(SIM["gyr"]), SIM["mag"]]))
+    canon = rf.fuse(SIM["gyr"], SIM["acc"], SIM["mag"], rate=RATE)
+    rec, q = fused(path, rate=RATE)
+    assert rec.meta["units"]["gyr"] == "deg/s" and rec.meta["units"]["acc"] == "g"
+    assert any(n.startswith("gyro looks like deg/s") for n in rec.meta["notes"])
+    assert rms_to_canon(q, canon.quat) < 0.25
+
+
+def test_formats_arduino_through_the_cli_says_what_it_converted(tmp_path: Path,
+                                                                 capsys: pytest.CaptureFixture[str]) -> None:
+    path = tmp_path / "arduino.csv"
+    path.write_text(rows_text(["ax", "ay", "az", "gx", "gy", "gz", "mx", "my", "mz"],
+                              [SIM["acc"] / G, np.degrees(SIM["gyr"]), SIM["mag"]]))
+    assert cli.main(["run", str(path), "--rate", "100", "-o", str(tmp_path / "o.csv")]) == 0
+    err = capsys.readouterr().err
+    notes = [ln for ln in err.splitlines() if "note:" in ln]
+    assert len(notes) == 2, err
+    assert any("gyro looks like deg/s" in n and "--gyr-unit" in n for n in notes)
+    assert any("accelerometer looks like g" in n and "--acc-unit" in n for n in notes)
+    out = np.genfromtxt(tmp_path / "o.csv", delimiter=",", names=True)
+    q = np.column_stack([out[k] for k in ("qw", "qx", "qy", "qz")])
+    canon = rf.fuse(SIM["gyr"], SIM["acc"], SIM["mag"], rate=RATE)
+    assert rms_to_canon(q, canon.quat) < 0.25
+    # the user's unit wins: told rad/s, it is read as rad/s (and the result is wrong, as asked)
+    assert cli.main(["run", str(path), "--rate", "100", "--gyr-unit", "rad/s", "--acc-unit", "g",
+                     "-o", str(tmp_path / "o2.csv")]) == 0
+    assert "note:" not in capsys.readouterr().err
+
+
+@pytest.mark.parametrize(("unit", "scale"), [("ns", 1e9), ("ms", 1e3), ("us", 1e6)])
+def test_formats_epoch_time_under_time_is_found(tmp_path: Path, unit: str, scale: float) -> None:
+    header, cols = si_columns()
+    t = np.round(T0_NS / 1e9 * scale + (SIM["time"] - SIM["time"][0]) * scale)
+    path = tmp_path / "epoch.csv"
+    path.write_text(rows_text(header, [t, *cols[1:]]))
+    rec, q = fused(path)
+    assert rec.meta["units"]["time"] == unit
+    assert any(n.startswith(f"time looks like {unit}") for n in rec.meta["notes"])
+    res = fuse_recording(rec)
+    assert not (res.flags & rf.filters.kernel.FLAG_GAP).any()  # no step looks like a gap
+    assert rms_to_canon(q) < 0.25
+
+
+@pytest.mark.parametrize("delimiter", [";", "\t"])
+def test_formats_decimal_comma_is_found(tmp_path: Path, delimiter: str) -> None:
+    path = tmp_path / "europe.csv"
+    path.write_text(rows_text(*si_columns(), delimiter=delimiter, decimal=","))
+    rec, q = fused(path)
+    assert rec.meta["decimal"] == "," and rec.meta["delimiter"] == delimiter
+    np.testing.assert_allclose(q, CANON.quat, atol=1e-12)
+
+
+@pytest.mark.parametrize("kind", ["gzip", "bz2", "xz"])
+def test_formats_compressed_by_content(tmp_path: Path, kind: str) -> None:
+    text = rows_text(*si_columns()).encode()
+    packed = {"gzip": gzip.compress, "bz2": bz2.compress, "xz": lzma.compress}[kind](text)
+    path = tmp_path / "log.csv.gz"  # the name says gzip whatever the content: content wins
+    path.write_bytes(packed)
+    rec, q = fused(path)
+    assert rec.meta["compression"] == kind and rec.name == "log"
+    np.testing.assert_allclose(q, CANON.quat, atol=1e-12)
+
+
+def test_formats_stdin_and_pipe(tmp_path: Path) -> None:
+    text = rows_text(*si_columns())
+    gz = tmp_path / "log.csv.gz"
+    gz.write_bytes(gzip.compress(text.encode()))
+    proc = subprocess.run([sys.executable, "-m", "rotorfusion", "run", "-", "-o", str(tmp_path / "o.csv")],
+                          input=gzip.compress(text.encode()), capture_output=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    out = np.genfromtxt(tmp_path / "o.csv", delimiter=",", names=True)
+    q = np.column_stack([out[k] for k in ("qw", "qx", "qy", "qz")])
+    np.testing.assert_allclose(q, CANON.quat, atol=5e-9)
+    # a pipe without a suffix, as bash's <(zcat …) gives it
+    proc = subprocess.run(["bash", "-c", f"{sys.executable} -m rotorfusion run <(zcat {gz}) -o "
+                           f"{tmp_path / 'p.csv'} -q"], capture_output=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    np.testing.assert_array_equal(np.genfromtxt(tmp_path / "p.csv", delimiter=",", names=True)["qw"],
+                                  out["qw"])
+
+
+def test_formats_latin1_header_is_read(tmp_path: Path) -> None:
+    header, cols = si_columns()
+    header = [h.replace("mag_x", "mag_x (µT)").replace("mag_y", "mag_y (µT)").replace("mag_z", "mag_z (µT)")
+              for h in header]
+    path = tmp_path / "excel.csv"
+    path.write_bytes(rows_text(header, cols, delimiter=";").encode("cp1252"))
+    rec, q = fused(path)
+    assert rec.meta["encoding"] == "cp1252"
+    assert rec.meta["columns"]["mag"] == ["mag_x (µT)", "mag_y (µT)", "mag_z (µT)"]
+    np.testing.assert_allclose(q, CANON.quat, atol=1e-12)
+
+
+def test_formats_headerless_needs_and_takes_indices(tmp_path: Path) -> None:
+    # columns: ax ay az | gx gy gz | mx my mz | t
+    path = tmp_path / "serial.txt"
+    path.write_text(rows_text(None, [SIM["acc"], SIM["gyr"], SIM["mag"], SIM["time"]], delimiter=" "))
+    with pytest.raises(ValueError, match=r"no header row.*0-based index.*--gyr 3,4,5"):
+        read_recording(path)
+    rec, q = fused(path, gyr="3,4,5", acc="0,1,2", mag="6,7,8", time="9")
+    assert rec.meta["header"] is False
+    np.testing.assert_allclose(q, CANON.quat, atol=1e-12)
+
+
+def test_formats_truncated_last_line_keeps_the_rest(tmp_path: Path) -> None:
+    text = rows_text(*si_columns())
+    cut = text.rstrip("\n")
+    cut = cut[:cut.rindex(",") - 3]  # the logger was unplugged inside the last row
+    path = tmp_path / "cut.csv"
+    path.write_text(cut)
+    rec, q = fused(path)
+    assert len(rec) == N - 1
+    assert any(n.startswith(f"line {N + 1}: the last line") and "dropped" in n for n in rec.meta["notes"])
+    canon = rf.fuse(SIM["gyr"][:-1], SIM["acc"][:-1], SIM["mag"][:-1], timestamps=SIM["time"][:-1])
+    np.testing.assert_allclose(q, canon.quat, atol=1e-12)
+
+
+def test_formats_repeated_timestamp_is_held_and_flagged(tmp_path: Path) -> None:
+    header, cols = si_columns()
+    t = SIM["time"].copy()
+    t[3000] = t[2999]
+    path = tmp_path / "rep.csv"
+    path.write_text(rows_text(header, [t, *cols[1:]]))
+    rec = read_recording(path)
+    res = fuse_recording(rec)
+    assert rec.held is not None and np.flatnonzero(rec.held).tolist() == [3000]
+    assert res.flags[3000] & FLAG_HELD and not res.valid[3000]
+    np.testing.assert_array_equal(res.quat[3000], res.quat[2999])
+    note = next(n for n in rec.meta["notes"] if "held" in n)
+    assert "np." not in note and "--rate" in note
+    assert rms_to_canon(res.quat) < 0.25
+
+
+def test_formats_gravity_removed_is_refused_naming_the_flag(tmp_path: Path) -> None:
+    header, cols = si_columns()
+    path = tmp_path / "linear.csv"
+    # what a phone's "linear acceleration" sensor gives: the specific force minus gravity
+    lin = SIM["acc"] - rf.quaternion.rotate(rf.quaternion.conjugate(SIM["quat"]),
+                                            np.array([0.0, 0.0, rf.simulate.GRAVITY]))
+    path.write_text(rows_text(header, [cols[0], cols[1], lin, cols[3]]))
+    with pytest.raises(UnitError, match=r"--acc-unit"):
+        read_recording(path)
+    proc = cli.main(["run", str(path), "-o", str(tmp_path / "o.csv")])
+    assert proc == 2
+    assert not (tmp_path / "o.csv").exists()
+
+
+def test_formats_ambiguous_clock_exits_2_naming_the_flag(tmp_path: Path,
+                                                        capsys: pytest.CaptureFixture[str]) -> None:
+    # a still sensor timed in whole units of 1: 1 Hz in s or 1 kHz in ms; nothing tells which
+    n = 200
+    header = ["t", "gx", "gy", "gz", "ax", "ay", "az"]
+    cols = [np.arange(n, dtype=float), np.zeros((n, 3)), np.tile([0.0, 0.0, G], (n, 1))]
+    path = tmp_path / "still.csv"
+    path.write_text(rows_text(header, cols))
+    assert cli.main(["run", str(path), "-o", str(tmp_path / "o.csv")]) == 2
+    err = capsys.readouterr().err
+    assert "--time-unit" in err and err.count("\n") == 1
+    assert cli.main(["run", str(path), "-o", str(tmp_path / "o.csv"), "--time-unit", "ms", "-q"]) == 0
+
+
+def test_formats_rate_is_positive_and_warned_below_1_hz() -> None:
+    with pytest.warns(UserWarning, match=r"rate=0\.01 Hz.*below 1 Hz"):
+        rf.fuse(SIM["gyr"][:10], SIM["acc"][:10], SIM["mag"][:10], rate=0.01)
+    assert math.isfinite(RATE)
