@@ -91,7 +91,8 @@ def test_formats_arduino_g_deg_s_rate_matches_si(tmp_path: Path) -> None:
                               [SIM["acc"] / G, np.degrees(SIM["gyr"]), SIM["mag"]]))
     canon = rf.fuse(SIM["gyr"], SIM["acc"], SIM["mag"], rate=RATE)
     rec, q = fused(path, rate=RATE)
-    assert rec.meta["units"]["gyr"] == "deg/s" and rec.meta["units"]["acc"] == "g"
+    assert rec.meta["units"]["gyr"] == "deg/s"
+    assert rec.meta["units"]["acc"] == "g"
     assert any(n.startswith("gyro looks like deg/s") for n in rec.meta["notes"])
     assert rms_to_canon(q, canon.quat) < 0.25
 
@@ -136,7 +137,8 @@ def test_formats_decimal_comma_is_found(tmp_path: Path, delimiter: str) -> None:
     path = tmp_path / "europe.csv"
     path.write_text(rows_text(*si_columns(), delimiter=delimiter, decimal=","))
     rec, q = fused(path)
-    assert rec.meta["decimal"] == "," and rec.meta["delimiter"] == delimiter
+    assert rec.meta["decimal"] == ","
+    assert rec.meta["delimiter"] == delimiter
     np.testing.assert_allclose(q, CANON.quat, atol=1e-12)
 
 
@@ -147,7 +149,8 @@ def test_formats_compressed_by_content(tmp_path: Path, kind: str) -> None:
     path = tmp_path / "log.csv.gz"  # the name says gzip whatever the content: content wins
     path.write_bytes(packed)
     rec, q = fused(path)
-    assert rec.meta["compression"] == kind and rec.name == "log"
+    assert rec.meta["compression"] == kind
+    assert rec.name == "log"
     np.testing.assert_allclose(q, CANON.quat, atol=1e-12)
 
 
@@ -213,11 +216,14 @@ def test_formats_repeated_timestamp_is_held_and_flagged(tmp_path: Path) -> None:
     path.write_text(rows_text(header, [t, *cols[1:]]))
     rec = read_recording(path)
     res = fuse_recording(rec)
-    assert rec.held is not None and np.flatnonzero(rec.held).tolist() == [3000]
-    assert res.flags[3000] & FLAG_HELD and not res.valid[3000]
+    assert rec.held is not None
+    assert np.flatnonzero(rec.held).tolist() == [3000]
+    assert res.flags[3000] & FLAG_HELD
+    assert not res.valid[3000]
     np.testing.assert_array_equal(res.quat[3000], res.quat[2999])
     note = next(n for n in rec.meta["notes"] if "held" in n)
-    assert "np." not in note and "--rate" in note
+    assert "np." not in note
+    assert "--rate" in note
     assert rms_to_canon(res.quat) < 0.25
 
 
@@ -245,7 +251,8 @@ def test_formats_ambiguous_clock_exits_2_naming_the_flag(tmp_path: Path,
     path.write_text(rows_text(header, cols))
     assert cli.main(["run", str(path), "-o", str(tmp_path / "o.csv")]) == 2
     err = capsys.readouterr().err
-    assert "--time-unit" in err and err.count("\n") == 1
+    assert "--time-unit" in err
+    assert err.count("\n") == 1
     assert cli.main(["run", str(path), "-o", str(tmp_path / "o.csv"), "--time-unit", "ms", "-q"]) == 0
 
 
@@ -253,3 +260,101 @@ def test_formats_rate_is_positive_and_warned_below_1_hz() -> None:
     with pytest.warns(UserWarning, match=r"rate=0\.01 Hz.*below 1 Hz"):
         rf.fuse(SIM["gyr"][:10], SIM["acc"][:10], SIM["mag"][:10], rate=0.01)
     assert math.isfinite(RATE)
+
+
+def test_unwritable_numba_cache_compiles_in_memory_with_one_warning(tmp_path: Path) -> None:
+    # numba finds no place for its cache (IPython's locator only, outside IPython): as with a
+    # read-only package folder and HOME. Import and fuse still work, with a single warning.
+    code = ("import warnings, numpy as np\n"
+            "with warnings.catch_warnings(record=True) as w:\n"
+            "    warnings.simplefilter('always')\n"
+            "    import rotorfusion as rf\n"
+            "    q = rf.fuse(np.zeros((5, 3)), np.tile([0, 0, 9.8], (5, 1)), rate=100.0).quat\n"
+            "print(len([x for x in w if 'cannot cache' in str(x.message)]), bool(np.isfinite(q).all()))\n")
+    env = {"NUMBA_CACHE_LOCATOR_CLASSES": "numba.core.caching.IPythonCacheLocator", "PATH": "/usr/bin:/bin",
+           "HOME": str(tmp_path)}
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=600, env=env,
+                          cwd=tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split() == ["1", "True"]
+    assert "Traceback" not in proc.stderr
+
+
+# --- per-sensor files (phyphox, Sensor Logger) ------------------------------------------------
+
+def _at(t: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """The simulated readings at other times (a sensor on its own clock), by interpolation."""
+    return np.column_stack([np.interp(t, SIM["time"], v[:, j]) for j in range(3)])
+
+
+def _sensor_logger(folder: Path, *, total: bool = True) -> None:
+    """Sensor Logger's export: epoch-ns ``time``, ``seconds_elapsed``, columns ``z, y, x``; the
+    accelerometer on its own clock (3 ms later), the magnetometer at half the rate."""
+    folder.mkdir()
+    start = SIM["time"][0]
+
+    def write(name: str, t: np.ndarray, v: np.ndarray) -> None:
+        ns = np.round(T0_NS + (t - start) * 1e9)
+        (folder / name).write_text(rows_text(["time", "seconds_elapsed", "z", "y", "x"],
+                                             [ns, t - start, v[:, 2], v[:, 1], v[:, 0]]))
+
+    write("Gyroscope.csv", SIM["time"], SIM["gyr"])
+    ta = SIM["time"][:-1] + 0.003
+    gravity = _at(ta, SIM["acc"])  # (the simulated motion has no linear acceleration)
+    rng = np.random.default_rng(5)
+    user = rng.normal(0.0, 0.2, (len(ta), 3))
+    if total:
+        write("TotalAcceleration.csv", ta, gravity)
+    write("Accelerometer.csv", ta, user)  # gravity removed, as the app documents it
+    write("Gravity.csv", ta, gravity - user)
+    tm = SIM["time"][::2] + 0.001
+    write("Magnetometer.csv", tm, _at(tm, SIM["mag"]))
+    (folder / "Metadata.csv").write_text("device,platform\nphone,android\n")
+
+
+def test_formats_sensor_logger_folder_and_zip_match_si(tmp_path: Path) -> None:
+    import zipfile
+
+    _sensor_logger(tmp_path / "rec")
+    rec, q = fused(tmp_path / "rec")
+    assert rec.meta["files"]["acc"] == [str(tmp_path / "rec" / "TotalAcceleration.csv")]
+    assert rec.meta["units"]["time"] == "ns"
+    assert rms_to_canon(q) < 0.25
+    with zipfile.ZipFile(tmp_path / "rec.zip", "w") as z:
+        for f in sorted((tmp_path / "rec").iterdir()):
+            z.write(f, f"rec/{f.name}")
+    _rec_zip, q_zip = fused(tmp_path / "rec.zip")
+    np.testing.assert_array_equal(q_zip, q)
+
+
+def test_formats_sensor_logger_user_acceleration_plus_gravity(tmp_path: Path) -> None:
+    _sensor_logger(tmp_path / "rec", total=False)
+    rec, q = fused(tmp_path / "rec")
+    assert any("Accelerometer + Gravity" in n for n in rec.meta["notes"])
+    assert rms_to_canon(q) < 0.25
+    (tmp_path / "rec" / "Gravity.csv").unlink()
+    with pytest.raises(UnitError, match="gravity removed"):
+        read_recording(tmp_path / "rec")
+
+
+def test_formats_phyphox_files_through_the_cli(tmp_path: Path) -> None:
+    folder = tmp_path / "phyphox"
+    folder.mkdir()
+    t = SIM["time"] - SIM["time"][0]
+    (folder / "Gyroscope.csv").write_text(rows_text(
+        ["Time (s)", *(f"Gyroscope {a} (rad/s)" for a in "xyz")], [t, SIM["gyr"]]))
+    ta = t[:-1] + 0.002
+    (folder / "Accelerometer.csv").write_text(rows_text(
+        ["Time (s)", *(f"Acceleration {a} (m/s^2)" for a in "xyz")],
+        [ta, _at(ta + SIM["time"][0], SIM["acc"])]))
+    tm = t[::2]
+    (folder / "Magnetometer.csv").write_text(rows_text(
+        ["Time (s)", *(f"Magnetic field {a} (µT)" for a in "xyz")],
+        [tm, _at(tm + SIM["time"][0], SIM["mag"])]))
+    files = [str(folder / n) for n in ("Gyroscope.csv", "Accelerometer.csv", "Magnetometer.csv")]
+    assert cli.main(["run", *files, "-o", str(tmp_path / "o.csv"), "-q"]) == 0
+    out = np.genfromtxt(tmp_path / "o.csv", delimiter=",", names=True)
+    q = np.column_stack([out[k] for k in ("qw", "qx", "qy", "qz")])
+    assert len(q) == N
+    assert rms_to_canon(q) < 0.25
+    assert cli.main(["run", *files]) == 2  # several files: the output must be named

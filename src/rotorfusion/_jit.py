@@ -15,6 +15,7 @@ kernel it calls, with some global names replaced. That one mechanism gives
 from __future__ import annotations
 
 import types
+import warnings
 from collections.abc import Callable
 from typing import Any, TypeGuard
 
@@ -32,6 +33,18 @@ from numba.extending import intrinsic
 # differ only where 'contract' fuses a multiply–add in one copy and not in the other (~1e-16),
 # and the batch loop is as fast (benchmarks/results/speed_notes.md).
 FASTMATH = {"nsz", "arcp", "contract", "afn"}
+
+_CACHE = [True]  # compile to numba's on-disk cache while it has a writable place
+
+
+def _no_cache(exc: Exception) -> None:
+    """Compile in memory from now on, with one warning (not a traceback on import)."""
+    if _CACHE[0]:
+        _CACHE[0] = False
+        warnings.warn(f"rotorfusion: numba cannot cache the compiled kernels ({exc}); compiling in "
+                      "memory (slower start); set NUMBA_CACHE_DIR to a writable folder to cache "
+                      "them", RuntimeWarning, stacklevel=3)
+
 
 _PYTHON_TWIN: dict[int, Callable[..., Any]] = {}
 _KERNELS: dict[int, Any] = {}
@@ -54,8 +67,15 @@ def kernel(fn: Callable[..., Any] | None = None, *, python: Callable[..., Any] |
     """
 
     def wrap(f: Callable[..., Any]) -> Any:
-        compiled = numba.njit(cache=True, nogil=True, fastmath=FASTMATH, parallel=parallel,
-                              error_model="numpy", forceinline=inline)(f)
+        options: dict[str, Any] = {"nogil": True, "fastmath": FASTMATH, "parallel": parallel,
+                                   "error_model": "numpy", "forceinline": inline}
+        try:
+            compiled = numba.njit(cache=_CACHE[0], **options)(f)
+        except RuntimeError as exc:  # no writable place for the cache (read-only install, HOME)
+            if "cannot cache" not in str(exc):
+                raise
+            _no_cache(exc)
+            compiled = numba.njit(cache=False, **options)(f)
         _KERNELS[id(compiled)] = compiled
         if python is not None:
             _PYTHON_TWIN[id(compiled)] = python
@@ -181,12 +201,22 @@ def specialize_cfunc(fn: Any, signature: Any, constants: dict[str, int]) -> Any:
         suffix = "__".join(f"{name}_{value}" for name, value in sorted(constants.items()))
         _SPECIALIZED[key] = _compile_tree(
             fn, dict(constants), suffix=f"cfunc__{suffix}",
-            root_compiler=lambda f: numba.cfunc(signature, cache=True, fastmath=FASTMATH,
-                                                error_model="numpy")(f))
+            root_compiler=lambda f: _cfunc(f, signature))
     return _SPECIALIZED[key]
 
 
 _SPECIALIZED: dict[tuple[Any, ...], Any] = {}
+
+
+def _cfunc(f: Callable[..., Any], signature: Any) -> Any:
+    """``numba.cfunc``, cached on disk while the cache has a writable place."""
+    try:
+        return numba.cfunc(signature, cache=_CACHE[0], fastmath=FASTMATH, error_model="numpy")(f)
+    except RuntimeError as exc:
+        if "cannot cache" not in str(exc):
+            raise
+        _no_cache(exc)
+        return numba.cfunc(signature, cache=False, fastmath=FASTMATH, error_model="numpy")(f)
 
 
 def _cast_floats(consts: tuple[Any, ...], dtype: Any) -> tuple[Any, ...]:
@@ -232,15 +262,22 @@ def _compile_tree(fn: Any, overrides: dict[str, Any], _memo: dict[int, Any] | No
                 value, lambda k: _compile_tree(k, overrides, memo, dtype=dtype), memo, dtype)
     if root and dtype is not None and not suffix:
         suffix = np.dtype(dtype).name
-    cache = root and bool(suffix)
+    cache = root and bool(suffix) and _CACHE[0]
     if cache:  # a cache entry of its own, apart from the generic float64 kernel's
         clone.__qualname__ = f"{py.__qualname__}__{suffix}"
     if root and root_compiler is not None:
         compiled = root_compiler(clone)
     else:
-        compiled = numba.njit(nogil=True, fastmath=FASTMATH, error_model="numpy", cache=cache,
-                              parallel=fn.targetoptions.get("parallel", False),
-                              forceinline=fn.targetoptions.get("forceinline", False))(clone)
+        options: dict[str, Any] = {"nogil": True, "fastmath": FASTMATH, "error_model": "numpy",
+                                   "parallel": fn.targetoptions.get("parallel", False),
+                                   "forceinline": fn.targetoptions.get("forceinline", False)}
+        try:
+            compiled = numba.njit(cache=cache, **options)(clone)
+        except RuntimeError as exc:  # (no writable place for the cache)
+            if "cannot cache" not in str(exc):
+                raise
+            _no_cache(exc)
+            compiled = numba.njit(cache=False, **options)(clone)
     memo[id(fn)] = compiled
     return compiled
 

@@ -90,8 +90,8 @@ decimal, progress
         if len(paths) != 1:
             from .merge import read_sensor_files
 
-            return read_sensor_files(paths, no_mag=no_mag, **{k: v for k, v in csv_options.items()
-                                                             if k not in ("ref",)})
+            return read_sensor_files(paths, no_mag=no_mag, **{  # type: ignore[arg-type]
+                k: v for k, v in csv_options.items() if k not in ("ref",)})
         path = paths[0]
     if str(path) == "-":
         return read_csv("-", no_mag=no_mag, frame=Frame.ENU if frame is None else frame,
@@ -106,8 +106,8 @@ decimal, progress
     if p.is_dir() or suffix == ".zip":
         from .merge import read_sensor_files
 
-        return read_sensor_files(p, no_mag=no_mag, **{k: v for k, v in csv_options.items()
-                                                     if k not in ("ref",)})
+        return read_sensor_files(p, no_mag=no_mag, **{  # type: ignore[arg-type]
+            k: v for k, v in csv_options.items() if k not in ("ref",)})
     if not p.is_file() and suffix:
         raise FileNotFoundError(f"not a file: {p}")
 

@@ -219,8 +219,9 @@ def source_name(source: str | os.PathLike[str]) -> str:
 
 
 @contextmanager
-def open_binary(source: str | os.PathLike[str]) -> Iterator[tuple[bytes, IO[bytes], str | None]]:
-    """Open a file, ``-`` (stdin) or a pipe (``/dev/fd/N``), decompressed by its content.
+def open_binary(source: str | os.PathLike[str] | IO[bytes]) -> Iterator[tuple[bytes, IO[bytes], str | None]]:
+    """Open a file, ``-`` (stdin), a pipe (``/dev/fd/N``) or an open binary file, decompressed
+    by its content.
 
     Yields
     ------
@@ -230,8 +231,11 @@ def open_binary(source: str | os.PathLike[str]) -> Iterator[tuple[bytes, IO[byte
         The whole decompressed content, from its first byte.
     compression : {"gzip", "bz2", "xz"} or None
     """
-    if str(source) == "-":
-        raw: IO[bytes] = sys.stdin.buffer
+    if hasattr(source, "read"):  # an open binary file (a .zip member read into memory)
+        raw: IO[bytes] = source  # type: ignore[assignment]
+        close = False
+    elif str(source) == "-":
+        raw = sys.stdin.buffer
         close = False
     else:
         raw = open(source, "rb")
@@ -246,7 +250,7 @@ def open_binary(source: str | os.PathLike[str]) -> Iterator[tuple[bytes, IO[byte
             try:
                 head, stream = _read_head(inner, seek=False)
             except (OSError, EOFError, lzma.LZMAError) as exc:
-                raise ValueError(f"{source_name(source)}: not a readable {kind} file ({exc})") from None
+                raise ValueError(f"{source_name(source)}: not a readable {kind} file ({exc})") from None  # type: ignore[arg-type]
         yield head, stream, kind
     finally:
         if close:
