@@ -47,7 +47,7 @@ def main() -> int:
     OUT_DIR.mkdir(exist_ok=True)
     out_csv, out_png = OUT_DIR / "orientation.csv", OUT_DIR / "orientation.png"
     cmd = ["rotorfusion", "run", str(EXCERPT.relative_to(ROOT)), "-o", str(out_csv.relative_to(ROOT)),
-           "--euler", "--plot", str(out_png.relative_to(ROOT))]
+           "--euler", "--plot", str(out_png.relative_to(ROOT)), "-q"]  # -q: the result is printed once
     print("$", shlex.join(cmd))
     subprocess.run([sys.executable, "-m", "rotorfusion", *cmd[1:]], cwd=ROOT, check=True)
 

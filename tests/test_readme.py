@@ -25,8 +25,11 @@ def test_readme_has_both_setup_commands_first():
 
 
 @pytest.mark.skipif(not TRIAL.is_file(), reason=f"BROAD trial not found at {TRIAL}")
-def test_readme_five_line_example_runs(capsys):
-    code = python_blocks()[0].replace('"02_undisturbed_slow_rotation_B.hdf5"', repr(str(TRIAL)))
+def test_readme_five_line_example_runs(capsys, monkeypatch):
+    # as written, from the repository's folder (the trial is in ../shared/data/broad)
+    monkeypatch.chdir(ROOT)
+    code = python_blocks()[0]
+    assert "../shared/data/broad/02_undisturbed_slow_rotation_B.hdf5" in code
     assert len([line for line in code.splitlines() if line.strip()]) <= 5
     env: dict = {}
     exec(compile(code, "README.md", "exec"), env)

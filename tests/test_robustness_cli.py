@@ -211,7 +211,7 @@ def test_run_damaged_csv_keeps_good_rows_and_says_which(tmp_path: Path, case: st
     d = recording()
     t_ok = (out["flags"].astype(np.int64) & 256) == 0
     n = len(out["time"])
-    assert n == (39 if case == "csv cut mid-row" else 40)
+    assert n == (25 if case == "csv cut mid-row" else 40)  # (that file ends with its row 26, cut)
     expected = rf.fuse(d["gyr"][:n][t_ok], d["acc"][:n][t_ok], d["mag"][:n][t_ok],
                        timestamps=out["time"][t_ok])
     np.testing.assert_allclose(quats(out)[t_ok], expected.quat, atol=5e-9)

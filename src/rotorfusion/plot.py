@@ -15,7 +15,7 @@ import numpy as np
 from . import quaternion as quat
 from .io._atomic import atomic_output
 
-__all__ = ["MAX_POINTS", "plot_orientation"]
+__all__ = ["MAX_POINTS", "plot_orientation", "plot_trial"]
 
 #: Longest line drawn; longer series are shown every k-th sample (the files keep every row).
 MAX_POINTS = 20_000
@@ -126,3 +126,58 @@ def plot_orientation(
         fig.suptitle(title)
     with atomic_output(target, "wb") as f:
         fig.savefig(f, format=target.suffix.lower().lstrip("."), dpi=110)
+
+
+def plot_trial(trial: Any, path: str | os.PathLike[str]) -> Path:
+    """Write a PNG of every method's total, heading and inclination error over time.
+
+    Parameters
+    ----------
+    trial : rotorfusion.evaluation.TrialEvaluation
+        From :func:`rotorfusion.evaluation.evaluate_trials` with ``keep_errors=True``.
+    path : str or Path
+        Output file (``.png``).
+
+    Returns
+    -------
+    Path
+        The file written.
+
+    Raises
+    ------
+    ValueError
+        If the trial has no per-sample errors.
+    ModuleNotFoundError
+        If matplotlib is missing (``pip install rotorfusion[plot]``).
+    """
+    if trial.errors is None or trial.time is None:
+        raise ValueError("plot_trial needs per-sample errors: evaluate with keep_errors=True")
+    try:
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
+    except ImportError as exc:
+        raise ModuleNotFoundError("plots need matplotlib: pip install rotorfusion[plot]",
+                                  name="matplotlib") from exc
+    fig = Figure(figsize=(11, 7.5), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(3, 1, sharex=True)
+    t = trial.time
+    for ax, attr, title in zip(axes, ("total_deg", "heading_deg", "inclination_deg"),
+                               ("total", "heading", "inclination"), strict=True):
+        for m, e in trial.errors.items():
+            r = getattr(trial.results[m], attr)
+            ax.plot(t, getattr(e, attr), lw=0.7, label=f"{m} (RMSE {r:.2f}°)")
+        if trial.movement is not None and not trial.movement.all():
+            lo, hi = ax.get_ylim()
+            ax.fill_between(t, lo, hi, where=~trial.movement, color="0.9", step="mid", lw=0,
+                            label="not counted", zorder=0)
+            ax.set_ylim(lo, hi)
+        ax.set_ylabel(f"{title} error (°)")
+        ax.legend(loc="upper right", fontsize="small", ncols=2)
+        ax.grid(alpha=0.3)
+    axes[-1].set_xlabel("time (s)")
+    axes[0].set_title(f"{trial.name}" + (f" ({trial.group})" if trial.group else ""))
+    out = Path(path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=110)
+    return out
