@@ -358,3 +358,54 @@ def test_formats_phyphox_files_through_the_cli(tmp_path: Path) -> None:
     assert len(q) == N
     assert rms_to_canon(q) < 0.25
     assert cli.main(["run", *files]) == 2  # several files: the output must be named
+
+
+# --- the command's own fixes -------------------------------------------------------------------
+
+def test_stream_equals_run_on_the_same_rows(tmp_path: Path) -> None:
+    n = 1500  # (timed rows with irregular steps: the first row's step is the one to the second)
+    path = tmp_path / "in.csv"
+    header, cols = si_columns()
+    path.write_text(rows_text(header, [c[:n] for c in cols]))
+    proc = subprocess.run([sys.executable, "-m", "rotorfusion", "stream", "-q"], input=path.read_text(),
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert cli.main(["run", str(path), "-o", str(tmp_path / "run.csv"), "-q"]) == 0
+    streamed = np.genfromtxt(proc.stdout.splitlines(), delimiter=",", names=True)
+    ran = np.genfromtxt(tmp_path / "run.csv", delimiter=",", names=True)
+    for k in ("time", "qw", "qx", "qy", "qz", "valid", "flags"):
+        np.testing.assert_allclose(streamed[k], ran[k], rtol=0, atol=2e-9)
+
+
+def test_stream_help_lists_only_stream_options() -> None:
+    proc = subprocess.run([sys.executable, "-m", "rotorfusion", "stream", "--help"], capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 0
+    assert "--offline" not in proc.stdout and "--plot" not in proc.stdout and "--ref" not in proc.stdout
+    assert "--gyr-unit" in proc.stdout
+
+
+def test_run_sigterm_leaves_no_temporary_file(tmp_path: Path) -> None:
+    import signal
+    import time
+
+    rng = np.random.default_rng(11)
+    n = 400_000
+    x = np.column_stack([np.arange(n) / 200.0, rng.normal(0, 0.5, (n, 3)),
+                         rng.normal(0, 0.3, (n, 3)) + [0, 0, 9.81], rng.normal(0, 1, (n, 3)) + [0, 20, -40]])
+    np.savetxt(tmp_path / "big.csv", x, fmt="%.6f", delimiter=",", comments="",
+               header="time,gx,gy,gz,ax,ay,az,mx,my,mz")
+    out = tmp_path / "out"
+    out.mkdir()
+    proc = subprocess.Popen([sys.executable, "-m", "rotorfusion", "run", str(tmp_path / "big.csv"), "-o",
+                             str(out / "o.csv"), "--gyr-unit", "rad/s", "-q"], stderr=subprocess.PIPE,
+                            text=True)
+    deadline = time.monotonic() + 240
+    while not any(out.iterdir()) and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.005)
+    assert proc.poll() is None, "the run ended before its output was under way"
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 128 + signal.SIGTERM, err
+    assert "terminated (SIGTERM)" in err and "Traceback" not in err
+    assert list(out.iterdir()) == []
