@@ -381,7 +381,9 @@ def test_stream_help_lists_only_stream_options() -> None:
     proc = subprocess.run([sys.executable, "-m", "rotorfusion", "stream", "--help"], capture_output=True,
                           text=True, timeout=300)
     assert proc.returncode == 0
-    assert "--offline" not in proc.stdout and "--plot" not in proc.stdout and "--ref" not in proc.stdout
+    assert "--offline" not in proc.stdout
+    assert "--plot" not in proc.stdout
+    assert "--ref" not in proc.stdout
     assert "--gyr-unit" in proc.stdout
 
 
@@ -392,7 +394,8 @@ def test_run_sigterm_leaves_no_temporary_file(tmp_path: Path) -> None:
     rng = np.random.default_rng(11)
     n = 400_000
     x = np.column_stack([np.arange(n) / 200.0, rng.normal(0, 0.5, (n, 3)),
-                         rng.normal(0, 0.3, (n, 3)) + [0, 0, 9.81], rng.normal(0, 1, (n, 3)) + [0, 20, -40]])
+                         rng.normal(0, 0.3, (n, 3)) + np.array([0, 0, 9.81]),
+                         rng.normal(0, 1, (n, 3)) + np.array([0, 20, -40])])
     np.savetxt(tmp_path / "big.csv", x, fmt="%.6f", delimiter=",", comments="",
                header="time,gx,gy,gz,ax,ay,az,mx,my,mz")
     out = tmp_path / "out"
@@ -407,5 +410,6 @@ def test_run_sigterm_leaves_no_temporary_file(tmp_path: Path) -> None:
     proc.send_signal(signal.SIGTERM)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 128 + signal.SIGTERM, err
-    assert "terminated (SIGTERM)" in err and "Traceback" not in err
+    assert "terminated (SIGTERM)" in err
+    assert "Traceback" not in err
     assert list(out.iterdir()) == []
