@@ -356,7 +356,7 @@ def _run(args: argparse.Namespace) -> int:
             eul = euler_from_quaternion(q, degrees=True)
         table.update(roll=eul[:, 0], pitch=eul[:, 1], yaw=eul[:, 2])
     table["valid"] = valid
-    table["flags"] = result.flags.astype(np.int64)
+    table["flags"] = result.flags
     n = len(rec)
     try:
         if out.suffix.lower() == ".parquet":

@@ -423,7 +423,9 @@ def read_csv(
            if columns.movement is not None else None)
     meta = {"source": src, "format": "csv", "compression": compression, "encoding": source.encoding,
             "delimiter": layout.delimiter, "decimal": layout.decimal, "header": layout.header}
-    return build_recording(np.concatenate(blocks), line_arr, names, columns, mov, src=src,
+    data = np.concatenate(blocks)
+    blocks.clear()  # (the chunks are copied: free them before the conversions)
+    return build_recording(data, line_arr, names, columns, mov, src=src,
                            rate=rate, frame=frame, notes=notes, meta=meta,
                            given={"gyr": gyr_unit, "acc": acc_unit, "mag": mag_unit,
                                   "time": time_unit})

@@ -124,11 +124,10 @@ def time_units_from_steps(t: np.ndarray) -> tuple[float, list[str]]:
     return med, [u for u, f in TIME_UNITS.items() if MIN_RATE_HZ <= 1.0 / (med * f) <= MAX_RATE_HZ]
 
 
-def _unit_rows(v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Directions of ``v`` and whether each row is usable (finite, norm near the median)."""
+def _unit_rows(v: np.ndarray, med: float) -> tuple[np.ndarray, np.ndarray]:
+    """Directions of the rows ``v`` and whether each is usable (finite, norm near ``med``)."""
     with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
         n = np.sqrt(np.sum(v * v, axis=-1))
-        med = np.nanmedian(np.where(np.isfinite(n), n, np.nan)) if np.isfinite(n).any() else math.nan
         ok = np.isfinite(n) & (np.abs(n - med) < 0.15 * med)
         return v / np.where(ok, n, 1.0)[..., None], ok
 
@@ -191,9 +190,10 @@ def gyro_mismatch(gyr: Any, refs: list[Any], dt: Any, factor: float) -> tuple[fl
     wild = phi_ok & (np.linalg.norm(np.where(phi_ok[:, None], phi, 0.0), axis=1) > 4 * math.pi)
     ratios = []
     for ref in refs:
-        u, ok = _unit_rows(np.asarray(ref, dtype=float))
-        a, b = u[starts], u[starts + w]
-        use = ok[starts] & ok[starts + w] & phi_ok
+        r = np.asarray(ref, dtype=float)
+        med = _median_norm(r)
+        (a, ok_a), (b, ok_b) = _unit_rows(r[starts], med), _unit_rows(r[starts + w], med)
+        use = ok_a & ok_b & phi_ok
         pred = _rotate(a, -phi)
         moved, predicted = _angle(a, b), _angle(a, pred)
         scale = np.maximum(moved, predicted)
