@@ -413,3 +413,22 @@ def test_run_sigterm_leaves_no_temporary_file(tmp_path: Path) -> None:
     assert "terminated (SIGTERM)" in err
     assert "Traceback" not in err
     assert list(out.iterdir()) == []
+
+
+def test_formats_parquet_in_and_out(tmp_path: Path) -> None:
+    pytest.importorskip("pyarrow")
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    header, cols = si_columns()
+    data = np.column_stack(cols)
+    pq.write_table(pa.table({h: data[:, i] for i, h in enumerate(header)}), tmp_path / "rec.parquet")
+    rec, q = fused(tmp_path / "rec.parquet")
+    np.testing.assert_array_equal(rec.gyr, SIM["gyr"])  # float64 bit for bit
+    np.testing.assert_allclose(q, CANON.quat, atol=1e-12)
+    assert cli.main(["run", str(tmp_path / "rec.parquet"), "-o", str(tmp_path / "o.parquet"), "-q"]) == 0
+    out = pq.read_table(tmp_path / "o.parquet").to_pydict()
+    assert list(out) == ["time", "qw", "qx", "qy", "qz", "valid", "flags"]
+    np.testing.assert_allclose(np.column_stack([out[k] for k in ("qw", "qx", "qy", "qz")]), CANON.quat,
+                               atol=1e-12)
+    np.testing.assert_array_equal(out["flags"], CANON.flags)
