@@ -521,10 +521,16 @@ def test_stream_header_errors_exit_2() -> None:
     assert_clean_error(run("stream", stdin="gx,gy,gz,ax,ay,az\n"), "no time column")
 
 
-def _readline(stream, timeout: float) -> str:
-    ready, _, _ = select.select([stream], [], [], timeout)
-    assert ready, "no output within the timeout: the row was not flushed"
-    return stream.readline()
+def _readline(fd: int, timeout: float) -> str:
+    """One line from a pipe, byte by byte: no buffer of ours can hold a line select() misses."""
+    out = b""
+    while not out.endswith(b"\n"):
+        ready, _, _ = select.select([fd], [], [], timeout)
+        assert ready, "no output within the timeout: the row was not flushed"
+        byte = os.read(fd, 1)
+        assert byte, "the stream ended"
+        out += byte
+    return out.decode()
 
 
 @pytest.mark.skipif(os.name != "posix", reason="select() on pipes needs POSIX")
@@ -538,12 +544,13 @@ def test_stream_flushes_each_row_and_ctrl_c_ends_cleanly() -> None:
         assert proc.stdout is not None
         proc.stdin.write(lines[0] + "\n" + lines[1] + "\n")
         proc.stdin.flush()
-        assert _readline(proc.stdout, 60).startswith("time,qw")
-        first = _readline(proc.stdout, 60).split(",")
+        fd = proc.stdout.fileno()
+        assert _readline(fd, 60).startswith("time,qw")
+        first = _readline(fd, 60).split(",")
         assert float(first[0]) == d["time"][0]
         proc.stdin.write(lines[2] + "\n")
         proc.stdin.flush()  # the stream stays open: the answer must come anyway
-        second = _readline(proc.stdout, 60).split(",")
+        second = _readline(fd, 60).split(",")
         assert float(second[0]) == d["time"][1]
         time.sleep(0.2)
         proc.send_signal(signal.SIGINT)
