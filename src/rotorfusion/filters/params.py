@@ -121,7 +121,7 @@ class FilterParams:
         After the magnetometer has been rejected this long while the field stayed steady, the
         steady field becomes the new reference (a lasting change, not a passing disturbance)
         and the heading converges to it as at start-up, s.
-    acc_lp_tau : float, default 1.5
+    acc_lp_tau : float, default 3.0
         Time constant of a low-pass filter applied to the accelerometer in the earth frame
         (rotated by the prediction), s, before it forms the inclination rotor. Linear
         accelerations average out there (their integral is a bounded velocity), so this rejects
@@ -174,7 +174,7 @@ class FilterParams:
     dip_tol: float = 0.1
     mag_ref_tau: float = 10.0
     mag_reject_s: float = 60.0
-    acc_lp_tau: float = 1.5
+    acc_lp_tau: float = 3.0
     hard_iron_tau: float | None = 300.0
     gap_s: float = 1.0
     gyr_range_dps: float = math.inf
