@@ -7,13 +7,14 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-dev
 BENCH_STAMP := $(VENV)/.installed-bench
 
-.PHONY: test demo lint bench reproduce install clean clean-cache
+.PHONY: test demo lint bench reproduce install clean clean-cache csrc
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 
-$(STAMP): pyproject.toml setup.py src/rotorfusion/_fastupdate.c | $(BIN)/python
+$(STAMP): pyproject.toml setup.py src/rotorfusion/_fastupdate.c src/rotorfusion/_engine*.[ch] \
+		csrc/rotorfusion.c csrc/rotorfusion.h | $(BIN)/python
 	$(BIN)/python -m pip install --quiet -e ".[dev,plot,data]"
 	touch $(STAMP)
 
@@ -30,6 +31,11 @@ test: $(STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/mypy
 	$(BIN)/python -m pytest -q
+
+# the C library (csrc/) from the Python kernel: run after every edit of filters/kernel.py (or of
+# a kernel it calls), then commit csrc/; tests/test_cgen.py fails while csrc/ is stale
+csrc: $(BIN)/python
+	$(BIN)/python tools/gen_c.py
 
 demo: $(STAMP)
 	$(BIN)/python examples/demo.py

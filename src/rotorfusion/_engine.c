@@ -1,0 +1,280 @@
+/* rotorfusion._engine: the generated C filter step (csrc/rotorfusion.c) as the engine of the
+ * Python package, in float64 and float32 builds (_engine64.c, _engine32.c).
+ *
+ * run() is kernel.run (the batch loop over one recording) with the GIL released, so that
+ * Python threads can filter a stack of sensors in parallel; step() is one sample (the tests'
+ * entry); coefficients() and weights() expose rf_coefficients / rf_weights for the tests that
+ * compare them with the Python derivation; update_raw_address() is the C callback of
+ * rotorfusion._fastupdate (RotorFilter.update). Arguments are checked here (dtype, shape,
+ * contiguity, writeability): a wrong one raises TypeError or ValueError, never a bad read. */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>
+#include <stddef.h>
+#include <stdint.h>
+#define NPY_NO_DEPRECATED_API NPY_1_7_API_VERSION
+#include <numpy/arrayobject.h>
+
+#define RF_DOUBLE
+#include "rotorfusion.h"
+#undef RF_DOUBLE
+
+void rf_run64(double *, const double *, ptrdiff_t, const double *, const double *,
+              const double *, const double *, ptrdiff_t, const double *, ptrdiff_t, double *,
+              uint8_t *, double *, double *);
+void rf_run32(float *, const float *, ptrdiff_t, const float *, const float *, const float *,
+              const float *, ptrdiff_t, const float *, ptrdiff_t, float *, uint8_t *, float *,
+              float *);
+int rf_step_raw64(double *, const double *, const double *, const double *, const double *,
+                  double, double, double);
+int rf_step_raw32(float *, const float *, const float *, const float *, const float *, float,
+                  float, float);
+void rf_coefficients_raw64(const rf_params *, int, int, double *);
+void rf_coefficients_raw32(const rf_params *, int, int, float *);
+void rf_weights_raw64(const rf_params *, double, double *, double *);
+void rf_weights_raw32(const rf_params *, double, float *, float *);
+long long rf_update_raw64(double *, double *, double *, double *, long long);
+
+/* obj as an aligned, C-contiguous, native ndarray of type typenum and ndim dimensions whose
+ * shape is dims (-1: any); NULL with an exception otherwise. */
+static PyArrayObject *
+check(PyObject *obj, const char *name, int typenum, int ndim, const npy_intp *dims, int writeable)
+{
+    if (!PyArray_Check(obj)) {
+        PyErr_Format(PyExc_TypeError, "%s must be a numpy array", name);
+        return NULL;
+    }
+    PyArrayObject *a = (PyArrayObject *)obj;
+    if (PyArray_TYPE(a) != typenum || !PyArray_ISCARRAY_RO(a) || PyArray_ISBYTESWAPPED(a) ||
+        (writeable && !PyArray_ISWRITEABLE(a))) {
+        PyErr_Format(PyExc_TypeError, "%s must be a C-contiguous%s array of %s", name,
+                     writeable ? " writeable" : "", typenum == NPY_DOUBLE ? "float64"
+                     : typenum == NPY_FLOAT ? "float32" : "uint8");
+        return NULL;
+    }
+    if (PyArray_NDIM(a) != ndim) {
+        PyErr_Format(PyExc_ValueError, "%s must have %d dimensions, got %d", name, ndim,
+                     PyArray_NDIM(a));
+        return NULL;
+    }
+    for (int i = 0; i < ndim; i++) {
+        if (dims[i] >= 0 && PyArray_DIM(a, i) != dims[i]) {
+            PyErr_Format(PyExc_ValueError, "%s has the wrong shape (axis %d is %zd, expected %zd)",
+                         name, i, (Py_ssize_t)PyArray_DIM(a, i), (Py_ssize_t)dims[i]);
+            return NULL;
+        }
+    }
+    return a;
+}
+
+#define DIMS(...) ((const npy_intp[]){__VA_ARGS__})
+
+static PyObject *
+engine_run(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 11) {
+        PyErr_SetString(PyExc_TypeError,
+                        "run(gyr, acc, mag, dt, k, cf, st, out_q, out_flags, out_bias, out_gate)");
+        return NULL;
+    }
+    if (!PyArray_Check(args[0])) {
+        PyErr_SetString(PyExc_TypeError, "gyr must be a numpy array");
+        return NULL;
+    }
+    const int t = PyArray_TYPE((PyArrayObject *)args[0]);
+    if (t != NPY_DOUBLE && t != NPY_FLOAT) {
+        PyErr_SetString(PyExc_TypeError, "gyr must be float64 or float32");
+        return NULL;
+    }
+    PyArrayObject *gyr = check(args[0], "gyr", t, 2, DIMS(-1, 3), 0);
+    if (gyr == NULL) {
+        return NULL;
+    }
+    const npy_intp n = PyArray_DIM(gyr, 0);
+    PyArrayObject *acc = check(args[1], "acc", t, 2, DIMS(n, 3), 0);
+    PyArrayObject *mag = acc ? check(args[2], "mag", t, 2, DIMS(-1, 3), 0) : NULL;
+    PyArrayObject *dt = mag ? check(args[3], "dt", t, 1, DIMS(-1), 0) : NULL;
+    PyArrayObject *k = dt ? check(args[4], "k", t, 2, DIMS(-1, 2), 0) : NULL;
+    PyArrayObject *cf = k ? check(args[5], "cf", t, 1, DIMS(RF_NCOEF), 0) : NULL;
+    PyArrayObject *st = cf ? check(args[6], "st", t, 1, DIMS(RF_NSTATE), 1) : NULL;
+    PyArrayObject *oq = st ? check(args[7], "out_q", t, 2, DIMS(n, 4), 1) : NULL;
+    PyArrayObject *of = oq ? check(args[8], "out_flags", NPY_UINT8, 1, DIMS(n), 1) : NULL;
+    PyArrayObject *ob = of ? check(args[9], "out_bias", t, 2, DIMS(-1, 3), 1) : NULL;
+    PyArrayObject *og = ob ? check(args[10], "out_gate", t, 2, DIMS(PyArray_DIM(ob, 0), 2), 1)
+                           : NULL;
+    if (og == NULL) {
+        return NULL;
+    }
+    const npy_intp ndt = PyArray_DIM(dt, 0), nk = PyArray_DIM(k, 0);
+    const int diag = PyArray_DIM(ob, 0) == n;
+    double has_mag_d = t == NPY_DOUBLE ? ((double *)PyArray_DATA(cf))[RF_C_HAS_MAG]
+                                       : (double)((float *)PyArray_DATA(cf))[RF_C_HAS_MAG];
+    const npy_intp nm = PyArray_DIM(mag, 0);
+    if ((ndt != 1 && ndt != n) || ndt == 0 || (nk != 1 && nk != n) || nk == 0 ||
+        (diag == 0 && PyArray_DIM(ob, 0) != 0) || (has_mag_d != 0.0 && nm != n) ||
+        (has_mag_d == 0.0 && nm == 0 && n > 0)) {
+        PyErr_SetString(PyExc_ValueError, "dt, k need 1 or N rows, mag N rows (with a "
+                        "magnetometer), out_bias/out_gate N or 0 rows");
+        return NULL;
+    }
+    void *pm = PyArray_DATA(mag);
+    if (t == NPY_DOUBLE) {
+        Py_BEGIN_ALLOW_THREADS
+        rf_run64(PyArray_DATA(st), PyArray_DATA(cf), n, PyArray_DATA(gyr), PyArray_DATA(acc),
+                 pm, PyArray_DATA(dt), ndt, PyArray_DATA(k), nk, PyArray_DATA(oq),
+                 PyArray_DATA(of), diag ? PyArray_DATA(ob) : NULL, diag ? PyArray_DATA(og) : NULL);
+        Py_END_ALLOW_THREADS
+    } else {
+        Py_BEGIN_ALLOW_THREADS
+        rf_run32(PyArray_DATA(st), PyArray_DATA(cf), n, PyArray_DATA(gyr), PyArray_DATA(acc),
+                 pm, PyArray_DATA(dt), ndt, PyArray_DATA(k), nk, PyArray_DATA(oq),
+                 PyArray_DATA(of), diag ? PyArray_DATA(ob) : NULL, diag ? PyArray_DATA(og) : NULL);
+        Py_END_ALLOW_THREADS
+    }
+    Py_RETURN_NONE;
+}
+
+static PyObject *
+engine_step(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
+{
+    (void)self;
+    if (nargs != 8) {
+        PyErr_SetString(PyExc_TypeError, "step(st, cf, gyr, acc, mag, dt, k, kh)");
+        return NULL;
+    }
+    if (!PyArray_Check(args[0])) {
+        PyErr_SetString(PyExc_TypeError, "st must be a numpy array");
+        return NULL;
+    }
+    const int t = PyArray_TYPE((PyArrayObject *)args[0]);
+    PyArrayObject *st = check(args[0], "st", t, 1, DIMS(RF_NSTATE), 1);
+    PyArrayObject *cf = st ? check(args[1], "cf", t, 1, DIMS(RF_NCOEF), 0) : NULL;
+    PyArrayObject *g = cf ? check(args[2], "gyr", t, 1, DIMS(3), 0) : NULL;
+    PyArrayObject *a = g ? check(args[3], "acc", t, 1, DIMS(3), 0) : NULL;
+    PyArrayObject *m = a ? check(args[4], "mag", t, 1, DIMS(3), 0) : NULL;
+    if (m == NULL) {
+        return NULL;
+    }
+    double dt = PyFloat_AsDouble(args[5]), k = PyFloat_AsDouble(args[6]),
+           kh = PyFloat_AsDouble(args[7]);
+    if (PyErr_Occurred()) {
+        return NULL;
+    }
+    int flags;
+    if (t == NPY_DOUBLE) {
+        flags = rf_step_raw64(PyArray_DATA(st), PyArray_DATA(cf), PyArray_DATA(g),
+                              PyArray_DATA(a), PyArray_DATA(m), dt, k, kh);
+    } else if (t == NPY_FLOAT) {
+        flags = rf_step_raw32(PyArray_DATA(st), PyArray_DATA(cf), PyArray_DATA(g),
+                              PyArray_DATA(a), PyArray_DATA(m), (float)dt, (float)k, (float)kh);
+    } else {
+        PyErr_SetString(PyExc_TypeError, "st must be float64 or float32");
+        return NULL;
+    }
+    return PyLong_FromLong(flags);
+}
+
+/* an rf_params from a tuple of the FilterParams fields in order (RF_PARAMS_FIELDS) */
+static int
+params_from_tuple(PyObject *tup, rf_params *p)
+{
+    if (!PyTuple_Check(tup)) {
+        PyErr_SetString(PyExc_TypeError, "params must be a tuple of the rf_params fields");
+        return -1;
+    }
+    Py_ssize_t i = 0, size = PyTuple_GET_SIZE(tup);
+#define RF_FIELD(type, name)                                                                    \
+    if (i >= size) {                                                                            \
+        PyErr_SetString(PyExc_ValueError, "too few rf_params fields");                         \
+        return -1;                                                                              \
+    }                                                                                           \
+    p->name = (type)PyFloat_AsDouble(PyTuple_GET_ITEM(tup, i));                                 \
+    i++;
+    RF_PARAMS_FIELDS(RF_FIELD)
+#undef RF_FIELD
+    if (i != size) {
+        PyErr_SetString(PyExc_ValueError, "too many rf_params fields");
+        return -1;
+    }
+    return PyErr_Occurred() ? -1 : 0;
+}
+
+static PyObject *
+engine_coefficients(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *tup;
+    int frame, has_mag, single;
+    rf_params p;
+    if (!PyArg_ParseTuple(args, "Oipp", &tup, &frame, &has_mag, &single) ||
+        params_from_tuple(tup, &p) < 0) {
+        return NULL;
+    }
+    npy_intp dim = RF_NCOEF;
+    PyObject *out = PyArray_SimpleNew(1, &dim, single ? NPY_FLOAT : NPY_DOUBLE);
+    if (out == NULL) {
+        return NULL;
+    }
+    if (single) {
+        rf_coefficients_raw32(&p, frame, has_mag, PyArray_DATA((PyArrayObject *)out));
+    } else {
+        rf_coefficients_raw64(&p, frame, has_mag, PyArray_DATA((PyArrayObject *)out));
+    }
+    return out;
+}
+
+static PyObject *
+engine_weights(PyObject *self, PyObject *args)
+{
+    (void)self;
+    PyObject *tup;
+    double dt;
+    rf_params p;
+    if (!PyArg_ParseTuple(args, "Od", &tup, &dt) || params_from_tuple(tup, &p) < 0) {
+        return NULL;
+    }
+    double k, kh;
+    rf_weights_raw64(&p, dt, &k, &kh);
+    return Py_BuildValue("dd", k, kh);
+}
+
+static PyObject *
+engine_update_raw_address(PyObject *self, PyObject *unused)
+{
+    (void)self;
+    (void)unused;
+    return PyLong_FromVoidPtr((void *)rf_update_raw64);
+}
+
+static PyMethodDef methods[] = {
+    {"run", (PyCFunction)(void (*)(void))engine_run, METH_FASTCALL,
+     "run(gyr, acc, mag, dt, k, cf, st, out_q, out_flags, out_bias, out_gate): kernel.run in C"},
+    {"step", (PyCFunction)(void (*)(void))engine_step, METH_FASTCALL,
+     "step(st, cf, gyr, acc, mag, dt, k, kh) -> flags: kernel.step in C"},
+    {"coefficients", engine_coefficients, METH_VARARGS,
+     "coefficients(fields, frame, has_mag, single) -> cf: rf_coefficients"},
+    {"weights", engine_weights, METH_VARARGS, "weights(fields, dt) -> (k, kh): rf_weights"},
+    {"update_raw_address", engine_update_raw_address, METH_NOARGS,
+     "address of the C step on RotorFilter's buffer (kernel.update_raw's signature)"},
+    {NULL, NULL, 0, NULL},
+};
+
+static struct PyModuleDef module = {PyModuleDef_HEAD_INIT, "rotorfusion._engine",
+                                    "The generated C filter step (csrc/) as the package's engine.",
+                                    -1, methods, NULL, NULL, NULL, NULL};
+
+PyMODINIT_FUNC
+PyInit__engine(void)
+{
+    import_array();
+    PyObject *m = PyModule_Create(&module);
+    if (m == NULL) {
+        return NULL;
+    }
+    if (PyModule_AddIntConstant(m, "NSTATE", RF_NSTATE) < 0 ||
+        PyModule_AddIntConstant(m, "NCOEF", RF_NCOEF) < 0) {
+        Py_DECREF(m);
+        return NULL;
+    }
+    return m;
+}

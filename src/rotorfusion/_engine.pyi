@@ -1,0 +1,16 @@
+"""The generated C filter step as the package's engine (``_engine.c``)."""
+
+import numpy as np
+
+NSTATE: int
+NCOEF: int
+
+def run(gyr: np.ndarray, acc: np.ndarray, mag: np.ndarray, dt: np.ndarray, k: np.ndarray,
+        cf: np.ndarray, st: np.ndarray, out_q: np.ndarray, out_flags: np.ndarray,
+        out_bias: np.ndarray, out_gate: np.ndarray) -> None: ...
+def step(st: np.ndarray, cf: np.ndarray, gyr: np.ndarray, acc: np.ndarray, mag: np.ndarray,
+         dt: float, k: float, kh: float) -> int: ...
+def coefficients(fields: tuple[float, ...], frame: int, has_mag: bool,
+                 single: bool) -> np.ndarray: ...
+def weights(fields: tuple[float, ...], dt: float) -> tuple[float, float]: ...
+def update_raw_address() -> int: ...

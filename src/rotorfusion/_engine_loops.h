@@ -1,0 +1,82 @@
+/* The loops of the C engine around the generated step (csrc/rotorfusion.c), compiled once per
+ * precision: _engine64.c (RF_DOUBLE) and _engine32.c include rotorfusion.c with RF_API static
+ * and then this file, with ENGINE(name) giving each precision's names. Only the arithmetic-free
+ * plumbing of kernel.run / kernel.update_core is here; the step is the generated one. */
+#include <stdint.h>
+#include <string.h>
+
+/* kernel.run: the step over n samples. dt has ndt entries (1: constant), k nk rows (k, kh);
+ * mag NULL or with a row per sample (read only when cf[C_HAS_MAG]); out_bias, out_gate NULL to
+ * skip them. The state and the coefficients live in local copies during the loop. */
+void ENGINE(rf_run)(RF_REAL *state, const RF_REAL *coef, ptrdiff_t n, const RF_REAL *gyr,
+                    const RF_REAL *acc, const RF_REAL *mag, const RF_REAL *dt, ptrdiff_t ndt,
+                    const RF_REAL *k, ptrdiff_t nk, RF_REAL *out_q, uint8_t *out_flags,
+                    RF_REAL *out_bias, RF_REAL *out_gate)
+{
+    RF_REAL st[RF_NSTATE];
+    RF_REAL cf[RF_NCOEF];
+    const RF_REAL zero[3] = {RF_R(0.0), RF_R(0.0), RF_R(0.0)};
+    const int has_mag = coef[RF_C_HAS_MAG] != RF_R(0.0) && mag != NULL;
+    ptrdiff_t i;
+    memcpy(st, state, sizeof st);
+    memcpy(cf, coef, sizeof cf);
+    for (i = 0; i < n; i++) {
+        const RF_REAL *g = gyr + 3 * i, *a = acc + 3 * i;
+        const RF_REAL *m = has_mag ? mag + 3 * i : (mag != NULL ? mag : zero);
+        const RF_REAL *kk = k + 2 * (nk > 1 ? i : 0);
+        const int flags = rf_k_step(st, cf, g[0], g[1], g[2], a[0], a[1], a[2], m[0], m[1], m[2],
+                                    dt[ndt > 1 ? i : 0], kk[0], kk[1]);
+        out_flags[i] = (uint8_t)flags;
+        rf_k_write_output(st, cf, flags, out_q + 4 * i, 0);
+        if (out_bias != NULL) {
+            out_bias[3 * i] = st[RF_S_BX];
+            out_bias[3 * i + 1] = st[RF_S_BY];
+            out_bias[3 * i + 2] = st[RF_S_BZ];
+            out_gate[2 * i] = st[RF_S_GATE_I];
+            out_gate[2 * i + 1] = st[RF_S_GATE_H];
+        }
+    }
+    memcpy(state, st, sizeof st);
+}
+
+/* One step on raw pointers (the per-sample test entry). */
+int ENGINE(rf_step_raw)(RF_REAL *st, const RF_REAL *cf, const RF_REAL *g, const RF_REAL *a,
+                        const RF_REAL *m, RF_REAL dt, RF_REAL k, RF_REAL kh)
+{
+    return rf_k_step(st, cf, g[0], g[1], g[2], a[0], a[1], a[2], m[0], m[1], m[2], dt, k, kh);
+}
+
+void ENGINE(rf_coefficients_raw)(const rf_params *p, int frame, int has_mag, RF_REAL *out)
+{
+    rf_coef c;
+    rf_coefficients(p, (rf_frame)frame, has_mag, &c);
+    memcpy(out, c.c, sizeof c.c);
+}
+
+void ENGINE(rf_weights_raw)(const rf_params *p, double dt, RF_REAL *k, RF_REAL *kh)
+{
+    rf_weights(p, dt, k, kh);
+}
+
+#ifdef RF_DOUBLE
+/* kernel.update_core on the streaming filter's buffer (B_* layout), with the signature of
+ * kernel.update_raw: the C callback of rotorfusion._fastupdate. */
+long long rf_update_raw64(double *buf, double *g, double *a, double *m, long long has_mag)
+{
+    const long long row = (long long)buf[RF_B_ROW];
+    const double *cf = buf + (has_mag ? RF_B_CF_MAG : RF_B_CF_NOMAG);
+    int flags;
+    if (!has_mag) {
+        m = buf + RF_B_NOMAG;
+    }
+    if (row >= RF_BLOCK) {
+        return RF_UPDATE_FULL;
+    }
+    flags = rf_k_step(buf + RF_B_STATE, cf, g[0], g[1], g[2], a[0], a[1], a[2], m[0], m[1], m[2],
+                      buf[RF_B_DT], buf[RF_B_K], buf[RF_B_K + 1]);
+    rf_k_write_output(buf + RF_B_STATE, cf, flags, buf + RF_NBUF + 4 * row, 0);
+    ((unsigned char *)(buf + RF_B_FLAGS))[0] = (unsigned char)flags;
+    buf[RF_B_ROW] = (double)(row + 1);
+    return row;
+}
+#endif
