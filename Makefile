@@ -7,7 +7,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-dev
 BENCH_STAMP := $(VENV)/.installed-bench
 
-.PHONY: test demo lint bench reproduce install clean clean-cache csrc
+.PHONY: test demo lint bench reproduce install clean clean-cache csrc mcu
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -37,6 +37,12 @@ test: $(STAMP)
 csrc: $(BIN)/python
 	$(BIN)/python tools/gen_c.py
 
+# the generated C on an emulated Cortex-M4F beside Fusion and vqf (needs gcc-arm-none-eabi,
+# libnewlib-arm-none-eabi, qemu-system-arm): writes benchmarks/results/mcu.md
+mcu: $(STAMP)
+	$(BIN)/python -m pip install --quiet vqf
+	$(BIN)/python tools/mcu.py
+
 demo: $(STAMP)
 	$(BIN)/python examples/demo.py
 
@@ -53,4 +59,4 @@ clean-cache:
 	find src -name '*.nbi' -delete -o -name '*.nbc' -delete
 
 clean: clean-cache
-	rm -rf $(VENV) .pytest_cache .ruff_cache .mypy_cache build dist src/*.egg-info
+	rm -rf $(VENV) build/mcu .pytest_cache .ruff_cache .mypy_cache build dist src/*.egg-info

@@ -96,6 +96,17 @@ def timed_cases(rec: Recording) -> dict[str, tuple[Callable[[], Any], int, str]]
     gl, al, ml = g[:nl].copy(), a[:nl].copy(), m[:nl].copy()
     gl_dps, al_g = np.degrees(gl), al / peers.STANDARD_GRAVITY  # imufusion's units, made before
     default, paper = rf.FilterParams(), rf.FilterParams.paper(tau=2.0)
+    from rotorfusion.filters import engine as E
+
+    def numba(fn: Callable[[], Any]) -> Callable[[], Any]:
+        """``fn`` as it runs without the C engine (rotorfusion._engine): on the numba kernels."""
+        def call() -> Any:
+            saved, E.engine = E.engine, None
+            try:
+                return fn()
+            finally:
+                E.engine = saved
+        return call
 
     def update_loop() -> list[Any]:
         f = rf.RotorFilter(default, rate=rate)
@@ -152,6 +163,17 @@ def timed_cases(rec: Recording) -> dict[str, tuple[Callable[[], Any], int, str]]
                        f"sensor-sample (own block, see above)"),
         "ours_update_loop": (update_loop, nl,
                              "rotorfusion RotorFilter.update, Python loop over (3,) rows"),
+        "ours_default_numba": (numba(lambda: rf.fuse(g, a, m, rate=rate, params=default)), n,
+                               "rotorfusion fuse, FilterParams(), numba kernels (no C engine)"),
+        "ours_float32_numba": (numba(lambda: rf.fuse(g32, a32, m32, rate=rate, params=default,
+                                                     dtype=np.float32)), n,
+                               "rotorfusion fuse, FilterParams(), float32, numba kernels"),
+        "ours_multi_numba": (numba(lambda: rf.fuse(*stack, rate=rate, params=default)),
+                             SENSORS * n, f"rotorfusion fuse of ({SENSORS}, N, 3) stacks, "
+                             "numba's parallel kernel (own block)"),
+        "ours_update_loop_numba_cfunc": (numba(update_loop), nl,
+                                         "rotorfusion RotorFilter.update, numba's step as the "
+                                         "C callback (no C engine), same loop"),
         "ours_update_loop_numba": (update_loop_numba, nl,
                                    "rotorfusion RotorFilter.update without the C extension "
                                    "(numba's dispatcher), same loop"),
@@ -194,11 +216,12 @@ def measure(cases: dict[str, tuple[Callable[[], Any], int, str]], repeats: int,
 def measure_all(cases: dict[str, tuple[Callable[[], Any], int, str]], repeats: int
                 ) -> dict[str, dict[str, Any]]:
     """All cases round-robin, except the sensor stack: timed against one sensor, sustained."""
-    parallel = {"ours_multi"}
+    parallel = {"ours_multi", "ours_multi_numba"}
     out = measure({k: v for k, v in cases.items() if k not in parallel}, repeats)
-    pair = measure({"ours_default": cases["ours_default"], "ours_multi": cases["ours_multi"]},
-                   repeats, sustain_s=1.0)
+    pair = measure({"ours_default": cases["ours_default"], "ours_multi": cases["ours_multi"],
+                    "ours_multi_numba": cases["ours_multi_numba"]}, repeats, sustain_s=1.0)
     out["ours_multi"] = pair["ours_multi"]
+    out["ours_multi_numba"] = pair["ours_multi_numba"]
     out["ours_default_beside_multi"] = dict(
         pair["ours_default"], description="rotorfusion fuse, FilterParams(), timed beside the "
         "sensor stack")

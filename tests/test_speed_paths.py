@@ -77,8 +77,10 @@ def test_update_takes_the_c_fast_path():
 
 
 @pytest.mark.parametrize("name", sorted(PARAMS))
-def test_c_fast_path_equals_the_numba_path_to_the_bit(name):
-    """Every kind of call, fast or not, through the C path and through numba's dispatcher."""
+def test_c_fast_path_equals_the_numba_path(name):
+    """Every kind of call, fast or not, through the C path (the C engine's step) and through
+    numba's dispatcher: the same flags, the numbers to rounding (numba fuses multiply-adds;
+    the float32 cast of the fast inverse square root amplifies that a little)."""
     rec = motion(9, duration=7.0)  # 700 samples: the C path takes new blocks of rows itself
     g, a, m = rec.gyr.copy(), rec.acc.copy(), rec.mag.copy()
     g[30], a[31], m[32] = np.nan, 0.0, np.nan
@@ -108,7 +110,9 @@ def test_c_fast_path_equals_the_numba_path_to_the_bit(name):
         outs.append((np.array(rows), flags, rows))
     (q0, f0, rows0), (q1, f1, _) = outs
     assert "_kernel" not in vars(filters[0])  # the C path never needed numba's per-sample kernel
-    assert np.array_equal(q0, q1, equal_nan=True)
+    tol = 1e-12 if PARAMS[name].inv_sqrt == "exact" else 1e-5
+    assert np.array_equal(np.isnan(q0), np.isnan(q1))
+    assert np.nanmax(np.abs(q0 - q1)) < tol
     assert f0 == f1
     assert len({q.__array_interface__["data"][0] for q in rows0}) == len(rows0)
 
@@ -363,12 +367,14 @@ def test_specialised_batch_loop_equals_the_generic_one(name, frame):
     assert np.array_equal(np.isnan(q0), np.isnan(q1))
     assert np.nanmax(np.abs(q0 - q1)) < 1e-12
     assert np.abs(b0 - b1).max() < 1e-12
-    # fuse runs that build for a preset's switches, the generic one for any other
+    # without the C engine, fuse runs that build for a preset's switches, the generic one for
+    # any other; with it, the C step (the same to rounding, tests/test_engine.py)
     res = rf.fuse(g, a, m, rate=100.0, params=params, frame=frame)
     used = q1 if spec in C._preset_specs() else q0
     assert (spec in C._preset_specs()) == (name in ("default", "paper"))
     assert np.array_equal(res.flags, f1)
-    assert np.nanmax(np.abs(res.quat - used)) == 0.0
+    tol = 0.0 if C.E.engine is None else 1e-12 if params.inv_sqrt == "exact" else 1e-5
+    assert np.nanmax(np.abs(res.quat - used)) <= tol
 
 
 def test_spec_of_reads_every_switch_from_the_coefficients():

@@ -37,6 +37,7 @@ from .._validation import (
     check_vectors,
 )
 from ..conventions import Frame, change_frame, frame_rotation
+from . import engine as E
 from . import kernel as K
 from .params import GYRO_ROTORS, FilterParams
 
@@ -369,9 +370,10 @@ def run_pass(g: FloatArray, a: FloatArray, m: FloatArray | None, dt: np.ndarray,
     out_gate = np.empty((n, 2), dtype=dtype)
     mm = np.zeros((1, 3), dtype=dtype) if m is None else np.ascontiguousarray(m, dtype=dtype)
     s = st if st.dtype == dtype else st.astype(dtype)
-    _batch_kernel(K.run, dtype, cf)(np.ascontiguousarray(g), np.ascontiguousarray(a, dtype=dtype),
-                                mm, dt.astype(dtype, copy=False), k, cf, s, out_q, out_flags,
-                                out_bias, out_gate)
+    # the C engine where it was built (filters/engine.py), else the numba build
+    run = E.run if E.engine is not None else _batch_kernel(K.run, dtype, cf)
+    run(np.ascontiguousarray(g), np.ascontiguousarray(a, dtype=dtype), mm,
+        dt.astype(dtype, copy=False), k, cf, s, out_q, out_flags, out_bias, out_gate)
     if s is not st:
         st[:] = s
     return FusionResult(quat=out_q, flags=out_flags, frame=frame, bias=out_bias, gate=out_gate,
@@ -431,9 +433,12 @@ def _fuse_sensors(g: FloatArray, acc: Any, mag: Any, rate: Any, timestamps: Any,
     out_gate = np.empty((ns, n, 2), dtype=dtype)
     mm = np.zeros((1, 1, 3), dtype=dtype) if m is None else m
     sts = st.astype(dtype)
-    with numba.parallel_chunksize(1):  # threads take sensors one by one: a busy core does fewer
-        _batch_kernel(K.run_many, dtype, cf)(g, a, mm, dt.astype(dtype), k, cf, sts,
-                                         out_q, out_flags, out_bias, out_gate)
+    if E.engine is not None:  # the C engine, one sensor per thread (the GIL released)
+        E.run_many(g, a, mm, dt.astype(dtype), k, cf, sts, out_q, out_flags, out_bias, out_gate)
+    else:
+        with numba.parallel_chunksize(1):  # threads take sensors one by one
+            _batch_kernel(K.run_many, dtype, cf)(g, a, mm, dt.astype(dtype), k, cf, sts,
+                                                 out_q, out_flags, out_bias, out_gate)
     return FusionResult(quat=out_q, flags=out_flags, frame=frame, bias=out_bias, gate=out_gate,
                         mag_offset=mag_offset_of(sts))
 
@@ -454,8 +459,11 @@ def _update_kernel(constants: dict[str, int]) -> Any:
 
 
 def _update_address(constants: dict[str, int]) -> int:
-    """Address of the per-sample step compiled as a C callback (``update_raw``), with the same
-    ``constants`` as the batch loop's build (:func:`_spec_constants`)."""
+    """Address of the per-sample step as a C callback (``update_raw``'s signature): the C
+    engine's where it was built, else numba's compiled with the same ``constants`` as the
+    batch loop's build (:func:`_spec_constants`)."""
+    if E.engine is not None:
+        return E.engine.update_raw_address()
     return int(specialize_cfunc(K.update_raw, K.UPDATE_RAW_SIGNATURE,
                                 {"SPEC": K.SPEC, **constants}).address)
 
