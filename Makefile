@@ -7,13 +7,14 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-dev
 BENCH_STAMP := $(VENV)/.installed-bench
 
-.PHONY: test demo lint bench reproduce install clean clean-cache
+.PHONY: test demo lint bench reproduce install clean clean-cache csrc mcu
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 
-$(STAMP): pyproject.toml setup.py src/rotorfusion/_fastupdate.c | $(BIN)/python
+$(STAMP): pyproject.toml setup.py src/rotorfusion/_fastupdate.c src/rotorfusion/_engine*.[ch] \
+		csrc/rotorfusion.c csrc/rotorfusion.h | $(BIN)/python
 	$(BIN)/python -m pip install --quiet -e ".[dev,plot,data,parquet]"
 	touch $(STAMP)
 
@@ -31,6 +32,17 @@ test: $(STAMP)
 	$(BIN)/mypy
 	$(BIN)/python -m pytest -q
 
+# the C library (csrc/) from the Python kernel: run after every edit of filters/kernel.py (or of
+# a kernel it calls), then commit csrc/; tests/test_cgen.py fails while csrc/ is stale
+csrc: $(BIN)/python
+	$(BIN)/python tools/gen_c.py
+
+# the generated C on an emulated Cortex-M4F beside Fusion and vqf (needs gcc-arm-none-eabi,
+# libnewlib-arm-none-eabi, qemu-system-arm): writes benchmarks/results/mcu.md
+mcu: $(STAMP)
+	$(BIN)/python -m pip install --quiet vqf
+	$(BIN)/python tools/mcu.py
+
 demo: $(STAMP)
 	$(BIN)/python examples/demo.py
 
@@ -47,4 +59,4 @@ clean-cache:
 	find src -name '*.nbi' -delete -o -name '*.nbc' -delete
 
 clean: clean-cache
-	rm -rf $(VENV) .pytest_cache .ruff_cache .mypy_cache build dist src/*.egg-info
+	rm -rf $(VENV) build/mcu .pytest_cache .ruff_cache .mypy_cache build dist src/*.egg-info
