@@ -716,6 +716,12 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *st, const RF_REAL *cf, RF_R
     RF_REAL ex = 0;
     RF_REAL ey = 0;
     RF_REAL ez = 0;
+    RF_REAL bx_lp = 0;
+    RF_REAL by_lp = 0;
+    RF_REAL bz_lp = 0;
+    RF_REAL fx_lp = 0;
+    RF_REAL fy_lp = 0;
+    RF_REAL fz_lp = 0;
     RF_REAL gh = 0;
     RF_REAL mn = 0;
     RF_REAL dip = 0;
@@ -726,7 +732,17 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *st, const RF_REAL *cf, RF_R
     RF_REAL hz = 0;
     int okh = 0;
     RF_REAL khe = 0;
+    RF_REAL rw = 0;
+    RF_REAL rx = 0;
+    RF_REAL ry = 0;
+    RF_REAL rz = 0;
+    int okr = 0;
+    RF_REAL dx = 0;
+    RF_REAL dy = 0;
+    RF_REAL dz = 0;
     RF_REAL kb = 0;
+    RF_REAL rf_unused = 0;
+    (void)rf_unused;
     an = RF_SQRT((((ax * ax) + (ay * ay)) + (az * az)));
     rf_k_north_in_sensor(pw, px, py, pz, &vx, &vy, &vz);
     rf_k_up_in_sensor(pw, px, py, pz, &ux, &uy, &uz);
@@ -770,6 +786,12 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *st, const RF_REAL *cf, RF_R
     } else {
         gi = RF_ZERO;
     }
+    bx_lp = ex;
+    by_lp = ey;
+    bz_lp = ez;
+    fx_lp = fx;
+    fy_lp = fy;
+    fz_lp = fz;
     gh = (-RF_ONE);
     if (mag_ok && (cf[RF_C_HARD] != RF_ZERO)) {
         rf_k_hard_iron(st, cf, mx, my, mz, dt, &mx, &my, &mz);
@@ -796,6 +818,24 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *st, const RF_REAL *cf, RF_R
         }
     }
     if (cf[RF_C_BIAS_KI] != 0) {
+        if (cf[RF_C_ACC_LP] != 0) {
+            ex = (ex - bx_lp);
+            ey = (ey - by_lp);
+            ez = (ez - bz_lp);
+            if (acc_ok) {
+                rf_k_triad_rotor(ax, ay, az, vx, vy, vz, 0, isqrt, &rw, &rx, &ry, &rz, &okr);
+                if (okr) {
+                    dx = (ax - fx_lp);
+                    dy = (ay - fy_lp);
+                    dz = (az - fz_lp);
+                    ga = rf_k_gate(RF_SQRT((((dx * dx) + (dy * dy)) + (dz * dz))), cf[RF_C_ACC_TOL]);
+                    rf_k_pull_towards(pw, px, py, pz, pw, px, py, pz, rw, rx, ry, rz, ga, RF_ZERO, &rf_unused, &rf_unused, &rf_unused, &rf_unused, &fx, &fy, &fz);
+                    ex += fx;
+                    ey += fy;
+                    ez += fz;
+                }
+            }
+        }
         kb = ((RF_TWO * dt) * cf[RF_C_BIAS_KI]);
         st[RF_S_BX] -= (kb * ex);
         st[RF_S_BY] -= (kb * ey);
@@ -1056,7 +1096,7 @@ static RF_INLINE int rf_k_step(RF_REAL *st, const RF_REAL *cf, RF_REAL gx, RF_RE
     return flags;
 }
 
-/* src/rotorfusion/filters/kernel.py:720: out_q[i] = (NWU → frame) ⊗ q, or NaN before initialisation. */
+/* src/rotorfusion/filters/kernel.py:740: out_q[i] = (NWU → frame) ⊗ q, or NaN before initialisation. */
 static RF_INLINE void rf_k_write_output(RF_REAL *st, const RF_REAL *cf, int flags, RF_REAL *out_q, int i)
 {
     RF_REAL qw = 0;
@@ -1125,14 +1165,14 @@ RF_API void rf_params_default(rf_params *params)
     params->rest_min_s = 1.5;
     params->rest_filter_tau = 0.5;
     params->bias_tau_rest = 1.0;
-    params->bias_tau_motion = INFINITY;
+    params->bias_tau_motion = 30.0;
     params->bias_clip_dps = 5.0;
     params->acc_tol = 2.0;
     params->mag_norm_tol = 0.1;
     params->dip_tol = 0.1;
     params->mag_ref_tau = 10.0;
     params->mag_reject_s = 60.0;
-    params->acc_lp_tau = 1.5;
+    params->acc_lp_tau = 3.0;
     params->hard_iron_tau = 300.0;
     params->gap_s = 1.0;
     params->gyr_range_dps = INFINITY;

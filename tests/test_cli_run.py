@@ -106,7 +106,7 @@ def test_run_csv_matches_fuse(tmp_path: Path) -> None:
     assert list(out) == ["time", "qw", "qx", "qy", "qz", "valid", "flags"]
     expected = rf.fuse(d["gyr"], d["acc"], d["mag"], timestamps=d["time"])
     np.testing.assert_array_equal(out["time"], d["time"])
-    np.testing.assert_allclose(quats(out), expected.quat, rtol=0, atol=5e-10)
+    np.testing.assert_allclose(quats(out), expected.quat, rtol=0, atol=5e-10 + 1e-15)
     np.testing.assert_array_equal(out["valid"] == 1, expected.valid)
     # and the filter is doing its job: the estimate follows the simulated truth
     err = np.degrees(rf.quaternion.angle_between(quats(out), d["quat"]))
@@ -147,12 +147,12 @@ def test_run_six_axis_mode_said_once(tmp_path: Path) -> None:
     assert proc.returncode == 0, proc.stderr
     assert proc.stderr.count("6-axis mode") == 1
     expected = rf.fuse(d["gyr"], d["acc"], None, timestamps=d["time"])
-    np.testing.assert_allclose(quats(read_table(tmp_path / "o.csv")), expected.quat, atol=5e-10)
+    np.testing.assert_allclose(quats(read_table(tmp_path / "o.csv")), expected.quat, atol=5e-10 + 1e-15)
     # --no-mag ignores existing magnetometer columns, and says so
     src9 = write_csv_file(tmp_path / "nine.csv", sensor_columns(d))
     proc = run("run", src9, "-o", tmp_path / "o9.csv", "--no-mag")
     assert proc.stderr.count("6-axis mode (--no-mag)") == 1
-    np.testing.assert_allclose(quats(read_table(tmp_path / "o9.csv")), expected.quat, atol=5e-10)
+    np.testing.assert_allclose(quats(read_table(tmp_path / "o9.csv")), expected.quat, atol=5e-10 + 1e-15)
 
 
 def test_run_detects_gyro_in_deg_s_converts_and_says_so(tmp_path: Path) -> None:
@@ -171,8 +171,8 @@ def test_run_detects_gyro_in_deg_s_converts_and_says_so(tmp_path: Path) -> None:
     assert "note:" not in proc.stderr
     assert "warning" not in proc.stderr
     expected = rf.fuse(np.radians(deg_array(deg, "gyr")), d["acc"], d["mag"], timestamps=d["time"])
-    np.testing.assert_allclose(quats(read_table(tmp_path / "b.csv")), expected.quat, atol=5e-10)
-    np.testing.assert_allclose(quats(read_table(tmp_path / "a.csv")), expected.quat, atol=5e-10)
+    np.testing.assert_allclose(quats(read_table(tmp_path / "b.csv")), expected.quat, atol=5e-10 + 1e-15)
+    np.testing.assert_allclose(quats(read_table(tmp_path / "a.csv")), expected.quat, atol=5e-10 + 1e-15)
 
 
 def deg_array(cols: dict[str, np.ndarray], sensor: str) -> np.ndarray:
@@ -193,7 +193,7 @@ def test_run_units_and_explicit_columns(tmp_path: Path) -> None:
     acc_si = np.stack([cols[n] for n in ("fx", "fy", "fz")], axis=1) * 9.80665
     expected = rf.fuse(d["gyr"], acc_si, d["mag"], timestamps=cols["clock"] * 1e-3)
     np.testing.assert_allclose(out["time"], d["time"], rtol=1e-15)
-    np.testing.assert_allclose(quats(out), expected.quat, atol=5e-10)
+    np.testing.assert_allclose(quats(out), expected.quat, atol=5e-10 + 1e-15)
 
 
 def test_run_rate_frame_preset_tau(tmp_path: Path) -> None:
@@ -206,7 +206,7 @@ def test_run_rate_frame_preset_tau(tmp_path: Path) -> None:
     expected = rf.fuse(d["gyr"], d["acc"], d["mag"], rate=100.0, frame="NED",
                        params=rf.FilterParams.paper(tau=0.5))
     np.testing.assert_array_equal(out["time"], np.arange(len(d["gyr"])) / 100.0)
-    np.testing.assert_allclose(quats(out), expected.quat, atol=5e-10)
+    np.testing.assert_allclose(quats(out), expected.quat, atol=5e-10 + 1e-15)
     default = rf.fuse(d["gyr"], d["acc"], d["mag"], rate=100.0, frame="NED")
     assert np.abs(quats(out) - default.quat).max() > 1e-6  # the options did change something
 
@@ -279,7 +279,7 @@ def test_run_offline_uses_fuse_offline_when_available(tmp_path: Path) -> None:
     if "offline" in inspect.signature(rf.fuse).parameters:
         assert proc.returncode == 0, proc.stderr
         expected = rf.fuse(d["gyr"], d["acc"], d["mag"], timestamps=d["time"], offline=True)
-        np.testing.assert_allclose(quats(read_table(tmp_path / "o.csv")), expected.quat, atol=5e-10)
+        np.testing.assert_allclose(quats(read_table(tmp_path / "o.csv")), expected.quat, atol=5e-10 + 1e-15)
     else:
         assert_clean_error(proc, "--offline", "no offline mode")
         assert not (tmp_path / "o.csv").exists()
@@ -476,7 +476,7 @@ def test_stream_matches_fuse(tmp_path: Path) -> None:
     assert list(out) == ["time", "qw", "qx", "qy", "qz", "roll", "pitch", "yaw", "valid", "flags"]
     expected = rf.fuse(d["gyr"], d["acc"], d["mag"], timestamps=d["time"])
     np.testing.assert_array_equal(out["time"], d["time"])
-    np.testing.assert_allclose(quats(out), expected.quat, atol=5e-10)
+    np.testing.assert_allclose(quats(out), expected.quat, atol=5e-10 + 1e-15)
     np.testing.assert_array_equal(out["valid"] == 1, expected.valid)
 
 
@@ -493,7 +493,7 @@ def test_stream_units_rate_and_six_axis(tmp_path: Path) -> None:
     out = read_table(path)
     gyr = np.radians(np.stack([cols[f"gyr_{a}_dps"] for a in "xyz"], axis=1))
     expected = rf.fuse(gyr, d["acc"], None, rate=100.0, frame="NWU")
-    np.testing.assert_allclose(quats(out), expected.quat, atol=5e-10)
+    np.testing.assert_allclose(quats(out), expected.quat, atol=5e-10 + 1e-15)
     np.testing.assert_allclose(out["time"], np.arange(len(gyr)) / 100.0, rtol=1e-15)
 
 
@@ -512,7 +512,7 @@ def test_stream_bad_line_holds_state_and_continues(tmp_path: Path) -> None:
     assert math.isnan(out["time"][5])
     np.testing.assert_array_equal(quats(out)[5], quats(out)[4])
     expected = rf.fuse(d["gyr"], d["acc"], d["mag"], timestamps=d["time"])
-    np.testing.assert_allclose(np.delete(quats(out), 5, axis=0), expected.quat, atol=5e-10)
+    np.testing.assert_allclose(np.delete(quats(out), 5, axis=0), expected.quat, atol=5e-10 + 1e-15)
 
 
 def test_stream_header_errors_exit_2() -> None:

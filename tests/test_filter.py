@@ -479,7 +479,7 @@ def test_rotor_filter_argument_errors():
 
 
 @pytest.mark.parametrize("bad", [
-    {"version": 1}, {"version": 2, "quat_nwu": [1, 0, 0, 0], "gyr_bias": [0, 0, 0], "initialized": True},
+    {"version": 1}, {"version": 3, "quat_nwu": [1, 0, 0, 0], "gyr_bias": [0, 0, 0], "initialized": True},
     {"version": 1, "quat_nwu": [1, 0, 0], "gyr_bias": [0, 0, 0], "initialized": True},
     {"version": 1, "quat_nwu": [1, 0, 0, float("nan")], "gyr_bias": [0, 0, 0], "initialized": True},
     {"version": 1, "quat_nwu": [1, 0, 0, 0], "gyr_bias": [0, 0, 0], "initialized": "yes"},
@@ -650,3 +650,14 @@ def test_fuse_equals_update_on_bad_samples(name):
     assert np.array_equal(np.isnan(rows), np.isnan(batch.quat))
     assert np.nanmax(np.abs(rows - batch.quat)) < 1e-12
     assert np.array_equal(np.array(flags), batch.flags)
+
+
+def test_version_1_state_keeps_orientation_and_bias():
+    f = rf.RotorFilter(rate=100.0)
+    q_nwu, bias = [0.6, 0.0, 0.8, 0.0], [0.01, -0.02, 0.005]
+    old = {"version": 1, "quat_nwu": q_nwu, "gyr_bias": bias, "initialized": True,
+           "internal": [0.0] * 25}  # the old layout's length: not used
+    f.set_state(old)
+    assert f.state["version"] == 2
+    np.testing.assert_array_equal(f.state["quat_nwu"], q_nwu)
+    np.testing.assert_array_equal(f.state["gyr_bias"], bias)

@@ -406,7 +406,7 @@ def test_run_nan_and_empty_fields_flag_rows_never_drop_them(tmp_path: Path) -> N
     assert len(out["time"]) == len(d["time"])
     np.testing.assert_array_equal(out["time"], d["time"])  # every row, in order
     expected = rf.fuse(values[:, 1:4], values[:, 4:7], values[:, 7:10], timestamps=values[:, 0])
-    np.testing.assert_allclose(quats(out), expected.quat, rtol=0, atol=5e-10)
+    np.testing.assert_allclose(quats(out), expected.quat, rtol=0, atol=5e-10 + 1e-15)
     np.testing.assert_array_equal(out["valid"] == 1, expected.valid)
     assert (out["valid"][list(bad)] == 0).all()
     assert (out["valid"][[r + 1 for r in bad]] == 1).all()  # the next sample is usable again
@@ -437,7 +437,8 @@ def test_run_100_mb_csv_gives_every_row(tmp_path: Path) -> None:
     assert out.shape == (n, 7)
     np.testing.assert_array_equal(out[:, 0], x[:, 0])  # %.17g reads back exactly
     expected = rf.fuse(x[:, 1:4], x[:, 4:7], x[:, 7:10], timestamps=x[:, 0])
-    np.testing.assert_allclose(out[:, 1:5], expected.quat, rtol=0, atol=5e-10)
+    # half a unit of the 9th decimal written, and the rounding of this comparison itself
+    np.testing.assert_allclose(out[:, 1:5], expected.quat, rtol=0, atol=5e-10 + 1e-15)
     np.testing.assert_array_equal(out[:, 5] == 1, expected.valid)
     np.testing.assert_array_equal(out[:, 6], expected.flags)
     assert hashlib.sha256(src.read_bytes()).hexdigest() == digest

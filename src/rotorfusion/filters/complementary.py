@@ -50,6 +50,10 @@ except ImportError:  # pragma: no cover - built wherever a C compiler was found
 
 __all__ = ["FusionResult", "RotorFilter", "fuse"]
 
+#: Layout of :attr:`RotorFilter.state` ("internal" holds ``kernel.NSTATE`` entries); version 1
+#: states are still read (orientation, bias and initialisation only).
+STATE_VERSION = 2
+
 
 @dataclass(frozen=True)
 class FusionResult:
@@ -664,7 +668,7 @@ class RotorFilter:
     def state(self) -> dict[str, Any]:
         """The filter's state as a plain, JSON-serialisable dict (floats round-trip exactly)."""
         return {
-            "version": 1,
+            "version": STATE_VERSION,
             "quat_nwu": [float(v) for v in self._st[K.S_QW:K.S_QZ + 1]],
             "gyr_bias": [float(v) for v in self._st[K.S_BX:K.S_BZ + 1]],
             "initialized": bool(self._st[K.S_INIT] != 0.0),
@@ -684,8 +688,9 @@ class RotorFilter:
         missing = sorted({"version", "quat_nwu", "gyr_bias", "initialized"} - set(state))
         if missing:
             raise ValueError(f"state is missing the key(s) {missing}")
-        if state["version"] != 1:
-            raise ValueError(f"state version {state['version']!r} is not supported (expected 1)")
+        if state["version"] not in (1, STATE_VERSION):
+            raise ValueError(f"state version {state['version']!r} is not supported "
+                             f"(expected 1 or {STATE_VERSION})")
         q = np.asarray(state["quat_nwu"], dtype=float)
         b = np.asarray(state["gyr_bias"], dtype=float)
         if q.shape != (4,) or not np.isfinite(q).all():
@@ -700,7 +705,9 @@ class RotorFilter:
             raise ValueError(f"state was saved in frame {state['frame']}, this filter uses "
                              f"{self._frame.value}")
         st = np.zeros(K.NSTATE)
-        if "internal" in state:
+        # a version-1 state (before the start-up, magnetic reference and hard-iron entries) keeps
+        # its orientation and bias; the rest of the filter learns anew
+        if "internal" in state and state["version"] == STATE_VERSION:
             internal = np.asarray(state["internal"], dtype=float)
             if internal.shape != (K.NSTATE,) or not np.isfinite(internal).all():
                 raise ValueError(f"state['internal'] must be {K.NSTATE} finite numbers")
