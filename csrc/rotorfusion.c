@@ -99,7 +99,7 @@ static RF_INLINE float rf_bits_f32(int32_t i)
 //------------------------------------------------------------------------------
 // The kernel functions (generated; callees first)
 
-/* src/rotorfusion/filters/kernel.py:222: The rotor of a body rotation by ``2h`` rad (``h = ω dt / 2``), eqs. (11)–(12). */
+/* src/rotorfusion/filters/kernel.py:223: The rotor of a body rotation by ``2h`` rad (``h = ω dt / 2``), eqs. (11)–(12). */
 static RF_INLINE void rf_k_gyro_rotor(RF_REAL hx, RF_REAL hy, RF_REAL hz, int order, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2, RF_REAL *rf_out3)
 {
     RF_REAL h2 = 0;
@@ -148,7 +148,7 @@ static RF_INLINE void rf_k_qmul(RF_REAL aw, RF_REAL ax, RF_REAL ay, RF_REAL az, 
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:292: Update the rest detector; True when the sensor has been still for long enough. */
+/* src/rotorfusion/filters/kernel.py:293: Update the rest detector; True when the sensor has been still for long enough. */
 static RF_INLINE int rf_k_detect_rest(RF_REAL *st, const RF_REAL *cf, RF_REAL gx, RF_REAL gy, RF_REAL gz, RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL dt)
 {
     RF_REAL k = 0;
@@ -184,7 +184,7 @@ static RF_INLINE int rf_k_detect_rest(RF_REAL *st, const RF_REAL *cf, RF_REAL gx
     return (st[RF_S_REST_T] >= cf[RF_C_REST_MIN_T]);
 }
 
-/* src/rotorfusion/filters/kernel.py:321: Scale the bias estimate back to the largest magnitude allowed. */
+/* src/rotorfusion/filters/kernel.py:322: Scale the bias estimate back to the largest magnitude allowed. */
 static RF_INLINE void rf_k_clip_bias(RF_REAL *st, const RF_REAL *cf)
 {
     RF_REAL b2 = 0;
@@ -345,7 +345,7 @@ static RF_INLINE void rf_k_dcm_nwu(RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL m
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:246: NWU north (x axis) in sensor coordinates: the first row of the rotation matrix of q. */
+/* src/rotorfusion/filters/kernel.py:247: NWU north (x axis) in sensor coordinates: the first row of the rotation matrix of q. */
 static RF_INLINE void rf_k_north_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_REAL qz, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
 {
     *rf_out0 = (RF_ONE - (((qy * qy) + (qz * qz)) * RF_TWO));
@@ -354,7 +354,7 @@ static RF_INLINE void rf_k_north_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, R
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:266: NWU up (z axis) in sensor coordinates: the last row of the rotation matrix of q. */
+/* src/rotorfusion/filters/kernel.py:267: NWU up (z axis) in sensor coordinates: the last row of the rotation matrix of q. */
 static RF_INLINE void rf_k_up_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_REAL qz, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
 {
     *rf_out0 = (((qx * qz) - (qw * qy)) * RF_TWO);
@@ -363,7 +363,7 @@ static RF_INLINE void rf_k_up_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_R
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:496: The weight of a correction during start-up: ``max(k, 1/n)`` at its n-th use, so that the first estimate is the mean of the first measurements; then ``k`` for ever. */
+/* src/rotorfusion/filters/kernel.py:497: The weight of a correction during start-up: ``max(k, 1/n)`` at its n-th use, so that the first estimate is the mean of the first measurements; then ``k`` for ever. */
 static RF_INLINE RF_REAL rf_k_startup_weight(RF_REAL *st, int index, RF_REAL k)
 {
     RF_REAL n = 0;
@@ -377,7 +377,7 @@ static RF_INLINE RF_REAL rf_k_startup_weight(RF_REAL *st, int index, RF_REAL k)
     return ((n > k) ? n : k);
 }
 
-/* src/rotorfusion/filters/kernel.py:256: NWU west (y axis) in sensor coordinates: the second row of the rotation matrix of q. */
+/* src/rotorfusion/filters/kernel.py:257: NWU west (y axis) in sensor coordinates: the second row of the rotation matrix of q. */
 static RF_INLINE void rf_k_west_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_REAL qz, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
 {
     *rf_out0 = (((qx * qy) + (qw * qz)) * RF_TWO);
@@ -409,7 +409,7 @@ static RF_INLINE void rf_k_stateful_scalar(RF_REAL w, RF_REAL x, RF_REAL y, RF_R
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:285: Vector part of p* ⊗ s: half the small rotation from p to s, in sensor coordinates. */
+/* src/rotorfusion/filters/kernel.py:286: Vector part of p* ⊗ s: half the small rotation from p to s, in sensor coordinates. */
 static RF_INLINE void rf_k_error_vector(RF_REAL pw, RF_REAL px, RF_REAL py, RF_REAL pz, RF_REAL sw, RF_REAL sx, RF_REAL sy, RF_REAL sz, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
 {
     RF_REAL ex = 0;
@@ -424,7 +424,7 @@ static RF_INLINE void rf_k_error_vector(RF_REAL pw, RF_REAL px, RF_REAL py, RF_R
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:485: One term of the three-way blend: ``q + w (ŝ − p)`` with ``ŝ`` the rotor ``s`` made stateful against the prediction ``p`` (eqs. 3–4, 16), and the gated residual ``g · vec(p* ⊗ ŝ)`` that feeds the bias estimate. */
+/* src/rotorfusion/filters/kernel.py:486: One term of the three-way blend: ``q + w (ŝ − p)`` with ``ŝ`` the rotor ``s`` made stateful against the prediction ``p`` (eqs. 3–4, 16), and the gated residual ``g · vec(p* ⊗ ŝ)`` that feeds the bias estimate. */
 static RF_INLINE void rf_k_pull_towards(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_REAL qz, RF_REAL pw, RF_REAL px, RF_REAL py, RF_REAL pz, RF_REAL sw, RF_REAL sx, RF_REAL sy, RF_REAL sz, RF_REAL g, RF_REAL w, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2, RF_REAL *rf_out3, RF_REAL *rf_out4, RF_REAL *rf_out5, RF_REAL *rf_out6)
 {
     RF_REAL ex = 0;
@@ -442,7 +442,7 @@ static RF_INLINE void rf_k_pull_towards(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_R
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:549: Update the hard-iron fit with one field sample; returns the field to use, µT. */
+/* src/rotorfusion/filters/kernel.py:550: Update the hard-iron fit with one field sample; returns the field to use, µT. */
 static RF_INLINE void rf_k_hard_iron(RF_REAL *st, const RF_REAL *cf, RF_REAL mx, RF_REAL my, RF_REAL mz, RF_REAL dt, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
 {
     RF_REAL sc = 0;
@@ -610,7 +610,7 @@ static RF_INLINE void rf_k_hard_iron(RF_REAL *st, const RF_REAL *cf, RF_REAL mx,
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:276: 1 − |deviation|/tolerance clipped to [0, 1]; always 1 when tolerance is 0 (no gate). */
+/* src/rotorfusion/filters/kernel.py:277: 1 − |deviation|/tolerance clipped to [0, 1]; always 1 when tolerance is 0 (no gate). */
 static RF_INLINE RF_REAL rf_k_gate(RF_REAL deviation, RF_REAL tolerance)
 {
     RF_REAL g = 0;
@@ -621,7 +621,7 @@ static RF_INLINE RF_REAL rf_k_gate(RF_REAL deviation, RF_REAL tolerance)
     return ((g > RF_ZERO) ? g : RF_ZERO);
 }
 
-/* src/rotorfusion/filters/kernel.py:508: The heading gate from the field's norm ``mn`` and dip sine ``dip``, in [0, 1]. */
+/* src/rotorfusion/filters/kernel.py:509: The heading gate from the field's norm ``mn`` and dip sine ``dip``, in [0, 1]. */
 static RF_INLINE RF_REAL rf_k_mag_gate(RF_REAL *st, const RF_REAL *cf, RF_REAL mn, RF_REAL dip, RF_REAL dt)
 {
     RF_REAL tol_n = 0;
@@ -684,8 +684,8 @@ static RF_INLINE RF_REAL rf_k_mag_gate(RF_REAL *st, const RF_REAL *cf, RF_REAL m
     return g;
 }
 
-/* src/rotorfusion/filters/kernel.py:634: Separate, gated inclination and heading corrections: a three-way stateful blend. */
-static RF_INLINE void rf_k_split_correction(RF_REAL *st, const RF_REAL *cf, RF_REAL pw, RF_REAL px, RF_REAL py, RF_REAL pz, RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL mx, RF_REAL my, RF_REAL mz, int acc_ok, int acc_feed, int mag_ok, RF_REAL dt, RF_REAL k, RF_REAL kh, int isqrt, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2, RF_REAL *rf_out3)
+/* src/rotorfusion/filters/kernel.py:635: Separate, gated inclination and heading corrections: a three-way stateful blend. */
+static RF_INLINE void rf_k_split_correction(RF_REAL *st, const RF_REAL *cf, RF_REAL pw, RF_REAL px, RF_REAL py, RF_REAL pz, RF_REAL gx, RF_REAL gy, RF_REAL gz, RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL mx, RF_REAL my, RF_REAL mz, int acc_ok, int acc_feed, int mag_ok, RF_REAL dt, RF_REAL k, RF_REAL kh, int isqrt, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2, RF_REAL *rf_out3)
 {
     RF_REAL an = 0;
     RF_REAL vx = 0;
@@ -740,6 +740,12 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *st, const RF_REAL *cf, RF_R
     RF_REAL dx = 0;
     RF_REAL dy = 0;
     RF_REAL dz = 0;
+    RF_REAL r2 = 0;
+    RF_REAL along = 0;
+    RF_REAL px_ = 0;
+    RF_REAL py_ = 0;
+    RF_REAL pz_ = 0;
+    RF_REAL keep = 0;
     RF_REAL kb = 0;
     RF_REAL rf_unused = 0;
     (void)rf_unused;
@@ -836,6 +842,20 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *st, const RF_REAL *cf, RF_R
                 }
             }
         }
+        rx = (gx - st[RF_S_BX]);
+        ry = (gy - st[RF_S_BY]);
+        rz = (gz - st[RF_S_BZ]);
+        r2 = (((rx * rx) + (ry * ry)) + (rz * rz));
+        if (r2 > RF_ZERO) {
+            along = ((((ex * rx) + (ey * ry)) + (ez * rz)) / r2);
+            px_ = (along * rx);
+            py_ = (along * ry);
+            pz_ = (along * rz);
+            keep = rf_k_gate(RF_SQRT(r2), cf[RF_C_BIAS_RATE]);
+            ex = (px_ + (keep * (ex - px_)));
+            ey = (py_ + (keep * (ey - py_)));
+            ez = (pz_ + (keep * (ez - pz_)));
+        }
         kb = ((RF_TWO * dt) * cf[RF_C_BIAS_KI]);
         st[RF_S_BX] -= (kb * ex);
         st[RF_S_BY] -= (kb * ey);
@@ -857,7 +877,7 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *st, const RF_REAL *cf, RF_R
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:333: Advance the state ``st`` (in place) by one sample; returns the sample's flags. */
+/* src/rotorfusion/filters/kernel.py:334: Advance the state ``st`` (in place) by one sample; returns the sample's flags. */
 static RF_INLINE int rf_k_step(RF_REAL *st, const RF_REAL *cf, RF_REAL gx, RF_REAL gy, RF_REAL gz, RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL mx, RF_REAL my, RF_REAL mz, RF_REAL dt, RF_REAL k, RF_REAL kh)
 {
     int flags = 0;
@@ -1072,7 +1092,7 @@ static RF_INLINE int rf_k_step(RF_REAL *st, const RF_REAL *cf, RF_REAL gx, RF_RE
             qz = ((a * qz) + (k * sz));
         }
     } else if (acc_finite) {
-        rf_k_split_correction(st, cf, qw, qx, qy, qz, ax, ay, az, mx, my, mz, acc_ok, acc_feed, mag_ok, dt, k, kh, isqrt, &qw, &qx, &qy, &qz);
+        rf_k_split_correction(st, cf, qw, qx, qy, qz, gx, gy, gz, ax, ay, az, mx, my, mz, acc_ok, acc_feed, mag_ok, dt, k, kh, isqrt, &qw, &qx, &qy, &qz);
         if (st[RF_S_GATE_H] < RF_ZERO) {
             st[RF_S_GATE_H] = RF_ZERO;
             if (cf[RF_C_HAS_MAG] != RF_ZERO) {
@@ -1096,7 +1116,7 @@ static RF_INLINE int rf_k_step(RF_REAL *st, const RF_REAL *cf, RF_REAL gx, RF_RE
     return flags;
 }
 
-/* src/rotorfusion/filters/kernel.py:740: out_q[i] = (NWU → frame) ⊗ q, or NaN before initialisation. */
+/* src/rotorfusion/filters/kernel.py:754: out_q[i] = (NWU → frame) ⊗ q, or NaN before initialisation. */
 static RF_INLINE void rf_k_write_output(RF_REAL *st, const RF_REAL *cf, int flags, RF_REAL *out_q, int i)
 {
     RF_REAL qw = 0;
@@ -1165,7 +1185,7 @@ RF_API void rf_params_default(rf_params *params)
     params->rest_min_s = 1.5;
     params->rest_filter_tau = 0.5;
     params->bias_tau_rest = 1.0;
-    params->bias_tau_motion = 30.0;
+    params->bias_tau_motion = 15.0;
     params->bias_clip_dps = 5.0;
     params->acc_tol = 2.0;
     params->mag_norm_tol = 0.1;
@@ -1256,6 +1276,7 @@ RF_API void rf_coefficients(const rf_params *params, rf_frame frame, int has_mag
     c[RF_C_YAW_W] = fr[4];
     c[RF_C_YAW_Z] = fr[5];
     c[RF_C_HARD] = p->hard_iron_tau < 0.0 ? 0.0 : 1.0 / p->hard_iron_tau;
+    c[RF_C_BIAS_RATE] = 2.0 / (p->tau + p->acc_lp_tau);
     for (i = 0; i < RF_NCOEF; i++) {
         coef->c[i] = (RF_REAL)c[i];
     }

@@ -12,8 +12,8 @@
  * the bit between two machines, compile with -ffp-contract=off (GCC's default with -std=c99).
  *
  * Sizes: sizeof(rf_state) = RF_NSTATE * sizeof(RF_REAL), sizeof(rf_coef) = RF_NCOEF *
- * sizeof(RF_REAL); see RF_STATE_BYTES / RF_COEF_BYTES below (float: 204 B and 120 B;
- * double: 408 B and 240 B). rf_step uses no memory besides these and its stack.
+ * sizeof(RF_REAL); see RF_STATE_BYTES / RF_COEF_BYTES below (float: 204 B and 124 B;
+ * double: 408 B and 248 B). rf_step uses no memory besides these and its stack.
  *
  * Units: gyro rad/s, acc any unit (m/s^2 in the defaults' thresholds), mag any unit (uT),
  * time s; sensor frame in, orientation sensor-to-earth out, scalar first.
@@ -44,7 +44,7 @@ typedef float RF_REAL;
 #endif
 
 #define RF_NSTATE 51 /* entries of the state */
-#define RF_NCOEF 30 /* entries of the coefficients */
+#define RF_NCOEF 31 /* entries of the coefficients */
 
 /* state entries (rf_state.s[RF_S_*]), as filters/kernel.py S_* */
 enum {
@@ -124,6 +124,7 @@ enum {
     RF_C_YAW_W = 27,
     RF_C_YAW_Z = 28,
     RF_C_HARD = 29,
+    RF_C_BIAS_RATE = 30,
 };
 
 /* per-sample flags returned by rf_step, as kernel.py */
@@ -149,13 +150,13 @@ enum {
 /* layout of the Python streaming filter's buffer (rotorfusion.RotorFilter), kernel.py B_* */
 #define RF_B_STATE 0
 #define RF_B_CF_MAG 51
-#define RF_B_CF_NOMAG 81
-#define RF_B_DT 111
-#define RF_B_K 112
-#define RF_B_NOMAG 114
-#define RF_B_FLAGS 117
-#define RF_B_ROW 118
-#define RF_NBUF 119
+#define RF_B_CF_NOMAG 82
+#define RF_B_DT 113
+#define RF_B_K 114
+#define RF_B_NOMAG 116
+#define RF_B_FLAGS 119
+#define RF_B_ROW 120
+#define RF_NBUF 121
 #define RF_BLOCK 256
 #define RF_UPDATE_FULL -4
 

@@ -78,7 +78,8 @@ C_ACC_RANGE = 25  # accelerometer full scale, m/s²
 C_FRAME = 26  # which components of the output rotor C_F* are not 0: FRAME_*
 C_YAW_W, C_YAW_Z = 27, 28  # rotor (w, 0, 0, z) about NWU up from x-north to yaw 0 of the output
 C_HARD = 29  # forgetting rate of the hard-iron fit, 1/s (0: no estimate)
-NCOEF = 30
+C_BIAS_RATE = 30  # rate across whose axis the bias in motion is no longer learned, rad/s
+NCOEF = 31
 
 #: |acc| and |mag| outside [1/PLAUSIBLE, PLAUSIBLE] times their reference are not measurements
 #: of gravity or of the earth field (free fall, a shock, a magnet on the sensor, a glitch).
@@ -458,8 +459,8 @@ def step(st, cf, gx, gy, gz, ax, ay, az, mx, my, mz, dt, k, kh):  # type: ignore
             qy = a * qy + k * sy
             qz = a * qz + k * sz
     elif acc_finite:
-        qw, qx, qy, qz = split_correction(st, cf, qw, qx, qy, qz, ax, ay, az, mx, my, mz,
-                                          acc_ok, acc_feed, mag_ok, dt, k, kh, isqrt)
+        qw, qx, qy, qz = split_correction(st, cf, qw, qx, qy, qz, gx, gy, gz, ax, ay, az,
+                                          mx, my, mz, acc_ok, acc_feed, mag_ok, dt, k, kh, isqrt)
         if st[S_GATE_H] < ZERO:  # the heading rotor could not be formed
             st[S_GATE_H] = ZERO
             if cf[C_HAS_MAG] != ZERO:
@@ -631,8 +632,8 @@ def hard_iron(st, cf, mx, my, mz, dt):  # type: ignore[no-untyped-def]
 
 
 @kernel
-def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok, acc_feed, mag_ok,
-                     dt, k, kh, isqrt):  # type: ignore[no-untyped-def]
+def split_correction(st, cf, pw, px, py, pz, gx, gy, gz, ax, ay, az, mx, my, mz, acc_ok,
+                     acc_feed, mag_ok, dt, k, kh, isqrt):  # type: ignore[no-untyped-def]
     """Separate, gated inclination and heading corrections: a three-way stateful blend.
 
     ``s_i = dcm(acc, north of p)`` differs from the prediction ``p`` only in inclination and
@@ -726,6 +727,19 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok, acc
                     ex += fx
                     ey += fy
                     ez += fz
+        # while the sensor turns fast about an axis, the corrections answer a bias across that
+        # axis late (their memory is tau + acc_lp_tau): fed back, such a residual would make the
+        # estimate circle away. Along the axis it is exact, and the axis keeps changing in real
+        # motions, so the part across it is used only in slow motion
+        rx, ry, rz = gx - st[S_BX], gy - st[S_BY], gz - st[S_BZ]
+        r2 = rx * rx + ry * ry + rz * rz
+        if r2 > ZERO:
+            along = (ex * rx + ey * ry + ez * rz) / r2
+            px_, py_, pz_ = along * rx, along * ry, along * rz
+            keep = gate(np.sqrt(r2), cf[C_BIAS_RATE])
+            ex = px_ + keep * (ex - px_)
+            ey = py_ + keep * (ey - py_)
+            ez = pz_ + keep * (ez - pz_)
         kb = TWO * dt * cf[C_BIAS_KI]
         st[S_BX] -= kb * ex
         st[S_BY] -= kb * ey

@@ -86,7 +86,7 @@ class FilterParams:
         Time constant of the rest detector's low-pass filters, s.
     bias_tau_rest : float, default 1.0
         Time constant of the bias update at rest, s.
-    bias_tau_motion : float, default 30.0
+    bias_tau_motion : float, default 15.0
         Bias estimation in motion, s: an integral of the correction residuals with gain
         ``1/bias_tau_motion²``; ``inf`` turns it off. The inclination's part is the tilt error of
         the raw acc against the prediction (used where the raw acc agrees with its earth-frame
@@ -94,8 +94,12 @@ class FilterParams:
         gated magnetic residual: errors of *now*, so that the drift a bias error causes and the
         integral's push cancel whatever the rotation (Mahony's argument). An integral of the
         low-passed acc's residual instead walked away over hours of rotation (its direction in
-        the sensor frame lags the drift that caused it). Converges in minutes of motion without
-        rest; over 6 h of continuous rotation the estimate stays at the simulated offset.
+        the sensor frame lags the drift that caused it). While the sensor turns by more than two
+        radians in the corrections' memory (``tau + acc_lp_tau``), only the residual along the
+        rotation axis is used: across it the corrections answer too late, and a steady rotation
+        about one axis made the estimate circle away. Converges in minutes of motion without
+        rest; over 6 h of continuous rotation the estimate stays at the simulated offset, and
+        over 28 h of steady 90 °/s rotation about one axis at its part along that axis.
     bias_clip_dps : float, default 5.0
         Largest bias magnitude the estimate may take, °/s: the zero-rate offset consumer MEMS
         gyroscopes are specified to (±3–5 °/s).
@@ -167,7 +171,7 @@ class FilterParams:
     rest_min_s: float = 1.5
     rest_filter_tau: float = 0.5
     bias_tau_rest: float = 1.0
-    bias_tau_motion: float = 30.0
+    bias_tau_motion: float = 15.0
     bias_clip_dps: float = 5.0
     acc_tol: float = 2.0
     mag_norm_tol: float = 0.1
