@@ -1,8 +1,9 @@
 """The optional C extensions; everything else is in pyproject.toml.
 
 * ``rotorfusion._engine``: the generated C filter step (``csrc/rotorfusion.c``, made from the
-  Python kernel by ``tools/gen_c.py``) in float64 and float32 builds: the engine of ``fuse``,
-  sensor stacks and ``RotorFilter.update``.
+  Python kernel by ``tools/gen_c.py``) in float64 and float32 builds, each generic and
+  specialised for the presets' switches (``-DRF_SPEC``): the engine of ``fuse``, sensor stacks
+  and ``RotorFilter.update``.
 * ``rotorfusion._fastupdate``: the per-call plumbing of ``RotorFilter.update``.
 
 ``optional=True``: without a C compiler the build goes on without them, and the package runs
@@ -19,7 +20,9 @@ C_FLAGS = ["-O2", "-ffp-contract=off", "-fno-math-errno"]
 setup(ext_modules=[
     Extension("rotorfusion._engine",
               ["src/rotorfusion/_engine.c", "src/rotorfusion/_engine64.c",
-               "src/rotorfusion/_engine32.c"],
+               "src/rotorfusion/_engine32.c",
+               *[f"src/rotorfusion/_engine{bits}_{preset}.c" for bits in (64, 32)
+                 for preset in ("default", "paper", "offline")]],
               include_dirs=[numpy.get_include(), "csrc"], extra_compile_args=C_FLAGS,
               depends=["csrc/rotorfusion.c", "csrc/rotorfusion.h",
                        "src/rotorfusion/_engine_loops.h"], optional=True),

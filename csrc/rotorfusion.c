@@ -45,6 +45,16 @@
 #define RF_NAN ((RF_REAL)NAN)
 #define RF_INF ((RF_REAL)INFINITY)
 
+/* restrict: the state, the coefficients and the output rows never overlap, so the compiler
+ * may keep coefficients in registers across stores to the state */
+#ifndef RF_RESTRICT
+#if defined(__cplusplus)
+#define RF_RESTRICT
+#else
+#define RF_RESTRICT restrict
+#endif
+#endif
+
 /* module constants of the kernels */
 #define RF_F32_MAX RF_R(3.4028235e+38)
 #define RF_F32_MIN RF_R(1.1754944e-38)
@@ -79,6 +89,26 @@
 #define RF_SIXTH RF_R(0.16666666666666666)
 #define RF_TWO RF_R(2.0)
 #define RF_ZERO RF_R(0.0)
+
+/* the switches of the kernels (kernel.isqrt_of, rotor_of, switch): compile-time constants in a
+ * build for one combination (RF_SPEC, see rotorfusion.h), else read from the coefficients */
+#if defined(RF_SPEC) && (RF_SPEC) >= 0
+#define RF_ISQRT_OF(cf) ((int)((RF_SPEC) & RF_SPEC_ISQRT))
+#define RF_ROTOR_OF(cf) ((int)(((RF_SPEC) >> RF_SPEC_ROTOR_SHIFT) & 3))
+#define RF_SWITCH_STATEFUL(cf) (((RF_SPEC) & RF_SPEC_STATEFUL) != 0)
+#define RF_SWITCH_SPLIT(cf) (((RF_SPEC) & RF_SPEC_SPLIT) != 0)
+#define RF_SWITCH_REST(cf) (((RF_SPEC) & RF_SPEC_REST) != 0)
+#define RF_SWITCH_BIAS_KI(cf) (((RF_SPEC) & RF_SPEC_BIAS_KI) != 0)
+#define RF_SWITCH_ACC_LP(cf) (((RF_SPEC) & RF_SPEC_ACC_LP) != 0)
+#else
+#define RF_ISQRT_OF(cf) ((int)(cf)[RF_C_ISQRT])
+#define RF_ROTOR_OF(cf) ((int)(cf)[RF_C_ROTOR])
+#define RF_SWITCH_STATEFUL(cf) ((cf)[RF_C_STATEFUL] != 0)
+#define RF_SWITCH_SPLIT(cf) ((cf)[RF_C_SPLIT] != 0)
+#define RF_SWITCH_REST(cf) ((cf)[RF_C_REST] != 0)
+#define RF_SWITCH_BIAS_KI(cf) ((cf)[RF_C_BIAS_KI] != 0)
+#define RF_SWITCH_ACC_LP(cf) ((cf)[RF_C_ACC_LP] != 0)
+#endif
 
 /* The bits of a float32 and back (the fast inverse square roots): memcpy, which compilers
  * turn into a register move. */
@@ -149,7 +179,7 @@ static RF_INLINE void rf_k_qmul(RF_REAL aw, RF_REAL ax, RF_REAL ay, RF_REAL az, 
 }
 
 /* src/rotorfusion/filters/kernel.py:292: Update the rest detector; True when the sensor has been still for long enough. */
-static RF_INLINE int rf_k_detect_rest(RF_REAL *st, const RF_REAL *cf, RF_REAL gx, RF_REAL gy, RF_REAL gz, RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL dt)
+static RF_INLINE int rf_k_detect_rest(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL gx, RF_REAL gy, RF_REAL gz, RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL dt)
 {
     RF_REAL k = 0;
     RF_REAL dgx = 0;
@@ -185,7 +215,7 @@ static RF_INLINE int rf_k_detect_rest(RF_REAL *st, const RF_REAL *cf, RF_REAL gx
 }
 
 /* src/rotorfusion/filters/kernel.py:321: Scale the bias estimate back to the largest magnitude allowed. */
-static RF_INLINE void rf_k_clip_bias(RF_REAL *st, const RF_REAL *cf)
+static RF_INLINE void rf_k_clip_bias(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf)
 {
     RF_REAL b2 = 0;
     RF_REAL lim = 0;
@@ -364,7 +394,7 @@ static RF_INLINE void rf_k_up_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_R
 }
 
 /* src/rotorfusion/filters/kernel.py:496: The weight of a correction during start-up: ``max(k, 1/n)`` at its n-th use, so that the first estimate is the mean of the first measurements; then ``k`` for ever. */
-static RF_INLINE RF_REAL rf_k_startup_weight(RF_REAL *st, int index, RF_REAL k)
+static RF_INLINE RF_REAL rf_k_startup_weight(RF_REAL *RF_RESTRICT st, int index, RF_REAL k)
 {
     RF_REAL n = 0;
     RF_REAL nxt = 0;
@@ -443,7 +473,7 @@ static RF_INLINE void rf_k_pull_towards(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_R
 }
 
 /* src/rotorfusion/filters/kernel.py:549: Update the hard-iron fit with one field sample; returns the field to use, µT. */
-static RF_INLINE void rf_k_hard_iron(RF_REAL *st, const RF_REAL *cf, RF_REAL mx, RF_REAL my, RF_REAL mz, RF_REAL dt, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
+static RF_INLINE void rf_k_hard_iron(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL mx, RF_REAL my, RF_REAL mz, RF_REAL dt, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
 {
     RF_REAL sc = 0;
     RF_REAL x = 0;
@@ -622,7 +652,7 @@ static RF_INLINE RF_REAL rf_k_gate(RF_REAL deviation, RF_REAL tolerance)
 }
 
 /* src/rotorfusion/filters/kernel.py:508: The heading gate from the field's norm ``mn`` and dip sine ``dip``, in [0, 1]. */
-static RF_INLINE RF_REAL rf_k_mag_gate(RF_REAL *st, const RF_REAL *cf, RF_REAL mn, RF_REAL dip, RF_REAL dt)
+static RF_INLINE RF_REAL rf_k_mag_gate(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL mn, RF_REAL dip, RF_REAL dt)
 {
     RF_REAL tol_n = 0;
     RF_REAL tol_d = 0;
@@ -685,7 +715,7 @@ static RF_INLINE RF_REAL rf_k_mag_gate(RF_REAL *st, const RF_REAL *cf, RF_REAL m
 }
 
 /* src/rotorfusion/filters/kernel.py:634: Separate, gated inclination and heading corrections: a three-way stateful blend. */
-static RF_INLINE void rf_k_split_correction(RF_REAL *st, const RF_REAL *cf, RF_REAL pw, RF_REAL px, RF_REAL py, RF_REAL pz, RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL mx, RF_REAL my, RF_REAL mz, int acc_ok, int acc_feed, int mag_ok, RF_REAL dt, RF_REAL k, RF_REAL kh, int isqrt, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2, RF_REAL *rf_out3)
+static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL pw, RF_REAL px, RF_REAL py, RF_REAL pz, RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL mx, RF_REAL my, RF_REAL mz, int acc_ok, int acc_feed, int mag_ok, RF_REAL dt, RF_REAL k, RF_REAL kh, int isqrt, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2, RF_REAL *rf_out3)
 {
     RF_REAL an = 0;
     RF_REAL vx = 0;
@@ -747,7 +777,7 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *st, const RF_REAL *cf, RF_R
     rf_k_north_in_sensor(pw, px, py, pz, &vx, &vy, &vz);
     rf_k_up_in_sensor(pw, px, py, pz, &ux, &uy, &uz);
     ki = rf_k_startup_weight(st, RF_S_NI, k);
-    if (cf[RF_C_ACC_LP] != 0) {
+    if (RF_SWITCH_ACC_LP(cf)) {
         rf_k_west_in_sensor(pw, px, py, pz, &wx, &wy, &wz);
         if (acc_feed) {
             ka = (dt * cf[RF_C_ACC_LP]);
@@ -817,8 +847,8 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *st, const RF_REAL *cf, RF_R
             }
         }
     }
-    if (cf[RF_C_BIAS_KI] != 0) {
-        if (cf[RF_C_ACC_LP] != 0) {
+    if (RF_SWITCH_BIAS_KI(cf)) {
+        if (RF_SWITCH_ACC_LP(cf)) {
             ex = (ex - bx_lp);
             ey = (ey - by_lp);
             ez = (ez - bz_lp);
@@ -858,7 +888,7 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *st, const RF_REAL *cf, RF_R
 }
 
 /* src/rotorfusion/filters/kernel.py:333: Advance the state ``st`` (in place) by one sample; returns the sample's flags. */
-static RF_INLINE int rf_k_step(RF_REAL *st, const RF_REAL *cf, RF_REAL gx, RF_REAL gy, RF_REAL gz, RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL mx, RF_REAL my, RF_REAL mz, RF_REAL dt, RF_REAL k, RF_REAL kh)
+static RF_INLINE int rf_k_step(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL gx, RF_REAL gy, RF_REAL gz, RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL mx, RF_REAL my, RF_REAL mz, RF_REAL dt, RF_REAL k, RF_REAL kh)
 {
     int flags = 0;
     RF_REAL qw = 0;
@@ -904,8 +934,8 @@ static RF_INLINE int rf_k_step(RF_REAL *st, const RF_REAL *cf, RF_REAL gx, RF_RE
     qy = st[RF_S_QY];
     qz = st[RF_S_QZ];
     init = (st[RF_S_INIT] != RF_ZERO);
-    isqrt = ((int)cf[RF_C_ISQRT]);
-    split = (cf[RF_C_SPLIT] != 0);
+    isqrt = RF_ISQRT_OF(cf);
+    split = RF_SWITCH_SPLIT(cf);
     if (init && (dt > cf[RF_C_GAP])) {
         init = 0;
         flags |= RF_FLAG_GAP;
@@ -923,7 +953,7 @@ static RF_INLINE int rf_k_step(RF_REAL *st, const RF_REAL *cf, RF_REAL gx, RF_RE
         if (!((((hx * hx) + (hy * hy)) + (hz * hz)) < RF_ONE)) {
             return (flags | RF_FLAG_GYR_INVALID);
         }
-        rf_k_gyro_rotor(hx, hy, hz, ((int)cf[RF_C_ROTOR]), &rw, &rx, &ry, &rz);
+        rf_k_gyro_rotor(hx, hy, hz, RF_ROTOR_OF(cf), &rw, &rx, &ry, &rz);
         rf_k_qmul(qw, qx, qy, qz, rw, rx, ry, rz, &qw, &qx, &qy, &qz);
     }
     na = (((ax * ax) + (ay * ay)) + (az * az));
@@ -979,7 +1009,7 @@ static RF_INLINE int rf_k_step(RF_REAL *st, const RF_REAL *cf, RF_REAL gx, RF_RE
     if (!acc_ok) {
         flags |= RF_FLAG_ACC_INVALID;
     }
-    if (acc_ok && (cf[RF_C_REST] != 0)) {
+    if (acc_ok && RF_SWITCH_REST(cf)) {
         if (rf_k_detect_rest(st, cf, gx, gy, gz, ax, ay, az, dt)) {
             flags |= RF_FLAG_REST;
             kb = (dt * cf[RF_C_BIAS_REST]);
@@ -1054,10 +1084,10 @@ static RF_INLINE int rf_k_step(RF_REAL *st, const RF_REAL *cf, RF_REAL gx, RF_RE
         }
     } else if (!split) {
         if (ok) {
-            if (cf[RF_C_STATEFUL] != 0) {
+            if (RF_SWITCH_STATEFUL(cf)) {
                 rf_k_stateful_scalar(sw, sx, sy, sz, qw, qx, qy, qz, &sw, &sx, &sy, &sz);
             }
-            if (cf[RF_C_BIAS_KI] != 0) {
+            if (RF_SWITCH_BIAS_KI(cf)) {
                 rf_k_error_vector(qw, qx, qy, qz, sw, sx, sy, sz, &ex, &ey, &ez);
                 kb = ((RF_TWO * dt) * cf[RF_C_BIAS_KI]);
                 st[RF_S_BX] -= (kb * ex);
@@ -1097,7 +1127,7 @@ static RF_INLINE int rf_k_step(RF_REAL *st, const RF_REAL *cf, RF_REAL gx, RF_RE
 }
 
 /* src/rotorfusion/filters/kernel.py:740: out_q[i] = (NWU → frame) ⊗ q, or NaN before initialisation. */
-static RF_INLINE void rf_k_write_output(RF_REAL *st, const RF_REAL *cf, int flags, RF_REAL *out_q, int i)
+static RF_INLINE void rf_k_write_output(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, int flags, RF_REAL *RF_RESTRICT out_q, int i)
 {
     RF_REAL qw = 0;
     RF_REAL qx = 0;
@@ -1207,6 +1237,34 @@ RF_API void rf_params_paper(rf_params *params)
     params->acc_range = INFINITY;
 }
 
+RF_API void rf_params_offline(rf_params *params)
+{
+    params->tau = 2.0;
+    params->alpha = -1.0;
+    params->stateful = 1;
+    params->gyro_rotor = RF_ROTOR_THIRD;
+    params->inv_sqrt = RF_ISQRT_EXACT;
+    params->tau_heading = 8.0;
+    params->rest_bias = 1;
+    params->rest_gyr_dps = 2.0;
+    params->rest_acc = 0.5;
+    params->rest_min_s = 1.5;
+    params->rest_filter_tau = 0.5;
+    params->bias_tau_rest = 1.0;
+    params->bias_tau_motion = 30.0;
+    params->bias_clip_dps = 5.0;
+    params->acc_tol = 2.0;
+    params->mag_norm_tol = 0.1;
+    params->dip_tol = 0.1;
+    params->mag_ref_tau = 10.0;
+    params->mag_reject_s = 60.0;
+    params->acc_lp_tau = 3.0;
+    params->hard_iron_tau = 300.0;
+    params->gap_s = 1.0;
+    params->gyr_range_dps = INFINITY;
+    params->acc_range = INFINITY;
+}
+
 
 #define RF_DEG (3.14159265358979323846 / 180.0) /* numpy.radians: x * (pi / 180) */
 
@@ -1292,6 +1350,17 @@ RF_API void rf_weights(const rf_params *params, double dt, RF_REAL *k, RF_REAL *
     const double kk = params->alpha >= 0.0 ? 1.0 - params->alpha : rf_weight(params->tau, dt);
     *k = (RF_REAL)kk;
     *kh = (RF_REAL)(params->tau_heading < 0.0 ? kk : rf_weight(params->tau_heading, dt));
+}
+
+RF_API int rf_spec(const rf_coef *coef)
+{
+    int spec = (int)coef->c[RF_C_ISQRT] | ((int)coef->c[RF_C_ROTOR] << RF_SPEC_ROTOR_SHIFT);
+    spec |= coef->c[RF_C_STATEFUL] != RF_R(0.0) ? RF_SPEC_STATEFUL : 0;
+    spec |= coef->c[RF_C_SPLIT] != RF_R(0.0) ? RF_SPEC_SPLIT : 0;
+    spec |= coef->c[RF_C_REST] != RF_R(0.0) ? RF_SPEC_REST : 0;
+    spec |= coef->c[RF_C_BIAS_KI] != RF_R(0.0) ? RF_SPEC_BIAS_KI : 0;
+    spec |= coef->c[RF_C_ACC_LP] != RF_R(0.0) ? RF_SPEC_ACC_LP : 0;
+    return spec;
 }
 
 RF_API void rf_init(rf_state *state)

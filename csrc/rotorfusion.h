@@ -159,6 +159,22 @@ enum {
 #define RF_BLOCK 256
 #define RF_UPDATE_FULL -4
 
+/* The structural switches of a configuration as the bits of one integer (kernel.SPEC_*;
+ * rf_spec() gives those of a coefficient vector). Compile with -DRF_SPEC=<value> (e.g.
+ * -DRF_SPEC=RF_SPEC_PAPER) for a build of the step for that one combination: the switches
+ * are then compile-time constants and the code of every feature switched off disappears.
+ * Such a build must only be given coefficients with rf_spec(coef) == RF_SPEC. */
+#define RF_SPEC_ISQRT 3 /* bits of the inverse square root (RF_ISQRT_*) */
+#define RF_SPEC_ROTOR_SHIFT 2 /* shift of the gyro rotor's bits (RF_ROTOR_*) */
+#define RF_SPEC_STATEFUL 16 /* RF_C_STATEFUL not 0 */
+#define RF_SPEC_SPLIT 32 /* RF_C_SPLIT not 0 */
+#define RF_SPEC_REST 64 /* RF_C_REST not 0 */
+#define RF_SPEC_BIAS_KI 128 /* RF_C_BIAS_KI not 0 */
+#define RF_SPEC_ACC_LP 256 /* RF_C_ACC_LP not 0 */
+#define RF_SPEC_DEFAULT 508 /* the switches of FilterParams() */
+#define RF_SPEC_PAPER 21 /* the switches of FilterParams.paper() */
+#define RF_SPEC_OFFLINE 508 /* the switches of FilterParams.offline_default() */
+
 #define RF_STATE_BYTES (RF_NSTATE * sizeof(RF_REAL))
 #define RF_COEF_BYTES (RF_NCOEF * sizeof(RF_REAL))
 
@@ -245,6 +261,9 @@ RF_API void rf_params_default(rf_params *params);
 /** @brief FilterParams.paper(): the paper's filter without extensions. */
 RF_API void rf_params_paper(rf_params *params);
 
+/** @brief FilterParams.offline_default(): the settings of the offline smoother's passes. */
+RF_API void rf_params_offline(rf_params *params);
+
 /** @brief The coefficients of @p params for output @p frame, with (@p has_mag 1) or without
  * (0) a magnetometer. Computed in double (once, at set-up), stored as RF_REAL. */
 RF_API void rf_coefficients(const rf_params *params, rf_frame frame, int has_mag, rf_coef *coef);
@@ -252,6 +271,10 @@ RF_API void rf_coefficients(const rf_params *params, rf_frame frame, int has_mag
 /** @brief The weights (k, kh) of the measured rotors for a time step @p dt (s):
  * k = 1 - exp(-dt/tau) (or 1 - alpha), kh the same with tau_heading. No libm. */
 RF_API void rf_weights(const rf_params *params, double dt, RF_REAL *k, RF_REAL *kh);
+
+/** @brief The structural switches of @p coef (kernel.spec_of: RF_SPEC_* bits): a build with
+ * -DRF_SPEC=x must only be given coefficients for which this is x. */
+RF_API int rf_spec(const rf_coef *coef);
 
 /** @brief Reset @p state: not initialised (the first valid sample initialises the filter). */
 RF_API void rf_init(rf_state *state);

@@ -64,11 +64,13 @@ def test_generator_rejects_python_outside_the_subset():
 
 @pytest.mark.skipif(shutil.which("gcc") is None, reason="no gcc on this machine")
 @pytest.mark.parametrize("define", ["", "-DRF_DOUBLE"])
-def test_generated_c_compiles_without_warnings(tmp_path, define):
-    """C99, pedantic, no implicit double promotion, in the float and the double build."""
+@pytest.mark.parametrize("spec", ["", "-DRF_SPEC=RF_SPEC_PAPER", "-DRF_SPEC=RF_SPEC_DEFAULT"])
+def test_generated_c_compiles_without_warnings(tmp_path, define, spec):
+    """C99, pedantic, no implicit double promotion, in the float and the double build, generic
+    and for the presets' switches."""
     cmd = ["gcc", "-std=c99", "-O2", "-Wall", "-Wextra", "-pedantic", "-Wdouble-promotion",
-           "-Wshadow", "-Werror", "-c", str(ROOT / "csrc" / "rotorfusion.c"), "-o",
-           str(tmp_path / "rf.o")] + ([define] if define else [])
+           "-Wconversion", "-Wshadow", "-Werror", "-c", str(ROOT / "csrc" / "rotorfusion.c"),
+           "-o", str(tmp_path / "rf.o")] + [d for d in (define, spec) if d]
     res = subprocess.run(cmd, capture_output=True, text=True, check=False)
     assert res.returncode == 0, res.stderr
     nm = subprocess.run(["nm", "-u", str(tmp_path / "rf.o")], capture_output=True, text=True,
@@ -109,3 +111,21 @@ def test_c_weights_equal_the_python_weights(params, dt):
     k, kh = C._measurement_weight(params, np.array([dt]))[0]
     ck, ckh = engine.weights(c_params(params), dt)
     np.testing.assert_allclose([ck, ckh], [k, kh], rtol=4e-16, atol=0)
+
+
+def test_preset_specs_equal_the_kernel():
+    """RF_SPEC_* of the header are kernel.spec_of of the presets, and rf_spec is spec_of."""
+    header = (ROOT / "csrc" / "rotorfusion.h").read_text()
+    presets = {"DEFAULT": rf.FilterParams(), "PAPER": rf.FilterParams.paper(),
+               "OFFLINE": rf.FilterParams.offline_default()}
+    for name, params in presets.items():
+        cf = C._coefficients(params, Frame.ENU, True)
+        assert f"#define RF_SPEC_{name} {K.spec_of(cf)} " in header
+    for params in PARAM_SETS:
+        for has_mag in (True, False):
+            cf = C._coefficients(params, Frame.NED, has_mag)
+            assert engine.spec(cf)[0] == K.spec_of(cf)
+            assert engine.spec(cf.astype(np.float32))[0] == K.spec_of(cf)
+    for index, bit in K.SPEC_SWITCHES.items():
+        name = next(n for n, v in vars(K).items() if n.startswith("C_") and v == index)
+        assert f"#define RF_SPEC_{name[2:]} {bit} " in header

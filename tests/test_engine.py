@@ -90,6 +90,11 @@ def _run(fn, g, a, m, dt, params, frame, dtype=np.float64):  # type: ignore[no-u
     return (*outs, st)
 
 
+def _generic(*args):  # type: ignore[no-untyped-def]
+    """The generic C build (switches read from cf), whatever the switches."""
+    engine.run(*args, True)
+
+
 @pytest.mark.parametrize("name", list(PARAMS))
 @pytest.mark.parametrize("frame", list(Frame))
 @pytest.mark.parametrize("six_axis", [False, True])
@@ -98,7 +103,7 @@ def test_c_engine_equals_the_python_oracle_on_bad_samples(name, frame, six_axis)
     multiply-add; every flag and every state entry too."""
     g, a, m, dt = _bad_samples(600, seed=len(name) + 7 * six_axis)
     m = None if six_axis else m
-    c = _run(engine.run, g, a, m, dt, PARAMS[name], frame)
+    c = _run(_generic, g, a, m, dt, PARAMS[name], frame)
     py = _run(TWIN_RUN, g, a, m, dt, PARAMS[name], frame)
     for x, y in zip(c, py, strict=True):
         np.testing.assert_array_equal(x, y)
@@ -177,3 +182,43 @@ def test_c_engine_checks_its_arguments():
         engine.run(*bad)
     with pytest.raises(TypeError):
         engine.run(*args[:5])
+
+
+@pytest.mark.parametrize("name", ["default", "paper", "offline"])
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+@pytest.mark.parametrize("six_axis", [False, True])
+def test_specialised_builds_equal_the_generic_build(name, dtype, six_axis):
+    """The builds for the presets' switches (RF_SPEC: compile-time switches, the dead code
+    dropped) give what the generic build gives: the same flags, orientations within 1e-12
+    (float32: 1e-6; in practice both are equal to the bit: the arithmetic is the same)."""
+    params = PARAMS[name]
+    cf = C._coefficients(params, Frame.NED, True)
+    spec, built = engine.spec(cf)
+    assert spec == K.spec_of(cf)
+    assert built and spec in engine.SPECS
+    assert engine.update_raw_address(spec) != engine.update_raw_address()
+    g, a, m, dt = _bad_samples(800, seed=13)
+    m = None if six_axis else m
+    spec_out = _run(engine.run, g, a, m, dt, params, Frame.NED, dtype)
+    gen_out = _run(_generic, g, a, m, dt, params, Frame.NED, dtype)
+    np.testing.assert_array_equal(spec_out[1], gen_out[1])
+    tol = 1e-12 if dtype == np.float64 else 1e-6
+    for x, y in zip(spec_out, gen_out, strict=True):
+        np.testing.assert_allclose(x, y, atol=tol, rtol=0)
+
+
+def test_other_switches_run_the_generic_build():
+    cf = C._coefficients(PARAMS["exact_moroz_stateless"], Frame.ENU, True)
+    spec, built = engine.spec(cf)
+    assert spec == K.spec_of(cf) and not built
+    assert engine.update_raw_address(spec) == engine.update_raw_address()
+
+
+def test_rotorfilter_update_uses_the_specialised_step():
+    """RotorFilter.update of a preset runs the build for its switches, and gives what fuse gives."""
+    s = sim.imu_from_trajectory(sim.hand_experiment(100.0), 100.0)
+    for params in (rf.FilterParams(), rf.FilterParams.paper()):
+        f = rf.RotorFilter(params, rate=100.0)
+        q = np.array([f.update(s.gyr[i], s.acc[i], s.mag[i]).copy() for i in range(400)])
+        ref = rf.fuse(s.gyr[:400], s.acc[:400], s.mag[:400], rate=100.0, params=params).quat
+        np.testing.assert_allclose(q, ref, atol=1e-12, rtol=0)

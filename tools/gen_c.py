@@ -22,7 +22,11 @@ Types are inferred: ``st`` is the state (``RF_REAL *``), ``cf`` the coefficients
 square root, or ``RF_REAL``, from the expressions assigned to it and, for parameters, from the
 arguments of every call (iterated to a fixed point). A function that returns a tuple writes its
 results through out-parameters ``r0, r1, ...``. ``switch(cf, C_X)``, ``isqrt_of(cf)`` and
-``rotor_of(cf)`` become reads of the coefficients (the generic build: ``SPEC`` is -1).
+``rotor_of(cf)`` become the macros ``RF_SWITCH_*``, ``RF_ISQRT_OF``, ``RF_ROTOR_OF``
+(:func:`_switches`, from ``kernel.SPEC_*``): reads of the coefficients in the generic build (as
+``SPEC`` -1), compile-time constants when ``RF_SPEC`` is defined to a ``kernel.spec_of`` value
+(``RF_SPEC_DEFAULT``, ``RF_SPEC_PAPER``, ``RF_SPEC_OFFLINE`` for the presets), so that the
+compiler drops the code of every switched-off feature, as numba's ``SPEC`` builds do.
 """
 
 from __future__ import annotations
@@ -56,11 +60,13 @@ BOOL, INT, I32, F32, REAL = "bool", "int", "i32", "f32", "real"
 _RANK = {BOOL: 0, INT: 1, I32: 2, F32: 3, REAL: 4}
 C_TYPE = {BOOL: "int", INT: "int", I32: "int32_t", F32: "float", REAL: "RF_REAL"}
 #: parameters typed by their name: the state, the coefficients, the output rows
-POINTERS = {"st": "RF_REAL *", "cf": "const RF_REAL *", "out_q": "RF_REAL *"}
+POINTERS = {"st": "RF_REAL *RF_RESTRICT ", "cf": "const RF_REAL *RF_RESTRICT ",
+            "out_q": "RF_REAL *RF_RESTRICT "}
 #: width of the rows of a 2-D array parameter (``out_q[i, j]``)
 ROW_WIDTH = {"out_q": 4}
-#: kernel calls that become reads of the coefficients in the generic build (SPEC = -1)
-SWITCH_READS = {"isqrt_of": "((int)cf[RF_C_ISQRT])", "rotor_of": "((int)cf[RF_C_ROTOR])"}
+#: kernel calls that become the switch macros (rf_switches(): a read of the coefficients in
+#: the generic build, a compile-time constant with RF_SPEC)
+SWITCH_READS = {"isqrt_of": "RF_ISQRT_OF(cf)", "rotor_of": "RF_ROTOR_OF(cf)"}
 NUMPY_FUNCS = {"sqrt": "RF_SQRT", "cos": "RF_COS", "sin": "RF_SIN", "isfinite": "isfinite"}
 INTRINSICS = {"_f32_bits": ("rf_f32_bits", I32), "_bits_f32": ("rf_bits_f32", F32)}
 
@@ -413,7 +419,11 @@ class Translator:
         if fname in INTRINSICS:
             return f"{INTRINSICS[fname][0]}({args[0]})"
         if fname == "switch":
-            return f"(cf[{args[1]}] != 0)"
+            index = self._resolve(f, e.args[1])
+            if index not in K.SPEC_SWITCHES:
+                raise GenError(f"{f.where(e)}: switch() of a coefficient that is not in "
+                               "kernel.SPEC_SWITCHES")
+            return f"RF_SWITCH_{_coef_name(index)}(cf)"
         if fname in SWITCH_READS:
             return SWITCH_READS[fname]
         callee = self.funcs[fname]  # type: ignore[index]
@@ -640,7 +650,8 @@ def _params() -> tuple[str, str]:
         if "None" in str(fl.type):
             note = "negative: None"
         fields.append(f"    {ctype} {fl.name};" + (f" /* {note} */" if note else ""))
-    for fname, obj in (("rf_params_default", default), ("rf_params_paper", paper)):
+    for fname, obj in (("rf_params_default", default), ("rf_params_paper", paper),
+                       ("rf_params_offline", FilterParams.offline_default())):
         lines.append(f"RF_API void {fname}(rf_params *params)\n{{")
         for fl in dataclasses.fields(FilterParams):
             lines.append(f"    params->{fl.name} = {_params_value(fl.name, getattr(obj, fl.name))};")
@@ -651,6 +662,71 @@ def _params() -> tuple[str, str]:
                f"{fl.name}) \\" for fl in dataclasses.fields(FilterParams)]
     xmacro.append("")
     return "\n".join(fields), "\n".join(lines), "\n".join(xmacro)
+
+
+def _coef_name(index: int) -> str:
+    """``STATEFUL`` for ``kernel.C_STATEFUL``'s value, ..."""
+    names = [n for n, v in vars(K).items() if n.startswith("C_") and v == index
+             and isinstance(v, int)]
+    if len(names) != 1:
+        raise GenError(f"no single kernel.C_* name for coefficient {index}: {names}")
+    return names[0][2:]
+
+
+def preset_specs() -> dict[str, int]:
+    """``kernel.spec_of`` of the presets' coefficients (their switches; the frame and the
+    magnetometer do not change them)."""
+    from rotorfusion.conventions import Frame as Fr
+    from rotorfusion.filters.complementary import _coefficients
+    from rotorfusion.filters.params import FilterParams
+
+    presets = {"DEFAULT": FilterParams(), "PAPER": FilterParams.paper(),
+               "OFFLINE": FilterParams.offline_default()}
+    return {n: K.spec_of(_coefficients(p, Fr.ENU, True)) for n, p in presets.items()}
+
+
+def _switches() -> str:
+    """The switch macros of the kernels (``kernel.isqrt_of``, ``rotor_of``, ``switch``) and the
+    presets' RF_SPEC values, from kernel.SPEC_*."""
+    specs = preset_specs()
+    lines = ["/* The structural switches of a configuration as the bits of one integer (kernel.SPEC_*;",
+             " * rf_spec() gives those of a coefficient vector). Compile with -DRF_SPEC=<value> (e.g.",
+             " * -DRF_SPEC=RF_SPEC_PAPER) for a build of the step for that one combination: the switches",
+             " * are then compile-time constants and the code of every feature switched off disappears.",
+             " * Such a build must only be given coefficients with rf_spec(coef) == RF_SPEC. */",
+             f"#define RF_SPEC_ISQRT {K.SPEC_ISQRT} /* bits of the inverse square root (RF_ISQRT_*) */",
+             f"#define RF_SPEC_ROTOR_SHIFT {K.SPEC_ROTOR_SHIFT} /* shift of the gyro rotor's bits (RF_ROTOR_*) */"]
+    for index, bit in K.SPEC_SWITCHES.items():
+        lines.append(f"#define RF_SPEC_{_coef_name(index)} {bit} /* RF_C_{_coef_name(index)} not 0 */")
+    for name, v in specs.items():
+        what = {"DEFAULT": "FilterParams()", "PAPER": "FilterParams.paper()",
+                "OFFLINE": "FilterParams.offline_default()"}[name]
+        lines.append(f"#define RF_SPEC_{name} {v} /* the switches of {what} */")
+    return "\n".join(lines)
+
+
+def _switch_macros() -> str:
+    """The private switch macros of rotorfusion.c: constants with RF_SPEC, else reads of cf."""
+    on = [f"#define RF_ISQRT_OF(cf) ((int)((RF_SPEC) & RF_SPEC_ISQRT))",
+          f"#define RF_ROTOR_OF(cf) ((int)(((RF_SPEC) >> RF_SPEC_ROTOR_SHIFT) & 3))"]
+    off = ["#define RF_ISQRT_OF(cf) ((int)(cf)[RF_C_ISQRT])",
+           "#define RF_ROTOR_OF(cf) ((int)(cf)[RF_C_ROTOR])"]
+    for index in K.SPEC_SWITCHES:
+        n = _coef_name(index)
+        on.append(f"#define RF_SWITCH_{n}(cf) (((RF_SPEC) & RF_SPEC_{n}) != 0)")
+        off.append(f"#define RF_SWITCH_{n}(cf) ((cf)[RF_C_{n}] != 0)")
+    return "\n".join(["#if defined(RF_SPEC) && (RF_SPEC) >= 0", *on, "#else", *off, "#endif"])
+
+
+def _spec_function() -> str:
+    """rf_spec(): kernel.spec_of in C."""
+    body = ["RF_API int rf_spec(const rf_coef *coef)", "{",
+            "    int spec = (int)coef->c[RF_C_ISQRT] | ((int)coef->c[RF_C_ROTOR] << RF_SPEC_ROTOR_SHIFT);"]
+    for index in K.SPEC_SWITCHES:
+        n = _coef_name(index)
+        body.append(f"    spec |= coef->c[RF_C_{n}] != RF_R(0.0) ? RF_SPEC_{n} : 0;")
+    body += ["    return spec;", "}"]
+    return "\n".join(body)
 
 
 def generate() -> dict[str, str]:
@@ -679,6 +755,7 @@ def generate() -> dict[str, str]:
         + "\n".join(f"#define RF_{n} {getattr(K, n)}" for n in
                     ("B_STATE", "B_CF_MAG", "B_CF_NOMAG", "B_DT", "B_K", "B_NOMAG", "B_FLAGS",
                      "B_ROW", "NBUF", "BLOCK", "UPDATE_FULL")),
+        _switches(),
     ])
     header = (TEMPLATES / "rotorfusion.h.in").read_text()
     source = (TEMPLATES / "rotorfusion.c.in").read_text()
@@ -692,7 +769,8 @@ def generate() -> dict[str, str]:
               .replace("@STATE_D@", str(8 * K.NSTATE)).replace("@COEF_D@", str(8 * K.NCOEF)))
     source = (banner + source.replace("@PRIVATE_CONSTANTS@", consts)
               .replace("@KERNEL_FUNCTIONS@", bodies).replace("@FRAMES@", _frames_table())
-              .replace("@PARAMS_FUNCTIONS@", ctors))
+              .replace("@PARAMS_FUNCTIONS@", ctors).replace("@SWITCH_MACROS@", _switch_macros())
+              .replace("@SPEC_FUNCTION@", _spec_function()))
     return {"rotorfusion.h": header, "rotorfusion.c": source}
 
 

@@ -33,6 +33,60 @@ void rf_coefficients_raw32(const rf_params *, int, int, float *);
 void rf_weights_raw64(const rf_params *, double, double *, double *);
 void rf_weights_raw32(const rf_params *, double, float *, float *);
 long long rf_update_raw64(double *, double *, double *, double *, long long);
+int rf_spec_raw64(const double *);
+int rf_spec_raw32(const float *);
+
+/* the builds for the presets' switches (_engine{64,32}_{default,paper,offline}.c, RF_SPEC) */
+typedef void (*run64_fn)(double *, const double *, ptrdiff_t, const double *, const double *,
+                         const double *, const double *, ptrdiff_t, const double *, ptrdiff_t,
+                         double *, uint8_t *, double *, double *);
+typedef void (*run32_fn)(float *, const float *, ptrdiff_t, const float *, const float *,
+                         const float *, const float *, ptrdiff_t, const float *, ptrdiff_t,
+                         float *, uint8_t *, float *, float *);
+typedef long long (*update_fn)(double *, double *, double *, double *, long long);
+#define SPECIALISED(name)                                                                       \
+    void rf_run64_##name(double *, const double *, ptrdiff_t, const double *, const double *,   \
+                         const double *, const double *, ptrdiff_t, const double *, ptrdiff_t,  \
+                         double *, uint8_t *, double *, double *);                              \
+    void rf_run32_##name(float *, const float *, ptrdiff_t, const float *, const float *,       \
+                         const float *, const float *, ptrdiff_t, const float *, ptrdiff_t,     \
+                         float *, uint8_t *, float *, float *);                                 \
+    long long rf_update_raw64_##name(double *, double *, double *, double *, long long);
+SPECIALISED(default)
+#if RF_SPEC_PAPER != RF_SPEC_DEFAULT
+SPECIALISED(paper)
+#endif
+#if RF_SPEC_OFFLINE != RF_SPEC_DEFAULT && RF_SPEC_OFFLINE != RF_SPEC_PAPER
+SPECIALISED(offline)
+#endif
+
+static const struct {
+    int spec;
+    run64_fn run64;
+    run32_fn run32;
+    update_fn update;
+} BUILDS[] = {
+    {RF_SPEC_DEFAULT, rf_run64_default, rf_run32_default, rf_update_raw64_default},
+#if RF_SPEC_PAPER != RF_SPEC_DEFAULT
+    {RF_SPEC_PAPER, rf_run64_paper, rf_run32_paper, rf_update_raw64_paper},
+#endif
+#if RF_SPEC_OFFLINE != RF_SPEC_DEFAULT && RF_SPEC_OFFLINE != RF_SPEC_PAPER
+    {RF_SPEC_OFFLINE, rf_run64_offline, rf_run32_offline, rf_update_raw64_offline},
+#endif
+};
+#define NBUILDS ((int)(sizeof BUILDS / sizeof BUILDS[0]))
+
+/* the index in BUILDS of the build for the switches spec, or -1 (the generic build) */
+static int
+build_of(int spec)
+{
+    for (int i = 0; i < NBUILDS; i++) {
+        if (BUILDS[i].spec == spec) {
+            return i;
+        }
+    }
+    return -1;
+}
 
 /* obj as an aligned, C-contiguous, native ndarray of type typenum and ndim dimensions whose
  * shape is dims (-1: any); NULL with an exception otherwise. */
@@ -72,9 +126,13 @@ static PyObject *
 engine_run(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;
-    if (nargs != 11) {
-        PyErr_SetString(PyExc_TypeError,
-                        "run(gyr, acc, mag, dt, k, cf, st, out_q, out_flags, out_bias, out_gate)");
+    if (nargs != 11 && nargs != 12) {
+        PyErr_SetString(PyExc_TypeError, "run(gyr, acc, mag, dt, k, cf, st, out_q, out_flags, "
+                        "out_bias, out_gate[, generic])");
+        return NULL;
+    }
+    const int generic = nargs == 12 ? PyObject_IsTrue(args[11]) : 0;
+    if (generic < 0) {
         return NULL;
     }
     if (!PyArray_Check(args[0])) {
@@ -118,15 +176,19 @@ engine_run(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
         return NULL;
     }
     void *pm = PyArray_DATA(mag);
+    const int b = generic ? -1 : build_of(t == NPY_DOUBLE ? rf_spec_raw64(PyArray_DATA(cf))
+                                                          : rf_spec_raw32(PyArray_DATA(cf)));
     if (t == NPY_DOUBLE) {
+        const run64_fn run = b < 0 ? rf_run64 : BUILDS[b].run64;
         Py_BEGIN_ALLOW_THREADS
-        rf_run64(PyArray_DATA(st), PyArray_DATA(cf), n, PyArray_DATA(gyr), PyArray_DATA(acc),
+        run(PyArray_DATA(st), PyArray_DATA(cf), n, PyArray_DATA(gyr), PyArray_DATA(acc),
                  pm, PyArray_DATA(dt), ndt, PyArray_DATA(k), nk, PyArray_DATA(oq),
                  PyArray_DATA(of), diag ? PyArray_DATA(ob) : NULL, diag ? PyArray_DATA(og) : NULL);
         Py_END_ALLOW_THREADS
     } else {
+        const run32_fn run = b < 0 ? rf_run32 : BUILDS[b].run32;
         Py_BEGIN_ALLOW_THREADS
-        rf_run32(PyArray_DATA(st), PyArray_DATA(cf), n, PyArray_DATA(gyr), PyArray_DATA(acc),
+        run(PyArray_DATA(st), PyArray_DATA(cf), n, PyArray_DATA(gyr), PyArray_DATA(acc),
                  pm, PyArray_DATA(dt), ndt, PyArray_DATA(k), nk, PyArray_DATA(oq),
                  PyArray_DATA(of), diag ? PyArray_DATA(ob) : NULL, diag ? PyArray_DATA(og) : NULL);
         Py_END_ALLOW_THREADS
@@ -239,23 +301,55 @@ engine_weights(PyObject *self, PyObject *args)
 }
 
 static PyObject *
-engine_update_raw_address(PyObject *self, PyObject *unused)
+engine_update_raw_address(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
     (void)self;
-    (void)unused;
-    return PyLong_FromVoidPtr((void *)rf_update_raw64);
+    long spec = -1;
+    if (nargs > 1) {
+        PyErr_SetString(PyExc_TypeError, "update_raw_address([spec])");
+        return NULL;
+    }
+    if (nargs == 1) {
+        spec = PyLong_AsLong(args[0]);
+        if (spec == -1 && PyErr_Occurred()) {
+            return NULL;
+        }
+    }
+    const int b = spec < 0 ? -1 : build_of((int)spec);
+    return PyLong_FromVoidPtr((void *)(b < 0 ? rf_update_raw64 : BUILDS[b].update));
+}
+
+static PyObject *
+engine_spec(PyObject *self, PyObject *arg)
+{
+    (void)self;
+    PyArrayObject *cf = (PyArrayObject *)arg;
+    if (!PyArray_Check(arg) || PyArray_NDIM(cf) != 1 || PyArray_DIM(cf, 0) != RF_NCOEF ||
+        !PyArray_ISCARRAY_RO(cf) || PyArray_ISBYTESWAPPED(cf) ||
+        (PyArray_TYPE(cf) != NPY_DOUBLE && PyArray_TYPE(cf) != NPY_FLOAT)) {
+        PyErr_SetString(PyExc_TypeError, "cf must be a C-contiguous float64 or float32 array "
+                        "of NCOEF entries");
+        return NULL;
+    }
+    const int spec = PyArray_TYPE(cf) == NPY_DOUBLE ? rf_spec_raw64(PyArray_DATA(cf))
+                                                    : rf_spec_raw32(PyArray_DATA(cf));
+    return Py_BuildValue("(ii)", spec, build_of(spec) >= 0);
 }
 
 static PyMethodDef methods[] = {
     {"run", (PyCFunction)(void (*)(void))engine_run, METH_FASTCALL,
-     "run(gyr, acc, mag, dt, k, cf, st, out_q, out_flags, out_bias, out_gate): kernel.run in C"},
+     "run(gyr, acc, mag, dt, k, cf, st, out_q, out_flags, out_bias, out_gate[, generic]): "
+     "kernel.run in C (the build for cf's switches when there is one, unless generic)"},
     {"step", (PyCFunction)(void (*)(void))engine_step, METH_FASTCALL,
      "step(st, cf, gyr, acc, mag, dt, k, kh) -> flags: kernel.step in C"},
     {"coefficients", engine_coefficients, METH_VARARGS,
      "coefficients(fields, frame, has_mag, single) -> cf: rf_coefficients"},
     {"weights", engine_weights, METH_VARARGS, "weights(fields, dt) -> (k, kh): rf_weights"},
-    {"update_raw_address", engine_update_raw_address, METH_NOARGS,
-     "address of the C step on RotorFilter's buffer (kernel.update_raw's signature)"},
+    {"update_raw_address", (PyCFunction)(void (*)(void))engine_update_raw_address, METH_FASTCALL,
+     "update_raw_address([spec]): address of the C step on RotorFilter's buffer "
+     "(kernel.update_raw's signature), the build for the switches spec when there is one"},
+    {"spec", engine_spec, METH_O,
+     "spec(cf) -> (rf_spec(cf), whether a build for those switches exists)"},
     {NULL, NULL, 0, NULL},
 };
 
@@ -271,8 +365,17 @@ PyInit__engine(void)
     if (m == NULL) {
         return NULL;
     }
+    PyObject *specs = PyTuple_New(NBUILDS);
+    if (specs == NULL) {
+        Py_DECREF(m);
+        return NULL;
+    }
+    for (int i = 0; i < NBUILDS; i++) {
+        PyTuple_SET_ITEM(specs, i, PyLong_FromLong(BUILDS[i].spec));
+    }
     if (PyModule_AddIntConstant(m, "NSTATE", RF_NSTATE) < 0 ||
-        PyModule_AddIntConstant(m, "NCOEF", RF_NCOEF) < 0) {
+        PyModule_AddIntConstant(m, "NCOEF", RF_NCOEF) < 0 ||
+        PyModule_AddObject(m, "SPECS", specs) < 0) {
         Py_DECREF(m);
         return NULL;
     }

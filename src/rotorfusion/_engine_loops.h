@@ -1,7 +1,10 @@
 /* The loops of the C engine around the generated step (csrc/rotorfusion.c), compiled once per
- * precision: _engine64.c (RF_DOUBLE) and _engine32.c include rotorfusion.c with RF_API static
- * and then this file, with ENGINE(name) giving each precision's names. Only the arithmetic-free
- * plumbing of kernel.run / kernel.update_core is here; the step is the generated one. */
+ * precision and build: _engine64.c (RF_DOUBLE) and _engine32.c, the generic builds, and
+ * _engine{64,32}_{default,paper,offline}.c, the builds for the presets' switches (RF_SPEC, as
+ * numba's SPEC builds), include rotorfusion.c with RF_API static and then this file, with
+ * ENGINE(name) giving each build's names. Only the arithmetic-free plumbing of kernel.run /
+ * kernel.update_core is here; the step is the generated one. The specialised builds define
+ * only the loops (run, update_raw); _engine.c picks one by rf_spec() of the coefficients. */
 #include <stdint.h>
 #include <string.h>
 
@@ -39,6 +42,7 @@ void ENGINE(rf_run)(RF_REAL *state, const RF_REAL *coef, ptrdiff_t n, const RF_R
     memcpy(state, st, sizeof st);
 }
 
+#ifndef RF_SPEC
 /* One step on raw pointers (the per-sample test entry). */
 int ENGINE(rf_step_raw)(RF_REAL *st, const RF_REAL *cf, const RF_REAL *g, const RF_REAL *a,
                         const RF_REAL *m, RF_REAL dt, RF_REAL k, RF_REAL kh)
@@ -58,10 +62,19 @@ void ENGINE(rf_weights_raw)(const rf_params *p, double dt, RF_REAL *k, RF_REAL *
     rf_weights(p, dt, k, kh);
 }
 
+/* rf_spec() of a coefficient vector (kernel.spec_of). */
+int ENGINE(rf_spec_raw)(const RF_REAL *cf)
+{
+    rf_coef c;
+    memcpy(c.c, cf, sizeof c.c);
+    return rf_spec(&c);
+}
+#endif
+
 #ifdef RF_DOUBLE
 /* kernel.update_core on the streaming filter's buffer (B_* layout), with the signature of
  * kernel.update_raw: the C callback of rotorfusion._fastupdate. */
-long long rf_update_raw64(double *buf, double *g, double *a, double *m, long long has_mag)
+long long ENGINE(rf_update_raw)(double *buf, double *g, double *a, double *m, long long has_mag)
 {
     const long long row = (long long)buf[RF_B_ROW];
     const double *cf = buf + (has_mag ? RF_B_CF_MAG : RF_B_CF_NOMAG);

@@ -472,7 +472,7 @@ def _update_address(constants: dict[str, int]) -> int:
     engine's where it was built, else numba's compiled with the same ``constants`` as the
     batch loop's build (:func:`_spec_constants`)."""
     if E.engine is not None:
-        return E.engine.update_raw_address()
+        return E.engine.update_raw_address(constants.get("SPEC", -1))
     return int(specialize_cfunc(K.update_raw, K.UPDATE_RAW_SIGNATURE,
                                 {"SPEC": K.SPEC, **constants}).address)
 

@@ -1,0 +1,10 @@
+/* The float32 build of the C engine for the switches of FilterParams.offline_default()
+ * (RF_SPEC_OFFLINE: the switches are compile-time constants; see _engine_loops.h). */
+#define RF_API static __attribute__((unused))
+#define RF_SPEC RF_SPEC_OFFLINE
+#define ENGINE(name) name##32_offline
+#include "rotorfusion.h"
+#if RF_SPEC_OFFLINE != RF_SPEC_DEFAULT && RF_SPEC_OFFLINE != RF_SPEC_PAPER
+#include "rotorfusion.c"
+#include "_engine_loops.h"
+#endif

@@ -1,0 +1,9 @@
+/* The float64 build of the C engine for the switches of FilterParams()
+ * (RF_SPEC_DEFAULT: the switches are compile-time constants; see _engine_loops.h). */
+#define RF_DOUBLE
+#define RF_API static __attribute__((unused))
+#define RF_SPEC RF_SPEC_DEFAULT
+#define ENGINE(name) name##64_default
+#include "rotorfusion.h"
+#include "rotorfusion.c"
+#include "_engine_loops.h"

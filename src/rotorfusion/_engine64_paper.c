@@ -1,0 +1,11 @@
+/* The float64 build of the C engine for the switches of FilterParams.paper()
+ * (RF_SPEC_PAPER: the switches are compile-time constants; see _engine_loops.h). */
+#define RF_DOUBLE
+#define RF_API static __attribute__((unused))
+#define RF_SPEC RF_SPEC_PAPER
+#define ENGINE(name) name##64_paper
+#include "rotorfusion.h"
+#if RF_SPEC_PAPER != RF_SPEC_DEFAULT
+#include "rotorfusion.c"
+#include "_engine_loops.h"
+#endif
