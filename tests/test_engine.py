@@ -189,20 +189,22 @@ def test_c_engine_checks_its_arguments():
 @pytest.mark.parametrize("six_axis", [False, True])
 def test_specialised_builds_equal_the_generic_build(name, dtype, six_axis):
     """The builds for the presets' switches (RF_SPEC: compile-time switches, the dead code
-    dropped) give what the generic build gives: the same flags, orientations within 1e-12
-    (float32: 1e-6; in practice both are equal to the bit: the arithmetic is the same)."""
+    dropped; with the exact inverse square root also fused multiply-adds, _engine_spec.h) give
+    what the generic build gives: the same flags, every output and state within 1e-12
+    (float32: 1e-5, a few units of its last place)."""
     params = PARAMS[name]
     cf = C._coefficients(params, Frame.NED, True)
     spec, built = engine.spec(cf)
     assert spec == K.spec_of(cf)
-    assert built and spec in engine.SPECS
+    assert built
+    assert spec in engine.SPECS
     assert engine.update_raw_address(spec) != engine.update_raw_address()
     g, a, m, dt = _bad_samples(800, seed=13)
     m = None if six_axis else m
     spec_out = _run(engine.run, g, a, m, dt, params, Frame.NED, dtype)
     gen_out = _run(_generic, g, a, m, dt, params, Frame.NED, dtype)
     np.testing.assert_array_equal(spec_out[1], gen_out[1])
-    tol = 1e-12 if dtype == np.float64 else 1e-6
+    tol = 1e-12 if dtype == np.float64 else 1e-5
     for x, y in zip(spec_out, gen_out, strict=True):
         np.testing.assert_allclose(x, y, atol=tol, rtol=0)
 
@@ -210,7 +212,8 @@ def test_specialised_builds_equal_the_generic_build(name, dtype, six_axis):
 def test_other_switches_run_the_generic_build():
     cf = C._coefficients(PARAMS["exact_moroz_stateless"], Frame.ENU, True)
     spec, built = engine.spec(cf)
-    assert spec == K.spec_of(cf) and not built
+    assert spec == K.spec_of(cf)
+    assert not built
     assert engine.update_raw_address(spec) == engine.update_raw_address()
 
 

@@ -689,13 +689,15 @@ def _switches() -> str:
     """The switch macros of the kernels (``kernel.isqrt_of``, ``rotor_of``, ``switch``) and the
     presets' RF_SPEC values, from kernel.SPEC_*."""
     specs = preset_specs()
-    lines = ["/* The structural switches of a configuration as the bits of one integer (kernel.SPEC_*;",
+    lines = ["/* The structural switches of a configuration as the bits of one integer "
+             "(kernel.SPEC_*;",
              " * rf_spec() gives those of a coefficient vector). Compile with -DRF_SPEC=<value> (e.g.",
              " * -DRF_SPEC=RF_SPEC_PAPER) for a build of the step for that one combination: the switches",
              " * are then compile-time constants and the code of every feature switched off disappears.",
              " * Such a build must only be given coefficients with rf_spec(coef) == RF_SPEC. */",
              f"#define RF_SPEC_ISQRT {K.SPEC_ISQRT} /* bits of the inverse square root (RF_ISQRT_*) */",
-             f"#define RF_SPEC_ROTOR_SHIFT {K.SPEC_ROTOR_SHIFT} /* shift of the gyro rotor's bits (RF_ROTOR_*) */"]
+             f"#define RF_SPEC_ROTOR_SHIFT {K.SPEC_ROTOR_SHIFT} "
+             "/* shift of the gyro rotor's bits (RF_ROTOR_*) */"]
     for index, bit in K.SPEC_SWITCHES.items():
         lines.append(f"#define RF_SPEC_{_coef_name(index)} {bit} /* RF_C_{_coef_name(index)} not 0 */")
     for name, v in specs.items():
@@ -707,8 +709,8 @@ def _switches() -> str:
 
 def _switch_macros() -> str:
     """The private switch macros of rotorfusion.c: constants with RF_SPEC, else reads of cf."""
-    on = [f"#define RF_ISQRT_OF(cf) ((int)((RF_SPEC) & RF_SPEC_ISQRT))",
-          f"#define RF_ROTOR_OF(cf) ((int)(((RF_SPEC) >> RF_SPEC_ROTOR_SHIFT) & 3))"]
+    on = ["#define RF_ISQRT_OF(cf) ((int)((RF_SPEC) & RF_SPEC_ISQRT))",
+          "#define RF_ROTOR_OF(cf) ((int)(((RF_SPEC) >> RF_SPEC_ROTOR_SHIFT) & 3))"]
     off = ["#define RF_ISQRT_OF(cf) ((int)(cf)[RF_C_ISQRT])",
            "#define RF_ROTOR_OF(cf) ((int)(cf)[RF_C_ROTOR])"]
     for index in K.SPEC_SWITCHES:

@@ -43,7 +43,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "src"))
 BUILD = ROOT / "build" / "mcu"
 MCU = ROOT / "mcu"
-BROAD = ROOT.parent / "shared" / "data" / "broad" / "02_undisturbed_slow_rotation_B.hdf5"
+BROAD_DIR = ROOT.parent / "shared" / "data" / "broad"
+BROAD = BROAD_DIR / "02_undisturbed_slow_rotation_B.hdf5"
 FUSION_TAR = ROOT.parent / "shared" / "peers" / "imufusion-1.3.3.tar.gz"
 RESULTS = ROOT / "benchmarks" / "results"
 
@@ -82,13 +83,23 @@ def _vqf_dir() -> Path | None:
 def filters(quick: bool) -> dict[str, dict[str, Any]]:
     """name -> sources, defines, compiler, description, output frame."""
     fusion = BUILD / "peers" / "Fusion"
+    rf_src = [MCU / "adapters" / "rf.c", ROOT / "csrc" / "rotorfusion.c"]
     out: dict[str, dict[str, Any]] = {
-        "rotorfusion_paper": dict(src=[MCU / "adapters" / "rf.c", ROOT / "csrc" / "rotorfusion.c"],
-                                  inc=[ROOT / "csrc"], defs=["-DRF_PAPER"], cxx=False,
-                                  frame="ENU", what="rotorfusion FilterParams.paper(tau=2), float"),
-        "rotorfusion_default": dict(src=[MCU / "adapters" / "rf.c", ROOT / "csrc" / "rotorfusion.c"],
-                                    inc=[ROOT / "csrc"], defs=[], cxx=False, frame="ENU",
-                                    what="rotorfusion FilterParams(), float"),
+        "rotorfusion_paper": dict(src=rf_src, inc=[ROOT / "csrc"],
+                                  defs=["-DRF_PAPER", "-DRF_SPEC=RF_SPEC_PAPER"], cxx=False,
+                                  frame="ENU", what="rotorfusion FilterParams.paper(tau=2), float, "
+                                  "`-DRF_SPEC=RF_SPEC_PAPER`"),
+        "rotorfusion_default": dict(src=rf_src, inc=[ROOT / "csrc"],
+                                    defs=["-DRF_SPEC=RF_SPEC_DEFAULT"], cxx=False, frame="ENU",
+                                    what="rotorfusion FilterParams(), float, "
+                                    "`-DRF_SPEC=RF_SPEC_DEFAULT`"),
+        "rotorfusion_paper_generic": dict(src=rf_src, inc=[ROOT / "csrc"], defs=["-DRF_PAPER"],
+                                          cxx=False, frame="ENU",
+                                          what="rotorfusion FilterParams.paper(tau=2), float, "
+                                          "generic build"),
+        "rotorfusion_default_generic": dict(src=rf_src, inc=[ROOT / "csrc"], defs=[], cxx=False,
+                                            frame="ENU",
+                                            what="rotorfusion FilterParams(), float, generic build"),
     }
     if FUSION_TAR.exists():
         out["fusion"] = dict(src=[MCU / "adapters" / "fusion.c",
@@ -195,11 +206,28 @@ def qemu_output(elf: Path) -> tuple[list[str], int]:
     return [x for x in lines if re.fullmatch(r"([0-9a-f]{8} ){3}[0-9a-f]{8}", x)], stack
 
 
-def qemu_count(elf: Path, trace: Path) -> list[int]:
-    """Instructions between marker_begin and marker_end, per update (exact: -singlestep)."""
+def functions(elf: Path) -> tuple[list[int], list[str]]:
+    """Start addresses (sorted) and names of the ELF's functions."""
+    rows = []
+    for line in _run(["arm-none-eabi-nm", "-n", elf]).stdout.splitlines():
+        parts = line.split()
+        if len(parts) == 3 and parts[1] in "tTwW":
+            rows.append((int(parts[0], 16) & ~1, parts[2]))
+    rows.sort()
+    return [a for a, _ in rows], [n for _, n in rows]
+
+
+def qemu_count(elf: Path, trace: Path, skip: int = 0) -> tuple[list[int], dict[str, float]]:
+    """Instructions between marker_begin and marker_end, per update (exact: -singlestep), and
+    the mean instructions per update in each function (from the ``skip``-th update on)."""
+    import bisect
+
     _run([*QEMU, "-kernel", elf, "-singlestep", "-d", "exec,nochain", "-D", trace], timeout=600)
     begin, end = symbol(elf, "marker_begin"), symbol(elf, "marker_end")
+    addrs, names = functions(elf)
     counts, start = [], None
+    per: dict[str, int] = {}
+    window: dict[str, int] = {}
     pat = re.compile(r"Trace \d+: \S+ \[[0-9a-f]+/([0-9a-f]+)/")
     with open(trace) as fh:
         for i, line in enumerate(ln for ln in fh if ln.startswith("Trace")):
@@ -209,11 +237,19 @@ def qemu_count(elf: Path, trace: Path) -> list[int]:
             pc = int(m.group(1), 16)
             if pc == begin:
                 start = i
+                window = {}
             elif pc == end and start is not None:
                 counts.append(i - start - 1)  # marker_begin's one instruction (bx lr) excluded
                 start = None
+                if len(counts) > skip:
+                    for k, v in window.items():
+                        per[k] = per.get(k, 0) + v
+            elif start is not None:
+                name = names[bisect.bisect_right(addrs, pc) - 1] if addrs and pc >= addrs[0] else "?"
+                window[name] = window.get(name, 0) + 1
     trace.unlink()
-    return counts
+    n = max(len(counts) - skip, 1)
+    return counts, {k: v / n for k, v in sorted(per.items(), key=lambda kv: -kv[1])}
 
 
 def accuracy(exe: Path, rec: Any, frame: str) -> dict[str, float]:
@@ -244,6 +280,8 @@ def main(argv: list[str] | None = None) -> int:
     from rotorfusion.io.broad import load_broad
 
     rec = load_broad(BROAD)
+    trials = [load_broad(p) for p in sorted(BROAD_DIR.glob("*.hdf5"))]
+    groups = list(dict.fromkeys(t.meta.get("group", "") for t in trials))
     BUILD.mkdir(parents=True, exist_ok=True)
     extract_peers()
     (BUILD / "run").mkdir(exist_ok=True)
@@ -256,18 +294,29 @@ def main(argv: list[str] | None = None) -> int:
     base = size(build_arm("none", none, BUILD / "run", out))
     _, base_stack = qemu_output(build_arm("none", none, BUILD / "run", out))
     results: dict[str, Any] = {"flags": " ".join(ARM_FLAGS), "host_flags": " ".join(HOST_FLAGS),
-                               "excerpt": [START, args.samples], "filters": {}}
+                               "excerpt": [START, args.samples], "trials": len(trials),
+                               "group_trials": {g: sum(t.meta.get("group") == g for t in trials)
+                                                for g in groups},
+                               "filters": {}}
     for name, f in filters(args.quick).items():
         elf = build_arm(name, f, BUILD / "run", out)
         mcu_lines, stack = qemu_output(elf)
         host = build_host(name, f, BUILD / "run", out, MCU / "harness.c")
         host_lines = _run([host]).stdout.splitlines()
         same = sum(a == b for a, b in zip(mcu_lines, host_lines, strict=False))
-        counts = qemu_count(build_arm(name + "_trace", f, BUILD / "trace", out),
-                            BUILD / f"{name}.trace")[TRACE_FROM:]
+        counts, per_function = qemu_count(build_arm(name + "_trace", f, BUILD / "trace", out),
+                                          BUILD / f"{name}.trace", skip=TRACE_FROM)
+        counts = counts[TRACE_FROM:]
+        # where the instructions go: the same build with the kernel functions not inlined
+        # (each then costs its call and return too), per function and update
+        parts = None
+        if name.startswith("rotorfusion") and not args.quick:
+            g = dict(f, defs=[*f["defs"], "-DRF_INLINE=__attribute__((noinline))"])
+            parts = qemu_count(build_arm(name + "_parts", g, BUILD / "trace", out),
+                               BUILD / f"{name}_parts.trace", skip=TRACE_FROM)[1]
         sz = size(elf)
-        acc = accuracy(build_host(name, f, BUILD / "run", out, MCU / "host_stream.c"), rec,
-                       f["frame"])
+        host_stream = build_host(name, f, BUILD / "run", out, MCU / "host_stream.c")
+        acc = {t.name: accuracy(host_stream, t, f["frame"]) for t in trials}
         results["filters"][name] = {
             "what": f["what"], "samples": len(mcu_lines), "bit_equal_samples": same,
             "bit_equal": same == len(mcu_lines) == len(host_lines) == args.samples,
@@ -275,7 +324,11 @@ def main(argv: list[str] | None = None) -> int:
                              "max": int(max(counts)), "updates": len(counts)},
             "flash_bytes": sz["text"] + sz["data"] - base["text"] - base["data"],
             "ram_bytes": sz["data"] + sz["bss"] - base["data"] - base["bss"],
-            "stack_bytes": stack - base_stack, "broad02_host": acc,
+            "stack_bytes": stack - base_stack, "per_function": per_function,
+            "per_function_noinline": parts, "broad_host": acc,
+            "broad_mean": _mean(acc.values()),
+            "broad_groups": {g: _mean(acc[t.name] for t in trials if t.meta.get("group") == g)
+                             for g in groups},
         }
         print(name, json.dumps(results["filters"][name]))
     if not args.no_write:
@@ -286,11 +339,20 @@ def main(argv: list[str] | None = None) -> int:
                     if n.startswith("rotorfusion")) else 1
 
 
+def _mean(results: Any) -> dict[str, float]:
+    """Plain mean over trials of each RMSE (BROAD's average, as evaluation.Evaluation.mean)."""
+    rows = list(results)
+    keys = ("total_deg", "heading_deg", "inclination_deg")
+    return {k: float(np.mean([r[k] for r in rows])) for k in keys}
+
+
 def _bits(r: dict[str, Any]) -> str:
     return "yes" if r["bit_equal"] else f"no ({r['bit_equal_samples']}/{r['samples']})"
 
 
 def markdown(res: dict[str, Any]) -> str:
+    fl = res["filters"]
+    fusion = fl.get("fusion", {}).get("instructions", {}).get("mean")
     lines = [
         "# rotorfusion on a Cortex-M4F (QEMU mps2-an386), beside Fusion and vqf",
         "",
@@ -298,7 +360,10 @@ def markdown(res: dict[str, Any]) -> str:
         "the same compiler and flags:",
         "",
         f"`arm-none-eabi-gcc {res['flags']}` (C: `-std=c99`; C++: `-std=c++11 -fno-exceptions "
-        "-fno-rtti`), newlib-nano, `--gc-sections`.",
+        "-fno-rtti`), newlib-nano, `--gc-sections`. rotorfusion is built for its preset's "
+        "switches (`-DRF_SPEC=RF_SPEC_PAPER` / `RF_SPEC_DEFAULT`: the switches are compile-time "
+        "constants, the code of every feature the preset switches off is gone) and, for "
+        "comparison, generic (the switches read from the coefficients: any configuration).",
         "",
         f"Instructions: executed per update (`filt_update`: the filter's update call and the "
         f"adapter's few instructions around it), counted exactly in QEMU's `-singlestep -d "
@@ -307,24 +372,59 @@ def markdown(res: dict[str, Any]) -> str:
         "text+data of the firmware minus that of the same harness without a filter (libm and "
         "libgcc routines the filter pulls in included). RAM: its data+bss (the filter objects, "
         "static) and the stack depth beyond the harness's own (painted stack). Accuracy: the "
-        "host build (gcc, float, the same sources and flags but the CPU ones) over the whole of "
-        "BROAD trial 02 (the only trial on this machine), RMSE in degrees "
-        "(`rotorfusion.metrics.rmse`). `bit-equal`: every output float of the "
+        f"host build (gcc, float, the same sources and flags but the CPU ones) over each of the "
+        f"{res['trials']} BROAD developer trials in `/work/shared/data/broad/`, RMSE in degrees "
+        "(`rotorfusion.metrics.rmse`), the plain mean over the trials (BROAD's average). "
+        "`bit-equal`: every output float of the "
         f"{res['excerpt'][1]}-sample excerpt on the emulated chip equals the host build's.",
         "",
-        "| filter | instructions / update (mean, min–max) | flash, B | RAM static + stack, B "
-        "| BROAD 02 total RMSE, ° | heading / inclination, ° | bit-equal to host |",
-        "|---|---|---|---|---|---|---|",
+        f"| filter | instructions / update (mean, min–max) | vs Fusion | flash, B | RAM static + "
+        f"stack, B | BROAD mean total RMSE ({res['trials']} trials), ° | heading / inclination, ° "
+        "| bit-equal to host |",
+        "|---|---|---:|---|---|---|---|---|",
     ]
-    for r in res["filters"].values():
-        ins, acc = r["instructions"], r["broad02_host"]
+    for r in fl.values():
+        ins, acc = r["instructions"], r["broad_mean"]
+        ratio = f"{ins['mean'] / fusion:.2f}×" if fusion else "–"
         lines.append(
-            f"| {r['what']} | {ins['mean']:,.0f} ({ins['min']:,}–{ins['max']:,}) | "
+            f"| {r['what']} | {ins['mean']:,.0f} ({ins['min']:,}–{ins['max']:,}) | {ratio} | "
             f"{r['flash_bytes']:,} | {r['ram_bytes']:,} + {r['stack_bytes']:,} | "
-            f"{acc.get('total_deg', float('nan')):.2f} | {acc.get('heading_deg', float('nan')):.2f} / "
-            f"{acc.get('inclination_deg', float('nan')):.2f} | "
+            f"{acc['total_deg']:.2f} | {acc['heading_deg']:.2f} / {acc['inclination_deg']:.2f} | "
             f"{_bits(r)} |")
-    return "\n".join(lines) + "\n"
+    names = list(fl)
+    groups = list(next(iter(fl.values()))["broad_groups"]) if fl else []
+    lines += ["", "## Mean total RMSE (°) per BROAD group (host builds)", "",
+              "| group | trials | " + " | ".join(fl[n]["what"].split(",")[0] + (
+                  " (generic)" if n.endswith("_generic") else "") for n in names) + " |",
+              "|---|---:|" + "---:|" * len(names)]
+    for g in groups:
+        lines.append(f"| {g} | {res['group_trials'][g]} | " + " | ".join(
+            f"{fl[n]['broad_groups'][g]['total_deg']:.2f}" for n in names) + " |")
+    lines += ["", "## Total RMSE (°) per trial (host builds)", "",
+              "| trial | " + " | ".join(n for n in names) + " |", "|---|" + "---:|" * len(names)]
+    for t in next(iter(fl.values()))["broad_host"] if fl else []:
+        lines.append(f"| {t} | " + " | ".join(f"{fl[n]['broad_host'][t]['total_deg']:.2f}"
+                                             for n in names) + " |")
+    lines += ["", "## Where the instructions go", "",
+              "Mean instructions per update in each function of the traced build (the kernel "
+              "functions are inlined into `rf_step`; what remains apart are libm/libgcc routines "
+              "and the adapter), and, in the column `not inlined`, of the same build compiled "
+              "with `-DRF_INLINE=__attribute__((noinline))` so that each kernel function of "
+              "`csrc/rotorfusion.c` (`rf_k_*`, named after `kernel.py`'s functions) is counted "
+              "on its own (its call, return and argument passing included: that build executes "
+              "more instructions in all).", ""]
+    for n, r in fl.items():
+        if not n.startswith("rotorfusion") or n.endswith("_generic"):
+            continue
+        lines += [f"**{r['what']}**", "", "| function | instructions / update |", "|---|---:|"]
+        lines += [f"| `{k}` | {v:,.1f} |" for k, v in r["per_function"].items()]
+        if r.get("per_function_noinline"):
+            parts = r["per_function_noinline"]
+            lines += ["", f"not inlined (total {sum(parts.values()):,.0f}):", "",
+                      "| function | instructions / update |", "|---|---:|"]
+            lines += [f"| `{k}` | {v:,.1f} |" for k, v in parts.items()]
+        lines.append("")
+    return "\n".join(lines).rstrip("\n") + "\n"
 
 
 if __name__ == "__main__":

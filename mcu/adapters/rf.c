@@ -1,5 +1,7 @@
 /* rotorfusion: the generated csrc/rotorfusion.c, float build, FilterParams() or (RF_PAPER)
- * FilterParams.paper(); output ENU (BROAD's frame is handled on the host). */
+ * FilterParams.paper(); output ENU (BROAD's frame is handled on the host). Built generic or
+ * for the preset's switches (-DRF_SPEC=RF_SPEC_PAPER / RF_SPEC_DEFAULT), which the set-up
+ * checks against the coefficients (rf_spec). */
 #include "rotorfusion.h"
 static rf_state st;
 static rf_coef cf;
@@ -16,6 +18,11 @@ void filt_init(float rate)
     rf_params_default(&p);
 #endif
     rf_coefficients(&p, RF_FRAME_ENU, 1, &cf);
+#ifdef RF_SPEC
+    if (rf_spec(&cf) != RF_SPEC) {
+        __builtin_trap(); /* a build for other switches than these coefficients. */
+    }
+#endif
     dt = 1.0f / rate;
     rf_weights(&p, (double)dt, &k, &kh);
     rf_init(&st);

@@ -4,5 +4,6 @@
 #define RF_SPEC RF_SPEC_DEFAULT
 #define ENGINE(name) name##32_default
 #include "rotorfusion.h"
+#include "_engine_spec.h"
 #include "rotorfusion.c"
 #include "_engine_loops.h"

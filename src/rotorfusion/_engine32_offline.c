@@ -4,6 +4,7 @@
 #define RF_SPEC RF_SPEC_OFFLINE
 #define ENGINE(name) name##32_offline
 #include "rotorfusion.h"
+#include "_engine_spec.h"
 #if RF_SPEC_OFFLINE != RF_SPEC_DEFAULT && RF_SPEC_OFFLINE != RF_SPEC_PAPER
 #include "rotorfusion.c"
 #include "_engine_loops.h"

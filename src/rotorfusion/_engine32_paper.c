@@ -4,6 +4,7 @@
 #define RF_SPEC RF_SPEC_PAPER
 #define ENGINE(name) name##32_paper
 #include "rotorfusion.h"
+#include "_engine_spec.h"
 #if RF_SPEC_PAPER != RF_SPEC_DEFAULT
 #include "rotorfusion.c"
 #include "_engine_loops.h"

@@ -5,5 +5,6 @@
 #define RF_SPEC RF_SPEC_DEFAULT
 #define ENGINE(name) name##64_default
 #include "rotorfusion.h"
+#include "_engine_spec.h"
 #include "rotorfusion.c"
 #include "_engine_loops.h"

@@ -8,10 +8,14 @@
 #include <stdint.h>
 #include <string.h>
 
+#ifndef RF_CLONES
+#define RF_CLONES /* _engine_spec.h: the target_clones of a specialised build */
+#endif
+
 /* kernel.run: the step over n samples. dt has ndt entries (1: constant), k nk rows (k, kh);
  * mag NULL or with a row per sample (read only when cf[C_HAS_MAG]); out_bias, out_gate NULL to
  * skip them. The state and the coefficients live in local copies during the loop. */
-void ENGINE(rf_run)(RF_REAL *state, const RF_REAL *coef, ptrdiff_t n, const RF_REAL *gyr,
+RF_CLONES void ENGINE(rf_run)(RF_REAL *state, const RF_REAL *coef, ptrdiff_t n, const RF_REAL *gyr,
                     const RF_REAL *acc, const RF_REAL *mag, const RF_REAL *dt, ptrdiff_t ndt,
                     const RF_REAL *k, ptrdiff_t nk, RF_REAL *out_q, uint8_t *out_flags,
                     RF_REAL *out_bias, RF_REAL *out_gate)
@@ -74,7 +78,7 @@ int ENGINE(rf_spec_raw)(const RF_REAL *cf)
 #ifdef RF_DOUBLE
 /* kernel.update_core on the streaming filter's buffer (B_* layout), with the signature of
  * kernel.update_raw: the C callback of rotorfusion._fastupdate. */
-long long ENGINE(rf_update_raw)(double *buf, double *g, double *a, double *m, long long has_mag)
+RF_CLONES long long ENGINE(rf_update_raw)(double *buf, double *g, double *a, double *m, long long has_mag)
 {
     const long long row = (long long)buf[RF_B_ROW];
     const double *cf = buf + (has_mag ? RF_B_CF_MAG : RF_B_CF_NOMAG);
