@@ -339,6 +339,50 @@ def main(argv: list[str] | None = None) -> int:
                     if n.startswith("rotorfusion")) else 1
 
 
+def _targets(fl: dict[str, Any], fusion: float | None) -> list[str]:
+    """The instruction targets (issue 15): the paper preset under Fusion, the defaults at most
+    twice Fusion, with where the instructions go when they are missed."""
+    if not fusion or "rotorfusion_paper" not in fl or "rotorfusion_default" not in fl:
+        return []
+    paper, default = (fl[n]["instructions"]["mean"] for n in ("rotorfusion_paper",
+                                                              "rotorfusion_default"))
+    gp, gd = (fl.get(n, {}).get("instructions", {}).get("mean") for n in
+              ("rotorfusion_paper_generic", "rotorfusion_default_generic"))
+
+    def top(name: str, k: int) -> str:
+        parts = fl[name].get("per_function_noinline") or {}
+        rows = [(n, v) for n, v in parts.items() if n.startswith("rf_k_")][:k]
+        return ", ".join(f"`{n.split('.')[0][5:]}` {v:,.0f}" for n, v in rows)
+
+    lines = ["", "## Targets", "",
+             "| target | measured | required | met |", "|---|---:|---:|:---:|",
+             f"| paper preset (RF_SPEC build), instructions / update | {paper:,.0f} | < {fusion:,.0f} "
+             f"(Fusion) | {'yes' if paper < fusion else '**no**'} |",
+             f"| defaults (RF_SPEC build), instructions / update | {default:,.0f} | <= "
+             f"{2 * fusion:,.0f} (2× Fusion) | {'yes' if default <= 2 * fusion else '**no**'} |", ""]
+    if gp and gd:
+        lines.append(f"The builds for the presets' switches execute {gp - paper:,.0f} (paper) and "
+                     f"{gd - default:,.0f} (defaults) instructions per update fewer than the generic "
+                     f"build ({gp:,.0f} and {gd:,.0f}), and need about half its flash.")
+    if paper >= fusion or default > 2 * fusion:
+        lines += ["",
+                  "Not met: what is left is the kernel's arithmetic, not switch reads. By function "
+                  "(not-inlined build, below; each figure includes its call overhead): paper "
+                  f"preset {top('rotorfusion_paper', 5)}; defaults {top('rotorfusion_default', 6)}. "
+                  "In the paper preset the step itself (validity checks of every sample — gap, "
+                  "finite and in-range gyro and acc, acc and mag norms against their references "
+                  "— the gyro rotor, the prediction, the blend and the renormalisation) and the "
+                  "measured rotor (`triad_rotor`/`dcm_rotor`: two cross products and two "
+                  "normalisations with the fast inverse square root) together exceed Fusion's "
+                  "whole update; in the defaults the extensions alone (the split inclination/"
+                  "heading corrections with their gates and start-up weights, the online "
+                  "hard-iron fit, rest detection and the bias integral) are more than 2× "
+                  "Fusion. Reaching the targets needs a cheaper kernel (fewer per-sample "
+                  "checks in the paper preset, or a preset without the hard-iron fit), a "
+                  "change of `filters/kernel.py`, not of the generator."]
+    return lines
+
+
 def _mean(results: Any) -> dict[str, float]:
     """Plain mean over trials of each RMSE (BROAD's average, as evaluation.Evaluation.mean)."""
     rows = list(results)
@@ -391,6 +435,7 @@ def markdown(res: dict[str, Any]) -> str:
             f"{r['flash_bytes']:,} | {r['ram_bytes']:,} + {r['stack_bytes']:,} | "
             f"{acc['total_deg']:.2f} | {acc['heading_deg']:.2f} / {acc['inclination_deg']:.2f} | "
             f"{_bits(r)} |")
+    lines += _targets(fl, fusion)
     names = list(fl)
     groups = list(next(iter(fl.values()))["broad_groups"]) if fl else []
     lines += ["", "## Mean total RMSE (°) per BROAD group (host builds)", "",
@@ -408,7 +453,7 @@ def markdown(res: dict[str, Any]) -> str:
     lines += ["", "## Where the instructions go", "",
               "Mean instructions per update in each function of the traced build (the kernel "
               "functions are inlined into `rf_step`; what remains apart are libm/libgcc routines "
-              "and the adapter), and, in the column `not inlined`, of the same build compiled "
+              "and the adapter), and, in the second table, of the same build compiled "
               "with `-DRF_INLINE=__attribute__((noinline))` so that each kernel function of "
               "`csrc/rotorfusion.c` (`rf_k_*`, named after `kernel.py`'s functions) is counted "
               "on its own (its call, return and argument passing included: that build executes "
