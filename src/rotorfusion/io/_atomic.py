@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import os
-import tempfile
+import secrets
 from collections.abc import Iterator
 from contextlib import contextmanager, suppress
 from pathlib import Path
@@ -48,16 +48,27 @@ def atomic_output(path: str | os.PathLike[str], mode: str = "w", **open_kwargs: 
     if mode not in ("w", "wb"):
         raise ValueError(f"mode must be 'w' or 'wb', got {mode!r}")
     target = Path(path)
-    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
+    # the name is chosen before the file exists and the file is created inside the try, so a
+    # signal (SIGTERM → an exception) arriving right after the creation still removes it; with
+    # tempfile.mkstemp the file existed a few bytecodes before its name was known here
+    name = str(target.parent / f".{target.name}.{secrets.token_hex(6)}.tmp")
+    tmp: str | None = name
     try:
+        try:
+            fd = os.open(name, os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_BINARY", 0),
+                         0o600)
+        except FileExistsError:  # another writer's file by that name: not ours to remove
+            tmp = None
+            raise
         with os.fdopen(fd, mode, **open_kwargs) as f:
             yield f
             f.flush()
             os.fsync(f.fileno())
         # mkstemp makes the file private (0600); give it the permissions open() would have.
-        os.chmod(tmp, 0o666 & ~_umask())
-        os.replace(tmp, target)
+        os.chmod(name, 0o666 & ~_umask())
+        os.replace(name, target)
     except BaseException:
-        with suppress(FileNotFoundError):
-            os.unlink(tmp)
+        if tmp is not None:
+            with suppress(FileNotFoundError):
+                os.unlink(tmp)
         raise
