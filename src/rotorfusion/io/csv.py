@@ -58,6 +58,7 @@ from .columns import (
     find_columns,
     resolve_units,
 )
+from .fast import parse_numbers
 from .recording import Recording
 from .text import (
     Layout,
@@ -357,7 +358,14 @@ def read_csv(
                      *((columns.time,) if read_time else ()), *(columns.ref or ())]
             ncols = len(names)
             delim, dec = layout.delimiter, layout.decimal
-            reader = csv.reader(source.rows, delimiter=delim, skipinitialspace=delim == " ")
+            # a plain file goes through the compiled parser; damage, pipes, compression: below
+            fast = (parse_numbers(path, lines_before=source.first_line, ncols=ncols, picks=picks,
+                                  text_columns=() if columns.movement is None else (columns.movement,),
+                                  delimiter=delim, decimal=dec)
+                    if compression is None and encoding == "utf-8-sig" and str(path) != "-"
+                    and isinstance(path, (str, os.PathLike)) else None)
+            reader = csv.reader(source.rows if fast is None else iter(()), delimiter=delim,
+                                skipinitialspace=delim == " ")
             base = source.first_line
             blocks: list[np.ndarray] = []
             all_lines: list[int] = []
@@ -404,6 +412,13 @@ def read_csv(
                 all_lines.extend(lines)
                 if progress is not None:
                     progress(len(rows))
+            if fast is not None:
+                blocks.append(fast[0])
+                all_lines = fast[1]  # type: ignore[assignment]
+                if columns.movement is not None:
+                    movement = fast[2][columns.movement]
+                if progress is not None:
+                    progress(len(fast[0]))
         except UnicodeDecodeError:
             # the text layer decodes ahead of the rows: find the line of the first bad byte
             found = _first_undecodable_file(path) if str(path) != "-" and compression is None else None
