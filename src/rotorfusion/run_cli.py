@@ -312,9 +312,7 @@ def _reference_error(rec: Any, q: np.ndarray, frame: str) -> tuple[np.ndarray | 
 
 def _run(args: argparse.Namespace) -> int:
     from .io import read_recording
-    from .io.csv import write_csv
-    from .io.npz import write_npz
-    from .quaternion import euler_from_quaternion
+    from .pipeline import orientation_columns, write_orientation
 
     src, out, plot = _paths(args)
     if plot is not None:
@@ -350,30 +348,12 @@ def _run(args: argparse.Namespace) -> int:
     q = result.quat
     valid = result.valid
     t = rec.time
-    table: dict[str, Any] = {"time": t, "qw": q[:, 0], "qx": q[:, 1], "qy": q[:, 2], "qz": q[:, 3]}
-    if args.euler:
-        with np.errstate(invalid="ignore"):
-            eul = euler_from_quaternion(q, degrees=True)
-        table.update(roll=eul[:, 0], pitch=eul[:, 1], yaw=eul[:, 2])
-    table["valid"] = valid
-    table["flags"] = result.flags
+    table = orientation_columns(t, result, euler=args.euler)
     n = len(rec)
     try:
-        if out.suffix.lower() == ".parquet":
-            from .io.parquet import write_parquet
-
-            write_parquet(out, {**table, "valid": valid})
-        elif out.suffix.lower() == ".npz":
-            arrays: dict[str, Any] = {"time": t, "quat": q, "valid": valid, "flags": result.flags,
-                                      "frame": np.array(args.frame)}
-            if args.euler:
-                arrays["euler_deg"] = eul
-            write_npz(out, arrays)
-        else:
-            formats = {k: _QUAT_FORMAT for k in ("qw", "qx", "qy", "qz")}
-            formats.update({k: _EULER_FORMAT for k in ("roll", "pitch", "yaw") if k in table})
-            with _progress(n, "writing", bar_ok and n > PROGRESS_MIN_ROWS) as update:
-                write_csv(out, table, formats=formats, progress=update)
+        with _progress(n, "writing", bar_ok and n > PROGRESS_MIN_ROWS and out.suffix.lower() == ".csv"
+                       ) as update:
+            write_orientation(out, table, frame=args.frame, progress=update)
     except OSError as exc:
         raise CliError(f"cannot write {out}: {exc.strerror or exc}") from None
     ref, err = _reference_error(rec, q, args.frame)
