@@ -14,11 +14,11 @@ $(BIN)/python:
 	$(BIN)/python -m pip install --quiet --upgrade pip
 
 $(STAMP): pyproject.toml setup.py src/rotorfusion/_fastupdate.c | $(BIN)/python
-	$(BIN)/python -m pip install --quiet -e ".[dev,plot,data,parquet]"
+	$(BIN)/python -m pip install --quiet -e ".[dev,plot,data,parquet,batch]"
 	touch $(STAMP)
 
 $(BENCH_STAMP): $(STAMP)
-	$(BIN)/python -m pip install --quiet -e ".[dev,plot,data,parquet,bench]"
+	$(BIN)/python -m pip install --quiet -e ".[dev,plot,data,parquet,batch,bench]"
 	touch $(BENCH_STAMP)
 
 install: $(STAMP)

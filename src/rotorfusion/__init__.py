@@ -5,7 +5,18 @@ sensor-to-earth orientations, ENU by default; gyroscope rad/s, accelerometer m/s
 magnetometer µT, time s.
 """
 
-from . import conventions, fastmath, io, metrics, perturb, quaternion, simulate, stateful, vectors
+from . import (
+    batch,
+    conventions,
+    fastmath,
+    io,
+    metrics,
+    perturb,
+    quaternion,
+    simulate,
+    stateful,
+    vectors,
+)
 from .conventions import Frame
 from .filters import FilterParams, FusionResult, RotorFilter, fuse
 
@@ -16,6 +27,7 @@ __all__ = [
     "Frame",
     "FusionResult",
     "RotorFilter",
+    "batch",
     "conventions",
     "fastmath",
     "fuse",

@@ -13,7 +13,7 @@ import signal
 import sys
 from collections.abc import Sequence
 
-from . import evaluation, reproduce, run_cli
+from . import batch_cli, evaluation, reproduce, run_cli
 from .errors import CliError
 
 __all__ = ["CliError", "main"]
@@ -36,7 +36,7 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-_COMMAND_MODULES = (evaluation, run_cli, reproduce)  # each: add_parser(subparsers)
+_COMMAND_MODULES = (evaluation, run_cli, batch_cli, reproduce)  # each: add_parser(subparsers)
 
 
 class _Terminated(KeyboardInterrupt):
