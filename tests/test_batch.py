@@ -274,3 +274,19 @@ def test_cli_batch_on_a_scheduler_address_and_resume(tmp_path: Path, client) -> 
     assert cli.main(["batch", str(root), "--out-dir", str(out), "--scheduler", address, "-q"]) == 1
     statuses = {Path(r.input).name: r.status for r in read_manifest(out / MANIFEST_NAME)}
     assert {k for k, v in statuses.items() if v == "skipped"} == {p.name for p in good}
+
+
+@pytest.mark.slow
+def test_evaluate_trials_on_the_cluster_equal_in_process(client) -> None:  # type: ignore[no-untyped-def]
+    from rotorfusion.evaluation import evaluate_trials
+    from rotorfusion.io import Recording
+
+    recs = []
+    for seed in range(3):
+        sim = imu_from_trajectory(random_motion(5.0, RATE, seed=seed), RATE, seed=seed)
+        recs.append(Recording(gyr=sim.gyr, acc=sim.acc, mag=sim.mag, rate=RATE, ref_quat=sim.quat,
+                              name=f"t{seed}"))
+    here = evaluate_trials(recs)
+    there = evaluate_trials(recs, client=client)
+    assert [t.name for t in there.trials] == ["t0", "t1", "t2"]
+    assert [t.results for t in there.trials] == [t.results for t in here.trials]

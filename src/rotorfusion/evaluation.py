@@ -255,14 +255,36 @@ def _items(trials: Any) -> list[Recording | Path]:
     return items
 
 
-def _progress(items: list[Any], enabled: bool) -> Any:
+def _progress(items: Iterable[Any], enabled: bool, total: int | None = None) -> Any:
     if not enabled:
         return items
     try:
         from tqdm import tqdm
     except ImportError:  # the progress extra is optional
         return items
-    return tqdm(items, desc="evaluate", unit="trial", file=sys.stderr, disable=None)
+    return tqdm(items, desc="evaluate", unit="trial", file=sys.stderr, disable=None, total=total)
+
+
+def _evaluate_item(item: Recording | Path, sets: Mapping[str, Any], runnable: list[peer_mod.Peer],
+                   offline: bool, keep_errors: bool) -> TrialEvaluation:
+    """One trial of :func:`evaluate_trials` (a task of the batch engine)."""
+    rec = _check_recording(item if isinstance(item, Recording) else load_broad(item))
+    quats: dict[str, np.ndarray] = {}
+    seconds: dict[str, float] = {}
+    for name, p in sets.items():
+        t0 = time.perf_counter()
+        quats[name] = estimate(rec, p, offline=offline) if isinstance(p, FilterParams) else p(rec)
+        seconds[name] = time.perf_counter() - t0
+    for peer in runnable:
+        t0 = time.perf_counter()
+        quats[peer.name] = peer_mod.run_peer(peer, rec)
+        seconds[peer.name] = time.perf_counter() - t0
+    errors = {m: metrics.sample_errors(q, rec.ref_quat) for m, q in quats.items()}
+    results = {m: metrics.rmse_of(e, rec.ref_quat, rec.movement) for m, e in errors.items()}
+    return TrialEvaluation(
+        name=rec.name, group=str(rec.meta.get("group", "")), n_samples=len(rec), results=results,
+        errors=errors if keep_errors else None, time=rec.time if keep_errors else None,
+        movement=rec.movement if keep_errors else None, seconds=seconds)
 
 
 def evaluate_trials(trials: Any,
@@ -270,7 +292,8 @@ def evaluate_trials(trials: Any,
                     | None = None, *,
                     peers: bool | str | Iterable[str] = False, offline: bool = False,
                     keep_errors: bool = False, progress: bool = False,
-                    label: str = OURS) -> Evaluation:
+                    label: str = OURS, jobs: int = 1, client: Any = None,
+                    scheduler: str | None = None) -> Evaluation:
     """Score our filter (and optionally the peers) on many trials with BROAD's metrics.
 
     Parameters
@@ -295,6 +318,10 @@ def evaluate_trials(trials: Any,
         terminal).
     label : str, default "rotorfusion"
         Label of our filter when ``params`` is a single set.
+    jobs, client, scheduler
+        Where the trials run, as in :func:`rotorfusion.batch.map_tasks`: this process by
+        default, ``jobs`` local workers, or a Dask cluster (parameter sets must then be
+        picklable). The trials keep their order.
 
     Returns
     -------
@@ -315,25 +342,18 @@ def evaluate_trials(trials: Any,
     labels = (*sets, *(p.name for p in chosen))  # unique whether or not a peer is installed
     if len(set(labels)) != len(labels):
         raise ValueError(f"method labels must be unique, got {list(labels)}")
-    out: list[TrialEvaluation] = []
-    for item in _progress(_items(trials), progress):
-        rec = _check_recording(item if isinstance(item, Recording) else load_broad(item))
-        quats: dict[str, np.ndarray] = {}
-        seconds: dict[str, float] = {}
-        for name, p in sets.items():
-            t0 = time.perf_counter()
-            quats[name] = estimate(rec, p, offline=offline) if isinstance(p, FilterParams) else p(rec)
-            seconds[name] = time.perf_counter() - t0
-        for peer in runnable:
-            t0 = time.perf_counter()
-            quats[peer.name] = peer_mod.run_peer(peer, rec)
-            seconds[peer.name] = time.perf_counter() - t0
-        errors = {m: metrics.sample_errors(q, rec.ref_quat) for m, q in quats.items()}
-        results = {m: metrics.rmse_of(e, rec.ref_quat, rec.movement) for m, e in errors.items()}
-        out.append(TrialEvaluation(
-            name=rec.name, group=str(rec.meta.get("group", "")), n_samples=len(rec), results=results,
-            errors=errors if keep_errors else None, time=rec.time if keep_errors else None,
-            movement=rec.movement if keep_errors else None, seconds=seconds))
+    from .batch import map_tasks
+
+    items = _items(trials)
+    done: list[TrialEvaluation | None] = [None] * len(items)
+    # through the batch engine: in this process (jobs=1), local workers or a Dask cluster
+    results = map_tasks(_evaluate_item, items, sets, runnable, offline, keep_errors, jobs=jobs,
+                        client=client, scheduler=scheduler)
+    for i, res in _progress(results, progress, len(items)):  # type: ignore[misc]
+        if isinstance(res, BaseException):
+            raise res
+        done[i] = res
+    out = [t for t in done if t is not None]
     fixed = {k: p for k, p in sets.items() if isinstance(p, FilterParams)}
     return Evaluation(trials=tuple(out), methods=methods, params=fixed, unavailable=unavailable)
 
@@ -406,7 +426,8 @@ def _run(args: argparse.Namespace) -> int:
     peers: bool | list[str] = list(args.peer) if args.peer else bool(args.peers)
     try:
         ev = evaluate_trials(args.paths, {label: params}, peers=peers, offline=args.offline,
-                             keep_errors=args.plot is not None, progress=not args.no_progress)
+                             keep_errors=args.plot is not None, progress=not args.no_progress,
+                             jobs=args.jobs, scheduler=args.scheduler)
     except ModuleNotFoundError as exc:
         raise CliError(str(exc)) from exc
     except (FileNotFoundError, ValueError, TypeError) as exc:
@@ -459,5 +480,8 @@ def add_parser(subparsers: Any) -> argparse.ArgumentParser:
     p.add_argument("--json", metavar="OUT", help="write all results as JSON to OUT")
     p.add_argument("--plot", metavar="DIR", help="write a PNG of the errors over time per trial to DIR")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("-j", "--jobs", type=int, default=1, metavar="N",
+                   help="run the trials in N local worker processes (as rotorfusion batch)")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="run the trials on a Dask cluster")
     p.set_defaults(func=_run)
     return p

@@ -43,6 +43,9 @@ class RunOptions:
         Non-causal processing (``fuse(offline=True)``).
     euler : bool
         Add roll, pitch, yaw (degrees).
+    chunk_rows : int or None
+        Read, fuse and write a CSV or Parquet input this many rows at a time
+        (:mod:`rotorfusion.chunked`); None: only inputs of more than ``STREAM_MIN_ROWS`` rows.
     """
 
     reader: Mapping[str, Any] = field(default_factory=dict)
@@ -50,6 +53,7 @@ class RunOptions:
     frame: str = "ENU"
     offline: bool = False
     euler: bool = False
+    chunk_rows: int | None = None
 
     def key(self) -> str:
         """A text that changes whenever the output would (the resume check compares it)."""
@@ -102,7 +106,8 @@ def write_orientation(out: str | os.PathLike[str], table: Mapping[str, np.ndarra
     if suffix == ".parquet":
         from .io.parquet import write_parquet
 
-        write_parquet(out, table)
+        # (uint16 flags whether or not rows were held: one schema, also for chunked outputs)
+        write_parquet(out, {**table, "flags": np.asarray(table["flags"]).astype(np.uint16)})
     elif suffix == ".npz":
         arrays: dict[str, Any] = {"time": table["time"],
                                   "quat": np.column_stack([table[k] for k in ("qw", "qx", "qy", "qz")]),
@@ -141,9 +146,13 @@ def process_file(src: Any, out: str | os.PathLike[str], options: RunOptions) -> 
     ValueError, OSError, ModuleNotFoundError
         What reading, fusing or writing raise (a damaged file, units the data cannot settle).
     """
+    from . import chunked
     from .io import read_recording
     from .io.recording import fuse_recording
 
+    if chunked.wants_chunks(src, out, options):
+        return chunked.process_chunked(src, out, options,
+                                       chunk_rows=options.chunk_rows or chunked.CHUNK_ROWS)
     t0 = time.perf_counter()
     rec = read_recording(src, **{k: v for k, v in options.reader.items() if v is not None},
                          frame=options.frame)

@@ -159,6 +159,10 @@ def add_parser(subparsers: Any) -> None:
     run.add_argument("--offline", action="store_true",
                      help="non-causal processing of the whole recording (fuse(offline=True))")
     run.add_argument("--plot", metavar="FILE", help="also draw roll/pitch/yaw to FILE (.png/.pdf/.svg)")
+    run.add_argument("--chunk-rows", type=int, metavar="N",
+                     help="read, fuse and write a CSV or Parquet file N rows at a time, in bounded "
+                          "memory (the default for files of more than 20 million rows; units "
+                          "from the first chunk)")
     run.add_argument("-q", "--quiet", action="store_true", help="no progress bar and no notes")
     run.set_defaults(func=_run)
     stream = subparsers.add_parser(
@@ -322,6 +326,8 @@ def _run(args: argparse.Namespace) -> int:
             raise CliError("--plot needs matplotlib: pip install rotorfusion[plot]")
     params = _params(args, offline=args.offline)
     options = _reader_options(args)
+    if _chunked(args, src, out, plot, options):
+        return 0
     is_csv = isinstance(src, Path) and src.suffix.lower() in (".csv", ".tsv", ".txt")
     bar_ok = not args.quiet and hasattr(sys.stderr, "isatty") and sys.stderr.isatty()
     lines = _count_lines(src) if bar_ok and is_csv else 0
@@ -376,6 +382,36 @@ def _run(args: argparse.Namespace) -> int:
             raise CliError(f"cannot write {plot}: {exc.strerror or exc}") from None
         _note(f"wrote {plot}", args.quiet)
     return 0
+
+
+def _chunked(args: argparse.Namespace, src: Any, out: Path, plot: Path | None,
+             options: dict[str, Any]) -> bool:
+    """Run a large (or ``--chunk-rows``) CSV/Parquet input in chunks; whether it was."""
+    from . import chunked
+    from .pipeline import RunOptions
+
+    if args.chunk_rows is not None and args.chunk_rows < 2:
+        raise CliError(f"--chunk-rows must be at least 2, got {args.chunk_rows}")
+    opts = RunOptions(reader=options, params=_params(args, offline=args.offline), frame=args.frame,
+                      offline=args.offline, euler=args.euler, chunk_rows=args.chunk_rows)
+    if plot is not None or not chunked.wants_chunks(src, out, opts):
+        if args.chunk_rows is not None:
+            raise CliError("--chunk-rows: only a CSV or Parquet file into a .csv or .parquet output, "
+                           "without --offline or --plot, can be processed in chunks")
+        return False
+    bar_ok = not args.quiet and hasattr(sys.stderr, "isatty") and sys.stderr.isatty()
+    try:
+        with _progress(chunked.estimated_rows(src), "fusing", bar_ok) as update:
+            summary = chunked.process_chunked(src, out, opts, progress=update,
+                                              chunk_rows=args.chunk_rows or chunked.CHUNK_ROWS)
+    except (ModuleNotFoundError, ValueError) as exc:
+        raise CliError(str(exc)) from None
+    except OSError as exc:
+        raise CliError(f"{src}: {exc.strerror or exc}") from None
+    for found in summary.notes:
+        _found(found, args.quiet)
+    _note(f"wrote {out}: {summary.rows} rows, {summary.rows - summary.flagged} valid", args.quiet)
+    return True
 
 
 # --- stream -----------------------------------------------------------------------------------
