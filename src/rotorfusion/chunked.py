@@ -26,8 +26,8 @@ from .pipeline import RunOptions, RunSummary, orientation_columns
 __all__ = ["CHUNK_ROWS", "STREAM_MIN_ROWS", "can_stream", "estimated_rows", "process_chunked",
            "wants_chunks"]
 
-#: Rows per chunk by default (≈ 80 MB of a 10-column input).
-CHUNK_ROWS = 1_000_000
+#: Rows per chunk by default (≈ 20 MB of a 10-column input; a chunk costs ~5× that in flight).
+CHUNK_ROWS = 250_000
 #: ``run`` and ``batch`` stream inputs estimated to hold more rows than this.
 STREAM_MIN_ROWS = 20_000_000
 
@@ -118,7 +118,8 @@ def _csv_chunks(path: Path, options: RunOptions, chunk_rows: int) -> tuple[Any, 
     def gen() -> Iterator[tuple[np.ndarray, np.ndarray | None]]:
         with pa.OSFile(str(path), "rb") as f:
             f.seek(offset)
-            block = max(1 << 16, min(chunk_rows * bytes_per_row, 1 << 28))
+            # (small blocks: the reader keeps several in flight; _rechunk makes the chunks)
+            block = max(1 << 16, min(chunk_rows * bytes_per_row, 1 << 23))
             reader = pc.open_csv(
                 f, read_options=pc.ReadOptions(column_names=cols, block_size=block),
                 parse_options=pc.ParseOptions(delimiter=layout.delimiter, quote_char=False,
