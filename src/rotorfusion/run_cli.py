@@ -159,6 +159,10 @@ def add_parser(subparsers: Any) -> None:
     run.add_argument("--offline", action="store_true",
                      help="non-causal processing of the whole recording (fuse(offline=True))")
     run.add_argument("--plot", metavar="FILE", help="also draw roll/pitch/yaw to FILE (.png/.pdf/.svg)")
+    run.add_argument("--chunk-rows", type=int, metavar="N",
+                     help="read, fuse and write a CSV or Parquet file N rows at a time, in bounded "
+                          "memory (the default for files of more than 20 million rows; units "
+                          "from the first chunk)")
     run.add_argument("-q", "--quiet", action="store_true", help="no progress bar and no notes")
     run.set_defaults(func=_run)
     stream = subparsers.add_parser(
@@ -312,9 +316,7 @@ def _reference_error(rec: Any, q: np.ndarray, frame: str) -> tuple[np.ndarray | 
 
 def _run(args: argparse.Namespace) -> int:
     from .io import read_recording
-    from .io.csv import write_csv
-    from .io.npz import write_npz
-    from .quaternion import euler_from_quaternion
+    from .pipeline import orientation_columns, write_orientation
 
     src, out, plot = _paths(args)
     if plot is not None:
@@ -324,6 +326,8 @@ def _run(args: argparse.Namespace) -> int:
             raise CliError("--plot needs matplotlib: pip install rotorfusion[plot]")
     params = _params(args, offline=args.offline)
     options = _reader_options(args)
+    if _chunked(args, src, out, plot, options):
+        return 0
     is_csv = isinstance(src, Path) and src.suffix.lower() in (".csv", ".tsv", ".txt")
     bar_ok = not args.quiet and hasattr(sys.stderr, "isatty") and sys.stderr.isatty()
     lines = _count_lines(src) if bar_ok and is_csv else 0
@@ -350,30 +354,12 @@ def _run(args: argparse.Namespace) -> int:
     q = result.quat
     valid = result.valid
     t = rec.time
-    table: dict[str, Any] = {"time": t, "qw": q[:, 0], "qx": q[:, 1], "qy": q[:, 2], "qz": q[:, 3]}
-    if args.euler:
-        with np.errstate(invalid="ignore"):
-            eul = euler_from_quaternion(q, degrees=True)
-        table.update(roll=eul[:, 0], pitch=eul[:, 1], yaw=eul[:, 2])
-    table["valid"] = valid
-    table["flags"] = result.flags
+    table = orientation_columns(t, result, euler=args.euler)
     n = len(rec)
     try:
-        if out.suffix.lower() == ".parquet":
-            from .io.parquet import write_parquet
-
-            write_parquet(out, {**table, "valid": valid})
-        elif out.suffix.lower() == ".npz":
-            arrays: dict[str, Any] = {"time": t, "quat": q, "valid": valid, "flags": result.flags,
-                                      "frame": np.array(args.frame)}
-            if args.euler:
-                arrays["euler_deg"] = eul
-            write_npz(out, arrays)
-        else:
-            formats = {k: _QUAT_FORMAT for k in ("qw", "qx", "qy", "qz")}
-            formats.update({k: _EULER_FORMAT for k in ("roll", "pitch", "yaw") if k in table})
-            with _progress(n, "writing", bar_ok and n > PROGRESS_MIN_ROWS) as update:
-                write_csv(out, table, formats=formats, progress=update)
+        with _progress(n, "writing", bar_ok and n > PROGRESS_MIN_ROWS and out.suffix.lower() == ".csv"
+                       ) as update:
+            write_orientation(out, table, frame=args.frame, progress=update)
     except OSError as exc:
         raise CliError(f"cannot write {out}: {exc.strerror or exc}") from None
     ref, err = _reference_error(rec, q, args.frame)
@@ -396,6 +382,36 @@ def _run(args: argparse.Namespace) -> int:
             raise CliError(f"cannot write {plot}: {exc.strerror or exc}") from None
         _note(f"wrote {plot}", args.quiet)
     return 0
+
+
+def _chunked(args: argparse.Namespace, src: Any, out: Path, plot: Path | None,
+             options: dict[str, Any]) -> bool:
+    """Run a large (or ``--chunk-rows``) CSV/Parquet input in chunks; whether it was."""
+    from . import chunked
+    from .pipeline import RunOptions
+
+    if args.chunk_rows is not None and args.chunk_rows < 2:
+        raise CliError(f"--chunk-rows must be at least 2, got {args.chunk_rows}")
+    opts = RunOptions(reader=options, params=_params(args, offline=args.offline), frame=args.frame,
+                      offline=args.offline, euler=args.euler, chunk_rows=args.chunk_rows)
+    if plot is not None or not chunked.wants_chunks(src, out, opts):
+        if args.chunk_rows is not None:
+            raise CliError("--chunk-rows: only a CSV or Parquet file into a .csv or .parquet output, "
+                           "without --offline or --plot, can be processed in chunks")
+        return False
+    bar_ok = not args.quiet and hasattr(sys.stderr, "isatty") and sys.stderr.isatty()
+    try:
+        with _progress(chunked.estimated_rows(src), "fusing", bar_ok) as update:
+            summary = chunked.process_chunked(src, out, opts, progress=update,
+                                              chunk_rows=args.chunk_rows or chunked.CHUNK_ROWS)
+    except (ModuleNotFoundError, ValueError) as exc:
+        raise CliError(str(exc)) from None
+    except OSError as exc:
+        raise CliError(f"{src}: {exc.strerror or exc}") from None
+    for found in summary.notes:
+        _found(found, args.quiet)
+    _note(f"wrote {out}: {summary.rows} rows, {summary.rows - summary.flagged} valid", args.quiet)
+    return True
 
 
 # --- stream -----------------------------------------------------------------------------------
