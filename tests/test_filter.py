@@ -661,3 +661,20 @@ def test_version_1_state_keeps_orientation_and_bias():
     assert f.state["version"] == 2
     np.testing.assert_array_equal(f.state["quat_nwu"], q_nwu)
     np.testing.assert_array_equal(f.state["gyr_bias"], bias)
+
+
+def test_unaligned_inputs_are_taken():
+    # arrays rebuilt from shared buffers (a Dask worker, a memory map at an odd offset) can be
+    # unaligned; fuse copies them where needed and gives what the aligned copies give
+    n = 2000
+    rng = np.random.default_rng(3)
+    data = np.concatenate([rng.normal(0, 0.3, (n, 3)), rng.normal(0, 0.2, (n, 3)) + [0, 0, 9.81],
+                           rng.normal(0, 0.5, (n, 3)) + [0, 20, -40]], axis=1)
+    raw = bytearray(data.nbytes + 1)
+    odd = np.frombuffer(memoryview(raw)[1:], dtype=np.float64).reshape(n, 9)
+    odd[:] = data
+    assert not odd.flags.aligned
+    res = rf.fuse(odd[:, :3], odd[:, 3:6], odd[:, 6:], rate=100.0)
+    ref = rf.fuse(data[:, :3].copy(), data[:, 3:6].copy(), data[:, 6:].copy(), rate=100.0)
+    np.testing.assert_array_equal(res.quat, ref.quat)
+    np.testing.assert_array_equal(res.flags, ref.flags)

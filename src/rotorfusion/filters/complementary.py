@@ -380,11 +380,11 @@ def run_pass(g: FloatArray, a: FloatArray, m: FloatArray | None, dt: np.ndarray,
     out_flags = np.empty(n, dtype=np.uint8)
     out_bias = np.empty((n, 3), dtype=dtype)
     out_gate = np.empty((n, 2), dtype=dtype)
-    mm = np.zeros((1, 3), dtype=dtype) if m is None else np.ascontiguousarray(m, dtype=dtype)
+    mm = np.zeros((1, 3), dtype=dtype) if m is None else _c_array(m, dtype)
     s = st if st.dtype == dtype else st.astype(dtype)
     # the C engine where it was built (filters/engine.py), else the numba build
     run = E.run if E.engine is not None else _batch_kernel(K.run, dtype, cf)
-    run(np.ascontiguousarray(g), np.ascontiguousarray(a, dtype=dtype), mm,
+    run(_c_array(g, dtype), _c_array(a, dtype), mm,
         dt.astype(dtype, copy=False), k, cf, s, out_q, out_flags, out_bias, out_gate)
     if s is not st:
         st[:] = s
@@ -398,12 +398,19 @@ def mag_offset_of(st: np.ndarray) -> FloatArray:
     return np.where(st[..., K.S_HOK, None] != 0, h, 0.0).astype(np.float64)
 
 
+def _c_array(x: Any, dtype: Any) -> FloatArray:
+    """``x`` as a C-contiguous, aligned array of ``dtype`` (a copy only where needed): arrays
+    rebuilt from pickles or shared buffers (e.g. on a Dask worker) may be unaligned, which the
+    compiled loops do not take."""
+    return np.require(x, dtype=dtype, requirements=["C_CONTIGUOUS", "ALIGNED"])
+
+
 def _check_stack(x: Any, name: str, shape: tuple[int, ...], dtype: np.dtype) -> FloatArray:
     arr = as_float_array(x, name, dtype=dtype)
     if arr.shape != shape:
         raise ValueError(f"{name} must have shape {shape} like gyr (S sensors, N samples, 3), "
                          f"got shape {arr.shape}")
-    return np.ascontiguousarray(arr)
+    return _c_array(arr, dtype)
 
 
 def _fuse_sensors(g: FloatArray, acc: Any, mag: Any, rate: Any, timestamps: Any,
@@ -413,7 +420,7 @@ def _fuse_sensors(g: FloatArray, acc: Any, mag: Any, rate: Any, timestamps: Any,
     if g.shape[2] != 3:
         raise ValueError(f"gyr must have shape (N, 3) or (S, N, 3), got shape {g.shape}")
     ns, n = g.shape[0], g.shape[1]
-    g = np.ascontiguousarray(g)
+    g = _c_array(g, dtype)
     a = _check_stack(acc, "acc", g.shape, dtype)
     m = None if mag is None else _check_stack(mag, "mag", g.shape, dtype)
     if timestamps is not None and np.ndim(timestamps) == 2:
