@@ -343,6 +343,7 @@ def step(st, cf, gx, gy, gz, ax, ay, az, mx, my, mz, dt, k, kh):  # type: ignore
     split = switch(cf, C_SPLIT)
     if init and dt > cf[C_GAP]:  # do not integrate across a gap: start again from the measurement
         init = False
+        st[S_INIT] = ZERO  # also when this sample is unusable: the next valid one starts again
         flags |= FLAG_GAP
     if not (np.isfinite(gx) and np.isfinite(gy) and np.isfinite(gz)):
         return flags | FLAG_GYR_INVALID | (0 if init else FLAG_UNINITIALIZED)  # hold the state
