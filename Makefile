@@ -1,6 +1,7 @@
 # rotorfusion: two commands set everything up on a fresh machine.
 #   make demo   creates .venv, installs, runs the main job on the bundled recording
-#   make test   creates .venv, installs, runs ruff, mypy and the whole test suite
+#   make test   creates .venv, installs (with the bench extra: the peer filters vqf, imufusion
+#               and ahrs, so that the comparisons with them run), runs ruff, mypy and every test
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
@@ -26,7 +27,7 @@ install: $(STAMP)
 lint: $(STAMP)
 	$(BIN)/ruff check .
 
-test: $(STAMP)
+test: $(BENCH_STAMP)
 	$(BIN)/ruff check .
 	$(BIN)/mypy
 	$(BIN)/python -m pytest -q

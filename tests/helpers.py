@@ -82,3 +82,60 @@ def simulate_acc_mag(
     acc = inv.apply(GRAVITY * up)
     mag = inv.apply(np.array(np.broadcast_to(field, (len(rotations), 3))))
     return acc, mag
+
+
+class Motion:
+    """Sensor readings of a motion whose truth scipy integrated (no rotorfusion involved).
+
+    ``quat[i]`` is the sensor-to-``frame`` orientation at sample ``i``, ``q_before`` the one a
+    step before sample 0, and ``gyr[i]`` the constant body rate that turns ``quat[i − 1]`` into
+    ``quat[i]`` in ``1/rate`` s: exact for a filter with the exact gyro rotor.
+    """
+
+    def __init__(self, gyr: np.ndarray, acc: np.ndarray, mag: np.ndarray, quat: np.ndarray,
+                 q_before: np.ndarray, rate: float) -> None:
+        self.gyr, self.acc, self.mag, self.quat = gyr, acc, mag, quat
+        self.q_before, self.rate = q_before, rate
+
+
+def scipy_motion(duration: float, rate: float, *, seed: int, max_rate_dps: float = 200.0,
+                 frame: str = "ENU", noise: tuple[float, float, float] | None = None,
+                 gyr_bias: tuple[float, float, float] = (0.0, 0.0, 0.0)) -> Motion:
+    """A random smooth rotation about changing axes, integrated step by step with scipy.
+
+    The body rate is a sum of random sinusoids (0.05–1 Hz per axis) scaled to
+    ``max_rate_dps``; ``R_i = R_{i−1} · exp(ω_i / rate)``. ``noise`` is the white-noise standard
+    deviation of (gyr rad/s, acc m/s², mag µT); ``gyr_bias`` (rad/s) is added to every gyro
+    reading.
+    """
+    rng = np.random.default_rng(seed)
+    n = round(duration * rate)
+    t = np.arange(n) / rate
+    freq = rng.uniform(0.05, 1.0, size=(3, 3))
+    phase = rng.uniform(0.0, 2 * np.pi, size=(3, 3))
+    amp = rng.uniform(0.3, 1.0, size=(3, 3))
+    w = np.stack([np.sum(amp[a, :, None] * np.sin(2 * np.pi * freq[a, :, None] * t + phase[a, :, None]),
+                         axis=0) for a in range(3)], axis=1)
+    w *= np.radians(max_rate_dps) / np.abs(w).max()
+    r = Rotation.from_quat(rng.normal(size=4))
+    before = r
+    steps = Rotation.from_rotvec(w / rate)
+    quats = np.empty((n, 4))
+    for i in range(n):
+        r = r * steps[i]
+        quats[i] = r.as_quat(scalar_first=True)
+    to_frame = Rotation.from_matrix(enu_to_frame(frame))
+    truth = to_frame * Rotation.from_quat(quats, scalar_first=True)
+    acc, mag = simulate_acc_mag(truth, frame)
+    gyr = w + np.asarray(gyr_bias)
+    if noise is not None:
+        gyr = gyr + rng.normal(scale=noise[0], size=gyr.shape)
+        acc = acc + rng.normal(scale=noise[1], size=acc.shape)
+        mag = mag + rng.normal(scale=noise[2], size=mag.shape)
+    return Motion(gyr, acc, mag, truth.as_quat(scalar_first=True),
+                  (to_frame * before).as_quat(scalar_first=True), rate)
+
+
+def angle_deg(q: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """Angle between sensor-to-earth orientations, degrees, by scipy."""
+    return np.degrees((to_scipy(q).inv() * to_scipy(truth)).magnitude())

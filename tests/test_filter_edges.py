@@ -1,0 +1,335 @@
+"""Every documented rule of the filter at its edge: just inside and just outside.
+
+The sensor data and the truth are built here with scipy (``helpers``), and the expected numbers
+from closed forms, never from rotorfusion itself.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from helpers import FIELD, GRAVITY, angle_deg, simulate_acc_mag
+from scipy.spatial.transform import Rotation
+
+import rotorfusion as rf
+from rotorfusion.filters import kernel as K
+
+#: The paper's single blend, accurate rotor and square root, no extensions.
+PLAIN = rf.FilterParams.paper(gyro_rotor="exact", inv_sqrt="exact", tau=1.0)
+
+
+def still(n: int, rotation: Rotation | None = None, frame: str = "ENU"):
+    """``n`` samples of a sensor held still at ``rotation`` (identity: sensor axes = ENU)."""
+    r = Rotation.identity() if rotation is None else rotation
+    acc, mag = simulate_acc_mag(Rotation.concatenate([r] * n), frame)
+    return np.zeros((n, 3)), acc, mag, r.as_quat(scalar_first=True)
+
+
+def heading_error(theta_deg: float) -> np.ndarray:
+    """Sensor-to-ENU orientation of a sensor whose axes are ENU but seen turned about up."""
+    return Rotation.from_rotvec([0.0, 0.0, math.radians(theta_deg)]).as_quat(scalar_first=True)
+
+
+def blend_closed_form(theta0: float, k: float, n: int) -> np.ndarray:
+    """Angles after each of ``n`` blends ``normalize((1 − k) e + k·1)`` of an error rotor ``e``
+    about a fixed axis with the identity: ``θ' = 2 atan2((1 − k) sin(θ/2), (1 − k) cos(θ/2) + k)``."""
+    out, th = np.empty(n), theta0
+    for i in range(n):
+        th = 2.0 * math.atan2((1.0 - k) * math.sin(th / 2), (1.0 - k) * math.cos(th / 2) + k)
+        out[i] = th
+    return np.degrees(out)
+
+
+# --- the gyro's and the accelerometer's full scale ------------------------------------------
+
+
+@pytest.mark.parametrize("axis", [0, 1, 2])
+@pytest.mark.parametrize("sign", [1.0, -1.0])
+def test_gyr_range_component_at_full_scale_is_saturated_just_below_is_not(axis, sign):
+    full = np.radians(250.0)  # the coefficient the filter derives from gyr_range_dps
+    g, a, m, _ = still(4)
+    g[1, axis] = sign * full
+    g[2, axis] = sign * np.nextafter(full, 0.0)
+    params = rf.FilterParams(gyr_range_dps=250.0)
+    res = rf.fuse(g, a, m, rate=100.0, params=params)
+    assert res.flags[1] & K.FLAG_SATURATED
+    assert not res.flags[2] & K.FLAG_SATURATED
+    assert not res.flags[3] & K.FLAG_SATURATED
+    # integrated as read: the same orientation as without a full scale
+    free = rf.fuse(g, a, m, rate=100.0, params=params.replace(gyr_range_dps=math.inf))
+    np.testing.assert_array_equal(res.quat, free.quat)
+    assert res.valid.tolist() == [True, False, True, True]
+
+
+@pytest.mark.parametrize("axis", [0, 1, 2])
+def test_acc_range_component_at_full_scale_gives_no_correction(axis):
+    full = 16.0
+    g, a, m, _ = still(4)
+    a[1, axis] = -full
+    a[2, axis] = np.nextafter(full, 0.0)
+    res = rf.fuse(g, a, m, rate=100.0, params=PLAIN.replace(acc_range=full), q0=heading_error(10.0))
+    assert res.flags[1] & K.FLAG_SATURATED
+    assert res.flags[1] & K.FLAG_ACC_INVALID
+    assert not res.flags[2] & (K.FLAG_SATURATED | K.FLAG_ACC_INVALID)
+    # no correction at sample 1: the heading error of sample 0 is kept exactly
+    e = angle_deg(res.quat, np.tile([1.0, 0, 0, 0], (4, 1)))
+    assert e[1] == pytest.approx(e[0], abs=1e-12)
+    assert e[0] < 10.0 - 0.05  # where a correction is applied, it is seen
+
+
+# --- the 1/8 … 8 plausibility band of |acc| and |mag| ---------------------------------------
+
+
+@pytest.mark.parametrize("params", [PLAIN, rf.FilterParams()], ids=["plain", "default"])
+@pytest.mark.parametrize(("scale", "plausible"), [(7.9, True), (8.1, False),
+                                                  (1 / 7.9, True), (1 / 8.1, False)])
+def test_acc_norm_plausibility_band_edges(params, scale, plausible):
+    g, a, m, _ = still(6)
+    a[3] *= scale
+    res = rf.fuse(g, a, m, rate=100.0, params=params)
+    assert bool(res.flags[3] & K.FLAG_ACC_INVALID) is not plausible
+    assert not res.flags[[1, 2, 4, 5]].any() & K.FLAG_ACC_INVALID
+
+
+@pytest.mark.parametrize("params", [PLAIN, rf.FilterParams(mag_norm_tol=0.0)],
+                         ids=["plain", "default"])
+@pytest.mark.parametrize(("scale", "plausible"), [(7.9, True), (8.1, False),
+                                                  (1 / 7.9, True), (1 / 8.1, False)])
+def test_mag_norm_plausibility_band_edges(params, scale, plausible):
+    g, a, m, _ = still(6)
+    m[3] *= scale
+    res = rf.fuse(g, a, m, rate=100.0, params=params)
+    assert bool(res.flags[3] & K.FLAG_MAG_INVALID) is not plausible
+    assert not res.flags[[1, 2, 4, 5]].any() & K.FLAG_MAG_INVALID
+
+
+def test_implausible_acc_sample_leaves_the_prediction_untouched():
+    """Outside the band there is no correction: the heading error of the sample before stays."""
+    g, a, m, _ = still(3)
+    a[1] *= 8.1
+    res = rf.fuse(g, a, m, rate=100.0, params=PLAIN, q0=heading_error(10.0))
+    e = angle_deg(res.quat, np.tile([1.0, 0, 0, 0], (3, 1)))
+    assert e[1] == pytest.approx(e[0], abs=1e-12)
+    assert e[0] < 10.0 - 0.05
+    assert e[2] < e[1] - 0.05
+
+
+# --- the weight law 1 − exp(−dt/τ), where dt/τ is not small -----------------------------------
+
+
+@pytest.mark.parametrize("tau", [0.5, 2.0])
+def test_weight_law_single_blend_at_10hz_matches_closed_form(tau):
+    rate, n = 10.0, 20
+    g, a, m, _ = still(n)
+    res = rf.fuse(g, a, m, rate=rate, params=PLAIN.replace(tau=tau), q0=heading_error(20.0))
+    k = 1.0 - math.exp(-1.0 / (rate * tau))  # dt/τ = 0.2 would be 10 % larger at τ = 0.5
+    expected = blend_closed_form(math.radians(20.0), k, n)
+    np.testing.assert_allclose(angle_deg(res.quat, np.tile([1.0, 0, 0, 0], (n, 1))), expected,
+                               rtol=0, atol=1e-9)
+
+
+def test_weight_law_heading_correction_at_10hz_matches_closed_form():
+    rate, n = 10.0, 20
+    g, a, m, _ = still(n)
+    params = rf.FilterParams(tau=2.0, tau_heading=0.5)
+    res = rf.fuse(g, a, m, rate=rate, params=params, q0=heading_error(20.0))
+    expected = blend_closed_form(math.radians(20.0), 1.0 - math.exp(-0.2), n)
+    np.testing.assert_allclose(angle_deg(res.quat, np.tile([1.0, 0, 0, 0], (n, 1))), expected,
+                               rtol=0, atol=1e-9)
+
+
+def test_weight_law_inclination_correction_at_10hz_matches_closed_form():
+    """A tilt error about north (sensor y): the inclination rotor is the truth itself."""
+    rate, n = 10.0, 20
+    g, a, _, _ = still(n)
+    q0 = Rotation.from_rotvec([0.0, math.radians(20.0), 0.0]).as_quat(scalar_first=True)
+    params = rf.FilterParams(tau=0.5, tau_heading=4.0, acc_lp_tau=0.0)
+    res = rf.fuse(g, a, rate=rate, params=params, q0=q0)
+    expected = blend_closed_form(math.radians(20.0), 1.0 - math.exp(-0.2), n)
+    np.testing.assert_allclose(angle_deg(res.quat, np.tile([1.0, 0, 0, 0], (n, 1))), expected,
+                               rtol=0, atol=1e-9)
+
+
+def test_weight_law_streaming_update_with_its_own_dt():
+    g, a, m, _ = still(10)
+    f = rf.RotorFilter(PLAIN.replace(tau=0.5), q0=heading_error(20.0))
+    out = np.array([f.update(g[i], a[i], m[i], dt=0.1 if i % 2 else 0.3).copy() for i in range(10)])
+    th, expected = math.radians(20.0), []
+    for i in range(10):
+        k = 1.0 - math.exp(-(0.1 if i % 2 else 0.3) / 0.5)
+        th = math.radians(blend_closed_form(th, k, 1)[0])
+        expected.append(math.degrees(th))
+    np.testing.assert_allclose(angle_deg(out, np.tile([1.0, 0, 0, 0], (10, 1))), expected,
+                               rtol=0, atol=1e-9)
+
+
+# --- rest detection and the bias clip -------------------------------------------------------
+
+
+def rest_run(offset_dps, params, seconds=8.0, rate=100.0, axis=2):
+    n = int(seconds * rate)
+    g, a, m, q = still(n)
+    g[:, axis] = math.radians(offset_dps)
+    return rf.fuse(g, a, m, rate=rate, params=params), q
+
+
+@pytest.mark.parametrize(("offset_dps", "rests"), [(4.9, True), (5.1, False)])
+def test_rest_needs_the_lowpassed_rate_within_bias_clip_dps(offset_dps, rests):
+    res, _ = rest_run(offset_dps, rf.FilterParams(), seconds=16.0)
+    assert bool((res.flags & K.FLAG_REST).any()) is rests
+    if rests:  # and then the bias estimate converges to the offset
+        np.testing.assert_allclose(np.degrees(res.bias[-1]), [0.0, 0.0, offset_dps], atol=1e-3)
+    else:
+        assert not res.bias.any()
+
+
+@pytest.mark.parametrize(("clip", "rests"), [(3.1, True), (2.9, False)])
+def test_rest_with_a_smaller_bias_clip(clip, rests):
+    res, _ = rest_run(3.0, rf.FilterParams(bias_clip_dps=clip))
+    assert bool((res.flags & K.FLAG_REST).any()) is rests
+
+
+@pytest.mark.parametrize(("amplitude", "rests"), [(0.9, True), (1.1, False)])
+def test_rest_gyr_dps_threshold_on_the_deviation(amplitude, rests):
+    """A gyro alternating ±A about 0 deviates by ~A from its low-pass: rest only below 2 °/s."""
+    n = 800
+    g, a, m, _ = still(n)
+    g[:, 0] = np.radians(2.0 * amplitude) * np.where(np.arange(n) % 2, 1.0, -1.0)
+    res = rf.fuse(g, a, m, rate=100.0, params=rf.FilterParams())
+    assert bool((res.flags & K.FLAG_REST).any()) is rests
+
+
+@pytest.mark.parametrize(("amplitude", "rests"), [(0.9, True), (1.1, False)])
+def test_rest_acc_threshold_on_the_deviation(amplitude, rests):
+    n = 800
+    g, a, m, _ = still(n)
+    a[:, 1] += 0.5 * amplitude * np.where(np.arange(n) % 2, 1.0, -1.0)
+    res = rf.fuse(g, a, m, rate=100.0, params=rf.FilterParams())
+    assert bool((res.flags & K.FLAG_REST).any()) is rests
+
+
+def test_rest_declared_after_rest_min_s_of_stillness():
+    """With both low-passes already settled (q0, constant readings from the start)…"""
+    n = 600
+    g, a, m, _ = still(n)
+    res = rf.fuse(g, a, m, rate=100.0, params=rf.FilterParams(rest_min_s=2.0))
+    # the acc low-pass starts at 0: still once 9.81 (1 − k)^(i+1) < 0.5, k = dt/0.5 = 0.02
+    first_still = math.ceil(math.log(0.5 / GRAVITY) / math.log(0.98)) - 1
+    first_rest = int(np.flatnonzero(res.flags & K.FLAG_REST)[0])
+    assert first_rest - first_still in (199, 200)  # 2 s of 0.01 s steps (rounding of the sum)
+
+
+def test_bias_clip_limits_the_motion_bias_estimate():
+    from helpers import scipy_motion
+    bias = np.radians([3.0, -2.0, 1.0])
+    rec = scipy_motion(60.0, 100.0, seed=4, max_rate_dps=60.0, gyr_bias=tuple(bias))
+    kw = {"tau": 1.0, "rest_bias": False, "bias_tau_motion": 5.0}
+    clipped = rf.fuse(rec.gyr, rec.acc, rec.mag, rate=rec.rate,
+                      params=rf.FilterParams(bias_clip_dps=1.0, **kw))
+    norm = np.degrees(np.linalg.norm(clipped.bias, axis=1))
+    assert norm.max() <= 1.0 * (1 + 1e-12)
+    assert norm[-1000:].min() > 1.0 - 1e-9  # held at the clip, not below it
+    free = rf.fuse(rec.gyr, rec.acc, rec.mag, rate=rec.rate,
+                   params=rf.FilterParams(bias_clip_dps=10.0, **kw))
+    assert np.degrees(np.linalg.norm(free.bias[-1])) > 2.0  # the clip, not the data, held it
+
+
+def test_bias_tau_rest_sets_the_convergence_of_the_rest_bias():
+    """At rest the estimate follows the gyro low-pass (k = dt/0.5 s from 0 at the first
+    sample) with the weight dt/τ_b per sample: two first-order recursions, written out."""
+    rate, offset, n = 100.0, 1.0, 2000
+    res, _ = rest_run(offset, rf.FilterParams(bias_tau_rest=2.0), seconds=n / rate)
+    rest = np.flatnonzero(res.flags & K.FLAG_REST)
+    i0 = int(rest[0])
+    assert (np.diff(rest) == 1).all()
+    assert rest[-1] == n - 1
+    lowpass = offset * (1.0 - (1.0 - 1.0 / (rate * 0.5)) ** np.arange(1, n + 1))
+    expected, b = np.zeros(n), 0.0
+    for i in range(i0, n):
+        b += (lowpass[i] - b) / (rate * 2.0)
+        expected[i] = b
+    np.testing.assert_allclose(np.degrees(res.bias[:, 2]), expected, rtol=1e-9, atol=1e-12)
+
+
+# --- a NaN sample never poisons the state -----------------------------------------------------
+
+#: where the bad sample is: the first sample, the first after a 3 s gap, during rest
+WHERE = {"first": 0, "after_gap": 300, "rest": 700}
+GAP_AT = 300
+
+
+def nan_case(component, axis, where, value=np.nan):
+    rate, n = 100.0, 1400
+    rotation = Rotation.from_rotvec([0.3, -0.2, 1.0])
+    g, a, m, q = still(n, rotation)
+    g[:] = np.radians([0.5, -0.4, 0.3])  # a gyro offset the rest-bias estimate must find
+    t = np.arange(n) / rate
+    t[GAP_AT:] += 3.0
+    {"gyr": g, "acc": a, "mag": m}[component][WHERE[where], axis] = value
+    return g, a, m, t, q
+
+
+@pytest.mark.parametrize("with_q0", [False, True], ids=["no_q0", "q0"])
+@pytest.mark.parametrize("where", list(WHERE))
+@pytest.mark.parametrize("axis", [0, 1, 2])
+@pytest.mark.parametrize("component", ["gyr", "acc", "mag"])
+def test_nan_component_never_poisons_fuse(component, axis, where, with_q0):
+    g, a, m, t, q = nan_case(component, axis, where)
+    i = WHERE[where]
+    q0 = q if with_q0 else None
+    res = rf.fuse(g, a, m, timestamps=t, q0=q0)
+    bad = {"gyr": K.FLAG_GYR_INVALID, "acc": K.FLAG_ACC_INVALID, "mag": K.FLAG_MAG_INVALID}
+    assert res.flags[i] & bad[component]
+    assert np.isfinite(res.quat[i + 1:]).all()
+    assert np.isfinite(res.bias).all()
+    assert np.isfinite(res.gate).all()
+    assert np.isfinite(res.mag_offset).all()
+    # rest is still detected afterwards and the bias estimate finds the offset
+    assert (res.flags[i + 1:] & K.FLAG_REST).any()
+    np.testing.assert_allclose(np.degrees(res.bias[-1]), [0.5, -0.4, 0.3], atol=2e-3)
+    assert angle_deg(res.quat[-1], q) < 0.05
+
+
+@pytest.mark.parametrize("with_q0", [False, True], ids=["no_q0", "q0"])
+@pytest.mark.parametrize("where", list(WHERE))
+@pytest.mark.parametrize("axis", [0, 1, 2])
+@pytest.mark.parametrize("component", ["gyr", "acc", "mag"])
+@pytest.mark.parametrize("value", [np.nan, np.inf], ids=["nan", "inf"])
+def test_nan_component_never_poisons_update(component, axis, where, with_q0, value):
+    g, a, m, t, q = nan_case(component, axis, where, value)
+    f = rf.RotorFilter(q0=q if with_q0 else None)
+    dts = np.diff(t, prepend=t[0] - 0.01)
+    out = np.array([f.update(g[i], a[i], m[i], dt=dts[i]) for i in range(len(t))])
+    internal = np.asarray(f.state["internal"])
+    assert np.isfinite(internal).all()
+    assert np.isfinite(out[WHERE[where] + 1:]).all()
+    np.testing.assert_allclose(np.degrees(f.state["gyr_bias"]), [0.5, -0.4, 0.3], atol=2e-3)
+    batch = rf.fuse(g, a, m, timestamps=t, q0=q if with_q0 else None)
+    np.testing.assert_allclose(out[WHERE[where] + 1:], batch.quat[WHERE[where] + 1:], rtol=0,
+                               atol=1e-12)
+
+
+@pytest.mark.parametrize("component", ["gyr", "acc"])
+def test_gap_followed_by_an_invalid_sample_still_reinitialises(component):
+    """The sensor turned 1 rad during a dropout; the first sample after it is unusable: the
+    filter must start again from the next valid one, not carry the old orientation on."""
+    n, rate = 400, 100.0
+    angle = np.where(np.arange(n) < 200, 0.0, 1.0)
+    truth = Rotation.from_rotvec(np.outer(angle, [0.0, 0.0, 1.0]))
+    acc, mag = simulate_acc_mag(truth, "ENU")
+    g = np.zeros((n, 3))
+    t = np.arange(n) / rate
+    t[200:] += 5.0
+    (g if component == "gyr" else acc)[200, 2] = np.nan
+    res = rf.fuse(g, acc, mag, timestamps=t)
+    assert res.flags[200] & K.FLAG_GAP
+    e = angle_deg(res.quat[201:], truth.as_quat(scalar_first=True)[201:])
+    assert e.max() < 1e-6
+
+
+def test_field_and_gravity_of_the_helpers_are_what_the_band_tests_assume():
+    _g, a, m, _ = still(2)
+    np.testing.assert_allclose(np.linalg.norm(a, axis=1), GRAVITY)
+    np.testing.assert_allclose(np.linalg.norm(m, axis=1), FIELD)
