@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+from helpers import angle_deg
 
 import rotorfusion as rf
 from rotorfusion import quaternion as quat
@@ -18,7 +19,14 @@ FRAMES = ["ENU", "NED", "NWU"]
 
 
 def err_deg(q_est, q_true):
-    return np.degrees(quat.angle_between(q_est, q_true))
+    """The angle between the orientations, by scipy (NaN rows stay NaN)."""
+    q_est, q_true = np.broadcast_arrays(np.asarray(q_est, float), np.asarray(q_true, float))
+    flat_e, flat_t = q_est.reshape(-1, 4), q_true.reshape(-1, 4)
+    out = np.full(len(flat_e), np.nan)
+    ok = np.isfinite(flat_e).all(axis=1) & np.isfinite(flat_t).all(axis=1)
+    if ok.any():
+        out[ok] = angle_deg(flat_e[ok], flat_t[ok])
+    return out.reshape(q_est.shape[:-1])
 
 
 def rms(x):

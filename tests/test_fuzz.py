@@ -85,7 +85,10 @@ def test_fuse_bad_samples_never_raise_nor_poison_the_state(data, preset, offline
     if first.size:
         q = res.quat[first[0]:]
         assert np.isfinite(q).all()
-        assert np.abs(np.linalg.norm(q, axis=1) - 1.0).max() < 5e-3
+        # exact 1/sqrt: unit to rounding; the paper's fast one: its one Newton step from 1
+        # (1.5e-3 at the edge of its range) or the bit trick after a glitch (1.8e-3)
+        tol = 1e-12 if preset == "default" else 2e-3
+        assert np.abs(np.linalg.norm(q, axis=1) - 1.0).max() < tol
         assert np.isfinite(res.bias).all()
 
 
@@ -113,7 +116,13 @@ def test_fuse_rejects_malformed_input_with_documented_errors(bad):
 @given(arr=hnp.arrays(np.float64, st.tuples(st.integers(0, 3), st.integers(0, 4))))
 def test_fuse_any_shape_is_accepted_or_rejected_clearly(arr):
     if arr.ndim == 2 and arr.shape[1] == 3:
-        assert rf.fuse(arr, arr, rate=10.0).quat.shape == (arr.shape[0], 4)
+        res = rf.fuse(arr, arr, rate=10.0)
+        assert res.quat.shape == (arr.shape[0], 4)
+        # every row is a unit quaternion or, where no orientation exists yet, NaN (flagged)
+        nan = np.isnan(res.quat).any(axis=1)
+        assert np.isnan(res.quat[nan]).all()
+        np.testing.assert_array_equal(nan, (res.flags & K.FLAG_UNINITIALIZED) != 0)
+        np.testing.assert_allclose(np.linalg.norm(res.quat[~nan], axis=1), 1.0, rtol=0, atol=1e-12)
     else:
         with pytest.raises(ValueError, match="gyr"):
             rf.fuse(arr, arr, rate=10.0)

@@ -177,6 +177,15 @@ def test_integrate_right_product_matches_scipy_and_left_differs() -> None:
 
 # ------------------------------------------------------------------------ the command
 
+R, P, D, N = "reproduced", "partly reproduced", "differs", "not in the paper"
+#: the verdict of every claim of the quick run, in report order, by where it is in the paper
+VERDICTS = {
+    "Fig. 1": [R], "Fig. 3": [R], "Fig. 4": [R], "Fig. 6": [R, R], "Fig. 7": [R], "Fig. 8": [R],
+    "Figs. 7–8": [P], "Fig. 9": [R, R, N], "§3.2": [N], "Fig. 12 (left)": [R],
+    "Fig. 12 (right)": [R], "Fig. 13": [R, R, R], "Table 1": [D, D], "§2.3.1": [D],
+    "Table 2": [D, P], "§4.2": [R], "Tables 1–2": [D], "eq. (14)": [D],
+}
+
 def test_reproduce_writes_every_figure_and_the_report(run_dir: Path, results: dict) -> None:
     report = (run_dir / "report.md").read_text(encoding="utf-8")
     for name in FIGURE_FILES.values():
@@ -193,7 +202,11 @@ def test_reproduce_report_rows_are_the_claims_of_the_results(run_dir: Path, resu
     assert len(rows) >= 20
     for c in rows:
         assert c.row() in report
-        assert c.verdict in ("reproduced", "partly reproduced", "differs", "not in the paper")
+    # each claim's verdict, pinned: a change of any of them is a finding to look at, not noise
+    verdicts: dict[str, list[str]] = {}
+    for c in rows:
+        verdicts.setdefault(c.where, []).append(c.verdict)
+    assert verdicts == VERDICTS
     # the figure and table numbers the brief lists are all among the claims
     wheres = {c.where for c in rows}
     assert {"Fig. 1", "Fig. 3", "Fig. 4", "Fig. 6", "Fig. 7", "Fig. 8", "Fig. 9",
