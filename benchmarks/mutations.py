@@ -196,9 +196,13 @@ def run(args: argparse.Namespace) -> int:
         shutil.copy(ROOT / "pyproject.toml", scratch / "pyproject.toml")
         env = {"PYTHONPATH": str(scratch / "src"), "PATH": "/usr/bin:/bin", "HOME": str(scratch)}
         chosen = [m for m in MUTATIONS if not args.only or m.group in args.only]
+        total = len(chosen)
+        first, _, last = (args.slice or ":").partition(":")
+        numbers = list(range(1, len(chosen) + 1))[int(first or 0):int(last) if last else None]
+        chosen = chosen[int(first or 0):int(last) if last else None]
         rows = []
         caught = 0
-        for i, m in enumerate(chosen, 1):
+        for i, m in zip(numbers, chosen, strict=True):
             target = scratch / "src" / "rotorfusion" / m.path
             original = target.read_text(encoding="utf-8")
             if original.count(m.old) != 1:
@@ -223,7 +227,7 @@ def run(args: argparse.Namespace) -> int:
             caught += killed
             secs = time.perf_counter() - start
             rows.append(f"| {i} | {m.group} | `{m.path}` | {m.what} | {how} | {secs:.0f} |")
-            print(f"[{i}/{len(chosen)}] {m.what}: {how} ({secs:.0f} s)", flush=True)
+            print(f"[{i}/{total}] {m.what}: {how} ({secs:.0f} s)", flush=True)
         score = f"{caught}/{len(chosen)} caught ({100 * caught / len(chosen):.0f} %)"
         print(score)
         if args.out:
@@ -243,6 +247,8 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--tests-from", help="run the tests of this git revision instead of the working tree")
     ap.add_argument("--only", nargs="*", choices=sorted(TESTS), help="only these groups")
+    ap.add_argument("--slice", help="a:b, only mutations a..b-1 (0-based) of the chosen ones: to "
+                    "split a run over cores")
     ap.add_argument("--timeout", type=float, default=300.0, help="per mutant, s (counts as caught)")
     ap.add_argument("--out", default=str(ROOT / "benchmarks" / "results" / "mutations.md"))
     return run(ap.parse_args())

@@ -333,3 +333,17 @@ def test_field_and_gravity_of_the_helpers_are_what_the_band_tests_assume():
     _g, a, m, _ = still(2)
     np.testing.assert_allclose(np.linalg.norm(a, axis=1), GRAVITY)
     np.testing.assert_allclose(np.linalg.norm(m, axis=1), FIELD)
+
+
+@pytest.mark.parametrize(("excess", "expected"), [(1.0, 0.5), (1.5, 0.25), (3.0, 0.25), (6.0, 0.25)])
+def test_heading_gate_falls_linearly_with_the_acceleration_to_its_floor(excess, expected):
+    """| |acc| − g | of ``excess`` m/s² against acc_tol = 2: the heading weight is
+    1 − excess/2, never below a quarter (HEADING_ACC_FLOOR), so long accelerations still
+    correct the heading."""
+    g, a, m, _ = still(600)
+    a[300:] *= (GRAVITY + excess) / GRAVITY
+    res = rf.fuse(g, a, m, rate=100.0, params=rf.FilterParams(acc_tol=2.0))
+    np.testing.assert_allclose(res.gate[1:300, 1], 1.0, rtol=0, atol=1e-12)  # 0: initialised
+    # until the constant acceleration looks like rest and becomes the gravity reference
+    assert not (res.flags[300:450] & K.FLAG_REST).any()
+    np.testing.assert_allclose(res.gate[300:450, 1], expected, rtol=0, atol=1e-9)
