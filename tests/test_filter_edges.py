@@ -335,7 +335,8 @@ def test_field_and_gravity_of_the_helpers_are_what_the_band_tests_assume():
     np.testing.assert_allclose(np.linalg.norm(m, axis=1), FIELD)
 
 
-@pytest.mark.parametrize(("excess", "expected"), [(1.0, 0.5), (1.5, 0.25), (3.0, 0.25), (6.0, 0.25)])
+@pytest.mark.parametrize(("excess", "expected"), [(1.0, 0.5), (1.5, 0.25), (3.0, 0.25), (6.0, 0.25),
+                                                  (-1.0, 0.5), (-1.5, 0.25), (-3.0, 0.25)])
 def test_heading_gate_falls_linearly_with_the_acceleration_to_its_floor(excess, expected):
     """| |acc| − g | of ``excess`` m/s² against acc_tol = 2: the heading weight is
     1 − excess/2, never below a quarter (HEADING_ACC_FLOOR), so long accelerations still
