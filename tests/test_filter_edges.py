@@ -191,21 +191,23 @@ def test_rest_with_a_smaller_bias_clip(clip, rests):
     assert bool((res.flags & K.FLAG_REST).any()) is rests
 
 
+@pytest.mark.parametrize("axis", [0, 1, 2])
 @pytest.mark.parametrize(("amplitude", "rests"), [(0.9, True), (1.1, False)])
-def test_rest_gyr_dps_threshold_on_the_deviation(amplitude, rests):
+def test_rest_gyr_dps_threshold_on_the_deviation(amplitude, rests, axis):
     """A gyro alternating ±A about 0 deviates by ~A from its low-pass: rest only below 2 °/s."""
     n = 800
     g, a, m, _ = still(n)
-    g[:, 0] = np.radians(2.0 * amplitude) * np.where(np.arange(n) % 2, 1.0, -1.0)
+    g[:, axis] = np.radians(2.0 * amplitude) * np.where(np.arange(n) % 2, 1.0, -1.0)
     res = rf.fuse(g, a, m, rate=100.0, params=rf.FilterParams())
     assert bool((res.flags & K.FLAG_REST).any()) is rests
 
 
+@pytest.mark.parametrize("axis", [0, 1, 2])
 @pytest.mark.parametrize(("amplitude", "rests"), [(0.9, True), (1.1, False)])
-def test_rest_acc_threshold_on_the_deviation(amplitude, rests):
+def test_rest_acc_threshold_on_the_deviation(amplitude, rests, axis):
     n = 800
     g, a, m, _ = still(n)
-    a[:, 1] += 0.5 * amplitude * np.where(np.arange(n) % 2, 1.0, -1.0)
+    a[:, axis] += 0.5 * amplitude * np.where(np.arange(n) % 2, 1.0, -1.0)
     res = rf.fuse(g, a, m, rate=100.0, params=rf.FilterParams())
     assert bool((res.flags & K.FLAG_REST).any()) is rests
 
