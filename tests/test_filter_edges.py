@@ -350,3 +350,18 @@ def test_heading_gate_falls_linearly_with_the_acceleration_to_its_floor(excess, 
     # until the constant acceleration looks like rest and becomes the gravity reference
     assert not (res.flags[300:450] & K.FLAG_REST).any()
     np.testing.assert_allclose(res.gate[300:450, 1], expected, rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize(("step", "gap"), [(1.0, False), (1.0 + 2.0**-7, True), (0.5, False)])
+def test_gap_s_edge_a_step_longer_than_gap_s_reinitialises(step, gap):
+    g, a, m, _ = still(20)
+    t = np.arange(20) / 128.0  # binary fractions: every step is exact
+    t[10:] += step - 1.0 / 128.0
+    res = rf.fuse(g, a, m, timestamps=t, params=rf.FilterParams(gap_s=1.0))
+    assert bool(res.flags[10] & K.FLAG_GAP) is gap
+    assert bool(res.flags[10] & K.FLAG_INITIALIZED) is gap
+    assert not (res.flags[np.arange(20) != 10] & K.FLAG_GAP).any()
+    f = rf.RotorFilter(rf.FilterParams(gap_s=1.0))
+    f.update(g[0], a[0], m[0], dt=1.0 / 128.0)
+    f.update(g[1], a[1], m[1], dt=step)
+    assert bool(f.flags & K.FLAG_GAP) is gap
