@@ -365,3 +365,13 @@ def test_gap_s_edge_a_step_longer_than_gap_s_reinitialises(step, gap):
     f.update(g[0], a[0], m[0], dt=1.0 / 128.0)
     f.update(g[1], a[1], m[1], dt=step)
     assert bool(f.flags & K.FLAG_GAP) is gap
+
+
+def test_magnetic_reference_does_not_follow_a_disturbance():
+    """A field 1.3 times stronger for 10 s closes the heading gate (mag_norm_tol = 0.1); the
+    reference stays where it was, so the gate is fully open again as soon as the field is back."""
+    g, a, m, _ = still(3000)
+    m[1000:2000] *= 1.3
+    res = rf.fuse(g, a, m, rate=100.0, params=rf.FilterParams(mag_norm_tol=0.1, dip_tol=0.1))
+    np.testing.assert_allclose(res.gate[1000:2000, 1], 0.0, atol=1e-12)
+    np.testing.assert_allclose(res.gate[2000:, 1], 1.0, atol=1e-9)
