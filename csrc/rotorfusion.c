@@ -393,7 +393,7 @@ static RF_INLINE void rf_k_up_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_R
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:497: The weight of a correction during start-up: ``max(k, 1/n)`` at its n-th use, so that the first estimate is the mean of the first measurements; then ``k`` for ever. */
+/* src/rotorfusion/filters/kernel.py:498: The weight of a correction during start-up: ``max(k, 1/n)`` at its n-th use, so that the first estimate is the mean of the first measurements; then ``k`` for ever. */
 static RF_INLINE RF_REAL rf_k_startup_weight(RF_REAL *RF_RESTRICT st, int index, RF_REAL k)
 {
     RF_REAL n = 0;
@@ -454,7 +454,7 @@ static RF_INLINE void rf_k_error_vector(RF_REAL pw, RF_REAL px, RF_REAL py, RF_R
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:486: One term of the three-way blend: ``q + w (ŝ − p)`` with ``ŝ`` the rotor ``s`` made stateful against the prediction ``p`` (eqs. 3–4, 16), and the gated residual ``g · vec(p* ⊗ ŝ)`` that feeds the bias estimate. */
+/* src/rotorfusion/filters/kernel.py:487: One term of the three-way blend: ``q + w (ŝ − p)`` with ``ŝ`` the rotor ``s`` made stateful against the prediction ``p`` (eqs. 3–4, 16), and the gated residual ``g · vec(p* ⊗ ŝ)`` that feeds the bias estimate. */
 static RF_INLINE void rf_k_pull_towards(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_REAL qz, RF_REAL pw, RF_REAL px, RF_REAL py, RF_REAL pz, RF_REAL sw, RF_REAL sx, RF_REAL sy, RF_REAL sz, RF_REAL g, RF_REAL w, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2, RF_REAL *rf_out3, RF_REAL *rf_out4, RF_REAL *rf_out5, RF_REAL *rf_out6)
 {
     RF_REAL ex = 0;
@@ -472,7 +472,7 @@ static RF_INLINE void rf_k_pull_towards(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_R
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:550: Update the hard-iron fit with one field sample; returns the field to use, µT. */
+/* src/rotorfusion/filters/kernel.py:551: Update the hard-iron fit with one field sample; returns the field to use, µT. */
 static RF_INLINE void rf_k_hard_iron(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL mx, RF_REAL my, RF_REAL mz, RF_REAL dt, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
 {
     RF_REAL sc = 0;
@@ -651,7 +651,7 @@ static RF_INLINE RF_REAL rf_k_gate(RF_REAL deviation, RF_REAL tolerance)
     return ((g > RF_ZERO) ? g : RF_ZERO);
 }
 
-/* src/rotorfusion/filters/kernel.py:509: The heading gate from the field's norm ``mn`` and dip sine ``dip``, in [0, 1]. */
+/* src/rotorfusion/filters/kernel.py:510: The heading gate from the field's norm ``mn`` and dip sine ``dip``, in [0, 1]. */
 static RF_INLINE RF_REAL rf_k_mag_gate(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL mn, RF_REAL dip, RF_REAL dt)
 {
     RF_REAL tol_n = 0;
@@ -714,7 +714,7 @@ static RF_INLINE RF_REAL rf_k_mag_gate(RF_REAL *RF_RESTRICT st, const RF_REAL *R
     return g;
 }
 
-/* src/rotorfusion/filters/kernel.py:635: Separate, gated inclination and heading corrections: a three-way stateful blend. */
+/* src/rotorfusion/filters/kernel.py:636: Separate, gated inclination and heading corrections: a three-way stateful blend. */
 static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL pw, RF_REAL px, RF_REAL py, RF_REAL pz, RF_REAL gx, RF_REAL gy, RF_REAL gz, RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL mx, RF_REAL my, RF_REAL mz, int acc_ok, int acc_feed, int mag_ok, RF_REAL dt, RF_REAL k, RF_REAL kh, int isqrt, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2, RF_REAL *rf_out3)
 {
     RF_REAL an = 0;
@@ -958,6 +958,7 @@ static RF_INLINE int rf_k_step(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRI
     split = RF_SWITCH_SPLIT(cf);
     if (init && (dt > cf[RF_C_GAP])) {
         init = 0;
+        st[RF_S_INIT] = RF_ZERO;
         flags |= RF_FLAG_GAP;
     }
     if (!(isfinite(gx) && isfinite(gy) && isfinite(gz))) {
@@ -1146,7 +1147,7 @@ static RF_INLINE int rf_k_step(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRI
     return flags;
 }
 
-/* src/rotorfusion/filters/kernel.py:754: out_q[i] = (NWU → frame) ⊗ q, or NaN before initialisation. */
+/* src/rotorfusion/filters/kernel.py:755: out_q[i] = (NWU → frame) ⊗ q, or NaN before initialisation. */
 static RF_INLINE void rf_k_write_output(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, int flags, RF_REAL *RF_RESTRICT out_q, int i)
 {
     RF_REAL qw = 0;

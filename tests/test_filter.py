@@ -676,8 +676,8 @@ def test_unaligned_inputs_are_taken():
     # unaligned; fuse copies them where needed and gives what the aligned copies give
     n = 2000
     rng = np.random.default_rng(3)
-    data = np.concatenate([rng.normal(0, 0.3, (n, 3)), rng.normal(0, 0.2, (n, 3)) + [0, 0, 9.81],
-                           rng.normal(0, 0.5, (n, 3)) + [0, 20, -40]], axis=1)
+    data = np.concatenate([rng.normal(0, 0.3, (n, 3)), rng.normal(0, 0.2, (n, 3)) + np.array([0, 0, 9.81]),
+                           rng.normal(0, 0.5, (n, 3)) + np.array([0, 20, -40])], axis=1)
     raw = bytearray(data.nbytes + 1)
     odd = np.frombuffer(memoryview(raw)[1:], dtype=np.float64).reshape(n, 9)
     odd[:] = data
