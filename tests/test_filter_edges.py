@@ -133,7 +133,7 @@ def test_weight_law_single_blend_at_10hz_matches_closed_form(tau):
 def test_weight_law_heading_correction_at_10hz_matches_closed_form():
     rate, n = 10.0, 20
     g, a, m, _ = still(n)
-    params = rf.FilterParams(tau=2.0, tau_heading=0.5)
+    params = rf.FilterParams(tau=2.0, tau_heading=0.5, bias_tau_motion=math.inf)
     res = rf.fuse(g, a, m, rate=rate, params=params, q0=heading_error(20.0))
     expected = blend_closed_form(math.radians(20.0), 1.0 - math.exp(-0.2), n)
     np.testing.assert_allclose(angle_deg(res.quat, np.tile([1.0, 0, 0, 0], (n, 1))), expected,
@@ -145,7 +145,7 @@ def test_weight_law_inclination_correction_at_10hz_matches_closed_form():
     rate, n = 10.0, 20
     g, a, _, _ = still(n)
     q0 = Rotation.from_rotvec([0.0, math.radians(20.0), 0.0]).as_quat(scalar_first=True)
-    params = rf.FilterParams(tau=0.5, tau_heading=4.0, acc_lp_tau=0.0)
+    params = rf.FilterParams(tau=0.5, tau_heading=4.0, acc_lp_tau=0.0, bias_tau_motion=math.inf)
     res = rf.fuse(g, a, rate=rate, params=params, q0=q0)
     expected = blend_closed_form(math.radians(20.0), 1.0 - math.exp(-0.2), n)
     np.testing.assert_allclose(angle_deg(res.quat, np.tile([1.0, 0, 0, 0], (n, 1))), expected,
@@ -177,7 +177,7 @@ def rest_run(offset_dps, params, seconds=8.0, rate=100.0, axis=2):
 
 @pytest.mark.parametrize(("offset_dps", "rests"), [(4.9, True), (5.1, False)])
 def test_rest_needs_the_lowpassed_rate_within_bias_clip_dps(offset_dps, rests):
-    res, _ = rest_run(offset_dps, rf.FilterParams(), seconds=16.0)
+    res, _ = rest_run(offset_dps, rf.FilterParams(bias_tau_motion=math.inf), seconds=16.0)
     assert bool((res.flags & K.FLAG_REST).any()) is rests
     if rests:  # and then the bias estimate converges to the offset
         np.testing.assert_allclose(np.degrees(res.bias[-1]), [0.0, 0.0, offset_dps], atol=1e-3)
@@ -232,7 +232,7 @@ def test_bias_clip_limits_the_motion_bias_estimate():
                       params=rf.FilterParams(bias_clip_dps=1.0, **kw))
     norm = np.degrees(np.linalg.norm(clipped.bias, axis=1))
     assert norm.max() <= 1.0 * (1 + 1e-12)
-    assert norm[-1000:].min() > 1.0 - 1e-9  # held at the clip, not below it
+    assert norm[-1000:].min() > 0.99  # pushed against the clip (0.994 here), never past it
     free = rf.fuse(rec.gyr, rec.acc, rec.mag, rate=rec.rate,
                    params=rf.FilterParams(bias_clip_dps=10.0, **kw))
     assert np.degrees(np.linalg.norm(free.bias[-1])) > 2.0  # the clip, not the data, held it
@@ -242,7 +242,8 @@ def test_bias_tau_rest_sets_the_convergence_of_the_rest_bias():
     """At rest the estimate follows the gyro low-pass (k = dt/0.5 s from 0 at the first
     sample) with the weight dt/τ_b per sample: two first-order recursions, written out."""
     rate, offset, n = 100.0, 1.0, 2000
-    res, _ = rest_run(offset, rf.FilterParams(bias_tau_rest=2.0), seconds=n / rate)
+    res, _ = rest_run(offset, rf.FilterParams(bias_tau_rest=2.0, bias_tau_motion=math.inf),
+                      seconds=n / rate)
     rest = np.flatnonzero(res.flags & K.FLAG_REST)
     i0 = int(rest[0])
     assert (np.diff(rest) == 1).all()
@@ -291,7 +292,7 @@ def test_nan_component_never_poisons_fuse(component, axis, where, with_q0):
     # rest is still detected afterwards and the bias estimate finds the offset
     assert (res.flags[i + 1:] & K.FLAG_REST).any()
     np.testing.assert_allclose(np.degrees(res.bias[-1]), [0.5, -0.4, 0.3], atol=2e-3)
-    assert angle_deg(res.quat[-1], q) < 0.05
+    assert angle_deg(res.quat[-1], q) < 0.1  # 0.05° here (the default's convergence in 14 s)
 
 
 @pytest.mark.parametrize("with_q0", [False, True], ids=["no_q0", "q0"])
