@@ -110,7 +110,8 @@ def test_run_csv_matches_fuse(tmp_path: Path) -> None:
     np.testing.assert_array_equal(out["valid"] == 1, expected.valid)
     # and the filter is doing its job: the estimate follows the simulated truth
     err = np.degrees(rf.quaternion.angle_between(quats(out), d["quat"]))
-    assert np.median(err) < 5.0
+    assert np.median(err) < 3.0  # 2.5° on this short, noisy, biased simulation
+    assert err.max() < 5.0  # 4.2°
 
 
 def test_run_default_output_name_and_input_unchanged(tmp_path: Path) -> None:
