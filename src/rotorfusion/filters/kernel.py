@@ -640,9 +640,11 @@ def split_correction(st, cf, pw, px, py, pz, gx, gy, gz, ax, ay, az, mx, my, mz,
     ``s_i = dcm(acc, north of p)`` differs from the prediction ``p`` only in inclination and
     ``s_h = dcm(up of p, mag)`` only in heading (both by :func:`triad_rotor`); both are made
     stateful against ``p`` and ``q = p + g_i k (s_i − p) + g_h kh (s_h − p)`` (eq. (16) with two
-    measured rotors). The gates ``g_i`` (|acc| against g) and ``g_h`` (also |mag| and the dip
-    against their references) shrink the corrections during disturbances. The residuals drive
-    the gyro bias estimate.
+    measured rotors). With the earth-frame low-pass ``s_i`` comes from the low-passed acc and
+    ``g_i`` is 1 (without it, ``g_i`` falls with ``| |acc| − g |``); ``g_h`` falls with the
+    acceleration (to a floor), |mag| and the dip against their references. The corrections start
+    as the mean of the first samples (:func:`startup_weight`); the field may first pass the
+    hard-iron fit (:func:`hard_iron`). The residuals drive the gyro bias estimate in motion.
     """
     an = np.sqrt(ax * ax + ay * ay + az * az)
     # the rows of the rotation matrix of p: north, west and up of the prediction in the sensor
