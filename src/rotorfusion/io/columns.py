@@ -21,7 +21,7 @@ movement   ``movement``: 1/0 or true/false, the rows that count in an error metr
 
 The underscore between the name and the axis is optional (``gyrx``). A unit suffix the reader
 knows sets the unit unless it is given explicitly: ``rad_s``, ``dps``/``deg_s`` (gyr), ``m_s2``,
-``g`` (acc), ``s``, ``ms``, ``us``, ``ns`` (time).
+``g``, ``mg`` (acc), ``ut``, ``nt``, ``gauss``, ``mg`` (mag), ``s``, ``ms``, ``us``, ``ns`` (time).
 """
 
 from __future__ import annotations

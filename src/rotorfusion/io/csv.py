@@ -7,27 +7,10 @@ beside it: :mod:`rotorfusion.io.text` (source, encoding, delimiter, decimal mark
 :mod:`rotorfusion.io.columns` (which column is which, the units names state) and
 :mod:`rotorfusion.io.units` (units and clocks from the data).
 
-Column names are matched case-insensitively after every run of characters other than letters and
-digits is turned into ``_`` (``"Gyro X (deg/s)"`` → ``gyro_x_deg_s``):
-
-=========  ===========================================================================
-quantity   names (``<axis>`` is x, y or z; an optional unit suffix may follow: ``_dps``)
-=========  ===========================================================================
-gyr        ``gyr_<axis>``, ``gyro_<axis>``, ``gyroscope_<axis>``, ``g<axis>``
-acc        ``acc_<axis>``, ``accel_<axis>``, ``accelerometer_<axis>``, ``a<axis>``
-mag        ``mag_<axis>``, ``magn_<axis>``, ``magnetometer_<axis>``, ``m<axis>``
-time       ``time``, ``timestamp``, ``t`` (e.g. ``time_ms``)
-reference  ``ref_qw`` … ``ref_qz`` (also ``ref_w``, ``opt_quat_w``, ``gt_qw``): a reference
-           orientation, sensor-to-earth, scalar first
-movement   ``movement``: 1/0 or true/false, the rows that count in an error metric
-=========  ===========================================================================
-
-The underscore between the name and the axis is optional (``gyrx``). A unit suffix the reader
-knows sets the unit unless it is given explicitly: ``rad_s``, ``dps``/``deg_s`` (gyr), ``m_s2``,
-``g``, ``mg`` (acc), ``ut``, ``nt``, ``gauss``, ``mg`` (mag), ``s``, ``ms``, ``us``, ``ns`` (time).
-Units neither given nor stated are found from the data (:func:`rotorfusion.io.units.detect_units`).
+Which names are recognised, and the unit suffixes they may carry, is listed once, in
+:mod:`rotorfusion.io.columns`. Units neither given nor stated are found from the data
+(:func:`rotorfusion.io.units.detect_units`).
 """
-
 
 from __future__ import annotations
 
