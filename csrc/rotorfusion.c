@@ -63,11 +63,12 @@
 #define RF_FRAME_WZ 2
 #define RF_FRAME_X 3
 #define RF_HALF RF_R(0.5)
-#define RF_HARD_IRON_EXCITED RF_R(0.3)
+#define RF_HARD_IRON_EXCITED RF_R(3.0)
 #define RF_HARD_IRON_KEEP RF_R(0.8)
 #define RF_HARD_IRON_MIN_SPREAD RF_R(0.03)
+#define RF_HARD_IRON_MIN_TURN RF_R(6.283185307179586)
 #define RF_HARD_IRON_P0 RF_R(1.0)
-#define RF_HARD_IRON_SPREAD RF_R(4.0)
+#define RF_HARD_IRON_SPREAD_RAD RF_R(12.0)
 #define RF_HEADING_ACC_FLOOR RF_R(0.25)
 #define RF_ISQRT_EXACT 0
 #define RF_ISQRT_MOROZ 2
@@ -129,7 +130,7 @@ static RF_INLINE float rf_bits_f32(int32_t i)
 //------------------------------------------------------------------------------
 // The kernel functions (generated; callees first)
 
-/* src/rotorfusion/filters/kernel.py:223: The rotor of a body rotation by ``2h`` rad (``h = ω dt / 2``), eqs. (11)–(12). */
+/* src/rotorfusion/filters/kernel.py:233: The rotor of a body rotation by ``2h`` rad (``h = ω dt / 2``), eqs. (11)–(12). */
 static RF_INLINE void rf_k_gyro_rotor(RF_REAL hx, RF_REAL hy, RF_REAL hz, int order, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2, RF_REAL *rf_out3)
 {
     RF_REAL h2 = 0;
@@ -178,7 +179,7 @@ static RF_INLINE void rf_k_qmul(RF_REAL aw, RF_REAL ax, RF_REAL ay, RF_REAL az, 
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:293: Update the rest detector; True when the sensor has been still for long enough. */
+/* src/rotorfusion/filters/kernel.py:303: Update the rest detector; True when the sensor has been still for long enough. */
 static RF_INLINE int rf_k_detect_rest(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL gx, RF_REAL gy, RF_REAL gz, RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL dt)
 {
     RF_REAL k = 0;
@@ -214,7 +215,24 @@ static RF_INLINE int rf_k_detect_rest(RF_REAL *RF_RESTRICT st, const RF_REAL *RF
     return (st[RF_S_REST_T] >= cf[RF_C_REST_MIN_T]);
 }
 
-/* src/rotorfusion/filters/kernel.py:322: Scale the bias estimate back to the largest magnitude allowed. */
+/* src/rotorfusion/filters/kernel.py:565: Turn the hard-iron fit's gyro frame by this step's gyro rotor: ``G ← G ⊗ r`` (renormalised). */
+static RF_INLINE void rf_k_hard_iron_frame(RF_REAL *RF_RESTRICT st, RF_REAL rw, RF_REAL rx, RF_REAL ry, RF_REAL rz)
+{
+    RF_REAL gw = 0;
+    RF_REAL gx = 0;
+    RF_REAL gy = 0;
+    RF_REAL gz = 0;
+    RF_REAL s = 0;
+    rf_k_qmul(st[RF_S_HGW], st[RF_S_HGX], st[RF_S_HGY], st[RF_S_HGZ], rw, rx, ry, rz, &gw, &gx, &gy, &gz);
+    s = (RF_ONE_HALF - (RF_HALF * ((((gw * gw) + (gx * gx)) + (gy * gy)) + (gz * gz))));
+    st[RF_S_HGW] = (gw * s);
+    st[RF_S_HGX] = (gx * s);
+    st[RF_S_HGY] = (gy * s);
+    st[RF_S_HGZ] = (gz * s);
+    st[RF_S_HTURN] = (RF_TWO * RF_SQRT((((rx * rx) + (ry * ry)) + (rz * rz))));
+}
+
+/* src/rotorfusion/filters/kernel.py:332: Scale the bias estimate back to the largest magnitude allowed. */
 static RF_INLINE void rf_k_clip_bias(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf)
 {
     RF_REAL b2 = 0;
@@ -375,7 +393,25 @@ static RF_INLINE void rf_k_dcm_nwu(RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL m
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:247: NWU north (x axis) in sensor coordinates: the first row of the rotation matrix of q. */
+/* src/rotorfusion/filters/kernel.py:574: Forget the field M of the hard-iron fit (keep h): after a gap G no longer matches it. */
+static RF_INLINE void rf_k_hard_iron_restart(RF_REAL *RF_RESTRICT st)
+{
+    st[(RF_S_HP + 3)] = st[(RF_S_HP + 4)] = st[(RF_S_HP + 5)] = RF_ZERO;
+    st[(RF_S_HP + 8)] = st[(RF_S_HP + 9)] = st[(RF_S_HP + 10)] = RF_ZERO;
+    st[(RF_S_HP + 12)] = st[(RF_S_HP + 13)] = st[(RF_S_HP + 14)] = RF_ZERO;
+    st[(RF_S_HP + 15)] = st[(RF_S_HP + 18)] = st[(RF_S_HP + 20)] = RF_HARD_IRON_P0;
+    st[(RF_S_HP + 16)] = st[(RF_S_HP + 17)] = st[(RF_S_HP + 19)] = RF_ZERO;
+    st[RF_S_HGW] = RF_ONE;
+    st[RF_S_HGX] = RF_ZERO;
+    st[RF_S_HGY] = RF_ZERO;
+    st[RF_S_HGZ] = RF_ZERO;
+    st[RF_S_HSEEN] = RF_ZERO;
+    st[RF_S_HMX] = RF_ZERO;
+    st[RF_S_HMY] = RF_ZERO;
+    st[RF_S_HMZ] = RF_ZERO;
+}
+
+/* src/rotorfusion/filters/kernel.py:257: NWU north (x axis) in sensor coordinates: the first row of the rotation matrix of q. */
 static RF_INLINE void rf_k_north_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_REAL qz, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
 {
     *rf_out0 = (RF_ONE - (((qy * qy) + (qz * qz)) * RF_TWO));
@@ -384,7 +420,7 @@ static RF_INLINE void rf_k_north_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, R
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:267: NWU up (z axis) in sensor coordinates: the last row of the rotation matrix of q. */
+/* src/rotorfusion/filters/kernel.py:277: NWU up (z axis) in sensor coordinates: the last row of the rotation matrix of q. */
 static RF_INLINE void rf_k_up_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_REAL qz, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
 {
     *rf_out0 = (((qx * qz) - (qw * qy)) * RF_TWO);
@@ -393,7 +429,7 @@ static RF_INLINE void rf_k_up_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_R
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:498: The weight of a correction during start-up: ``max(k, 1/n)`` at its n-th use, so that the first estimate is the mean of the first measurements; then ``k`` for ever. */
+/* src/rotorfusion/filters/kernel.py:512: The weight of a correction during start-up: ``max(k, 1/n)`` at its n-th use, so that the first estimate is the mean of the first measurements; then ``k`` for ever. */
 static RF_INLINE RF_REAL rf_k_startup_weight(RF_REAL *RF_RESTRICT st, int index, RF_REAL k)
 {
     RF_REAL n = 0;
@@ -407,7 +443,7 @@ static RF_INLINE RF_REAL rf_k_startup_weight(RF_REAL *RF_RESTRICT st, int index,
     return ((n > k) ? n : k);
 }
 
-/* src/rotorfusion/filters/kernel.py:257: NWU west (y axis) in sensor coordinates: the second row of the rotation matrix of q. */
+/* src/rotorfusion/filters/kernel.py:267: NWU west (y axis) in sensor coordinates: the second row of the rotation matrix of q. */
 static RF_INLINE void rf_k_west_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_REAL qz, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
 {
     *rf_out0 = (((qx * qy) + (qw * qz)) * RF_TWO);
@@ -439,7 +475,7 @@ static RF_INLINE void rf_k_stateful_scalar(RF_REAL w, RF_REAL x, RF_REAL y, RF_R
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:286: Vector part of p* ⊗ s: half the small rotation from p to s, in sensor coordinates. */
+/* src/rotorfusion/filters/kernel.py:296: Vector part of p* ⊗ s: half the small rotation from p to s, in sensor coordinates. */
 static RF_INLINE void rf_k_error_vector(RF_REAL pw, RF_REAL px, RF_REAL py, RF_REAL pz, RF_REAL sw, RF_REAL sx, RF_REAL sy, RF_REAL sz, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
 {
     RF_REAL ex = 0;
@@ -454,7 +490,7 @@ static RF_INLINE void rf_k_error_vector(RF_REAL pw, RF_REAL px, RF_REAL py, RF_R
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:487: One term of the three-way blend: ``q + w (ŝ − p)`` with ``ŝ`` the rotor ``s`` made stateful against the prediction ``p`` (eqs. 3–4, 16), and the gated residual ``g · vec(p* ⊗ ŝ)`` that feeds the bias estimate. */
+/* src/rotorfusion/filters/kernel.py:501: One term of the three-way blend: ``q + w (ŝ − p)`` with ``ŝ`` the rotor ``s`` made stateful against the prediction ``p`` (eqs. 3–4, 16), and the gated residual ``g · vec(p* ⊗ ŝ)`` that feeds the bias estimate. */
 static RF_INLINE void rf_k_pull_towards(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_REAL qz, RF_REAL pw, RF_REAL px, RF_REAL py, RF_REAL pz, RF_REAL sw, RF_REAL sx, RF_REAL sy, RF_REAL sz, RF_REAL g, RF_REAL w, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2, RF_REAL *rf_out3, RF_REAL *rf_out4, RF_REAL *rf_out5, RF_REAL *rf_out6)
 {
     RF_REAL ex = 0;
@@ -472,42 +508,93 @@ static RF_INLINE void rf_k_pull_towards(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_R
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:551: Update the hard-iron fit with one field sample; returns the field to use, µT. */
+/* src/rotorfusion/filters/kernel.py:589: One scalar reading ``y = φ·θ`` into the hard-iron fit (unit weight); returns its residual. */
+static RF_INLINE RF_REAL rf_k_rls6(RF_REAL *RF_RESTRICT st, RF_REAL f0, RF_REAL f1, RF_REAL f2, RF_REAL f3, RF_REAL f4, RF_REAL f5, RF_REAL y)
+{
+    RF_REAL k0 = 0;
+    RF_REAL k1 = 0;
+    RF_REAL k2 = 0;
+    RF_REAL k3 = 0;
+    RF_REAL k4 = 0;
+    RF_REAL k5 = 0;
+    RF_REAL den = 0;
+    RF_REAL err = 0;
+    RF_REAL e = 0;
+    RF_REAL idn = 0;
+    RF_REAL ka = 0;
+    k0 = ((((((st[(RF_S_HP + 0)] * f0) + (st[(RF_S_HP + 1)] * f1)) + (st[(RF_S_HP + 2)] * f2)) + (st[(RF_S_HP + 3)] * f3)) + (st[(RF_S_HP + 4)] * f4)) + (st[(RF_S_HP + 5)] * f5));
+    k1 = ((((((st[(RF_S_HP + 1)] * f0) + (st[(RF_S_HP + 6)] * f1)) + (st[(RF_S_HP + 7)] * f2)) + (st[(RF_S_HP + 8)] * f3)) + (st[(RF_S_HP + 9)] * f4)) + (st[(RF_S_HP + 10)] * f5));
+    k2 = ((((((st[(RF_S_HP + 2)] * f0) + (st[(RF_S_HP + 7)] * f1)) + (st[(RF_S_HP + 11)] * f2)) + (st[(RF_S_HP + 12)] * f3)) + (st[(RF_S_HP + 13)] * f4)) + (st[(RF_S_HP + 14)] * f5));
+    k3 = ((((((st[(RF_S_HP + 3)] * f0) + (st[(RF_S_HP + 8)] * f1)) + (st[(RF_S_HP + 12)] * f2)) + (st[(RF_S_HP + 15)] * f3)) + (st[(RF_S_HP + 16)] * f4)) + (st[(RF_S_HP + 17)] * f5));
+    k4 = ((((((st[(RF_S_HP + 4)] * f0) + (st[(RF_S_HP + 9)] * f1)) + (st[(RF_S_HP + 13)] * f2)) + (st[(RF_S_HP + 16)] * f3)) + (st[(RF_S_HP + 18)] * f4)) + (st[(RF_S_HP + 19)] * f5));
+    k5 = ((((((st[(RF_S_HP + 5)] * f0) + (st[(RF_S_HP + 10)] * f1)) + (st[(RF_S_HP + 14)] * f2)) + (st[(RF_S_HP + 17)] * f3)) + (st[(RF_S_HP + 19)] * f4)) + (st[(RF_S_HP + 20)] * f5));
+    den = ((((((RF_ONE + (f0 * k0)) + (f1 * k1)) + (f2 * k2)) + (f3 * k3)) + (f4 * k4)) + (f5 * k5));
+    if (!(den >= RF_ONE)) {
+        return RF_ZERO;
+    }
+    err = (y - ((((((f0 * st[(RF_S_HX + 0)]) + (f1 * st[(RF_S_HX + 1)])) + (f2 * st[(RF_S_HX + 2)])) + (f3 * st[(RF_S_HX + 3)])) + (f4 * st[(RF_S_HX + 4)])) + (f5 * st[(RF_S_HX + 5)])));
+    e = (err / den);
+    st[(RF_S_HX + 0)] += (k0 * e);
+    st[(RF_S_HX + 1)] += (k1 * e);
+    st[(RF_S_HX + 2)] += (k2 * e);
+    st[(RF_S_HX + 3)] += (k3 * e);
+    st[(RF_S_HX + 4)] += (k4 * e);
+    st[(RF_S_HX + 5)] += (k5 * e);
+    idn = (RF_ONE / den);
+    ka = (k0 * idn);
+    st[(RF_S_HP + 0)] -= (ka * k0);
+    st[(RF_S_HP + 1)] -= (ka * k1);
+    st[(RF_S_HP + 2)] -= (ka * k2);
+    st[(RF_S_HP + 3)] -= (ka * k3);
+    st[(RF_S_HP + 4)] -= (ka * k4);
+    st[(RF_S_HP + 5)] -= (ka * k5);
+    ka = (k1 * idn);
+    st[(RF_S_HP + 6)] -= (ka * k1);
+    st[(RF_S_HP + 7)] -= (ka * k2);
+    st[(RF_S_HP + 8)] -= (ka * k3);
+    st[(RF_S_HP + 9)] -= (ka * k4);
+    st[(RF_S_HP + 10)] -= (ka * k5);
+    ka = (k2 * idn);
+    st[(RF_S_HP + 11)] -= (ka * k2);
+    st[(RF_S_HP + 12)] -= (ka * k3);
+    st[(RF_S_HP + 13)] -= (ka * k4);
+    st[(RF_S_HP + 14)] -= (ka * k5);
+    ka = (k3 * idn);
+    st[(RF_S_HP + 15)] -= (ka * k3);
+    st[(RF_S_HP + 16)] -= (ka * k4);
+    st[(RF_S_HP + 17)] -= (ka * k5);
+    ka = (k4 * idn);
+    st[(RF_S_HP + 18)] -= (ka * k4);
+    st[(RF_S_HP + 19)] -= (ka * k5);
+    ka = (k5 * idn);
+    st[(RF_S_HP + 20)] -= (ka * k5);
+    return err;
+}
+
+/* src/rotorfusion/filters/kernel.py:651: Update the hard-iron fit with one field sample; returns the field to use, µT. */
 static RF_INLINE void rf_k_hard_iron(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL mx, RF_REAL my, RF_REAL mz, RF_REAL dt, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
 {
     RF_REAL sc = 0;
     RF_REAL x = 0;
     RF_REAL y = 0;
     RF_REAL z = 0;
-    RF_REAL f0 = 0;
-    RF_REAL f1 = 0;
-    RF_REAL f2 = 0;
-    RF_REAL f3 = 0;
-    RF_REAL p00 = 0;
-    RF_REAL p01 = 0;
-    RF_REAL p02 = 0;
-    RF_REAL p03 = 0;
-    RF_REAL p11 = 0;
-    RF_REAL p12 = 0;
-    RF_REAL p13 = 0;
-    RF_REAL p22 = 0;
-    RF_REAL p23 = 0;
-    RF_REAL p33 = 0;
-    RF_REAL k0 = 0;
-    RF_REAL k1 = 0;
-    RF_REAL k2 = 0;
-    RF_REAL k3 = 0;
-    RF_REAL lam = 0;
-    RF_REAL den = 0;
-    RF_REAL r2 = 0;
-    RF_REAL err = 0;
-    RF_REAL e = 0;
     RF_REAL il = 0;
-    RF_REAL idn = 0;
+    RF_REAL gw = 0;
+    RF_REAL gx = 0;
+    RF_REAL gy = 0;
+    RF_REAL gz = 0;
+    RF_REAL r00 = 0;
+    RF_REAL r10 = 0;
+    RF_REAL r20 = 0;
+    RF_REAL r01 = 0;
+    RF_REAL r11 = 0;
+    RF_REAL r21 = 0;
+    RF_REAL r02 = 0;
+    RF_REAL r12 = 0;
+    RF_REAL r22 = 0;
     RF_REAL hx = 0;
     RF_REAL hy = 0;
     RF_REAL hz = 0;
-    RF_REAL rr = 0;
     RF_REAL ka = 0;
     RF_REAL raw = 0;
     RF_REAL dx = 0;
@@ -521,10 +608,18 @@ static RF_INLINE void rf_k_hard_iron(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_
     RF_REAL s0 = 0;
     if (st[RF_S_HS] == RF_ZERO) {
         st[RF_S_HS] = RF_SQRT((((mx * mx) + (my * my)) + (mz * mz)));
-        st[RF_S_HC] = RF_ONE;
-        st[RF_S_HP] = st[(RF_S_HP + 4)] = st[(RF_S_HP + 7)] = RF_HARD_IRON_P0;
-        st[(RF_S_HP + 9)] = RF_HARD_IRON_P0;
+        st[RF_S_HP] = st[(RF_S_HP + 6)] = st[(RF_S_HP + 11)] = RF_HARD_IRON_P0;
+        st[(RF_S_HP + 15)] = st[(RF_S_HP + 18)] = st[(RF_S_HP + 20)] = RF_HARD_IRON_P0;
+        {
+            const RF_REAL rf_t0 = (mx / st[RF_S_HS]);
+            const RF_REAL rf_t1 = (my / st[RF_S_HS]);
+            const RF_REAL rf_t2 = (mz / st[RF_S_HS]);
+            st[RF_S_HMX] = rf_t0;
+            st[RF_S_HMY] = rf_t1;
+            st[RF_S_HMZ] = rf_t2;
+        }
         st[RF_S_HMR] = RF_ONE;
+        st[RF_S_HGW] = RF_ONE;
         {
             const RF_REAL rf_t0 = mx;
             const RF_REAL rf_t1 = my;
@@ -539,29 +634,7 @@ static RF_INLINE void rf_k_hard_iron(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_
     x = (mx * sc);
     y = (my * sc);
     z = (mz * sc);
-    f0 = (RF_TWO * x);
-    f1 = (RF_TWO * y);
-    f2 = (RF_TWO * z);
-    f3 = RF_ONE;
-    p00 = st[RF_S_HP];
-    p01 = st[(RF_S_HP + 1)];
-    p02 = st[(RF_S_HP + 2)];
-    p03 = st[(RF_S_HP + 3)];
-    p11 = st[(RF_S_HP + 4)];
-    p12 = st[(RF_S_HP + 5)];
-    p13 = st[(RF_S_HP + 6)];
-    p22 = st[(RF_S_HP + 7)];
-    p23 = st[(RF_S_HP + 8)];
-    p33 = st[(RF_S_HP + 9)];
-    k0 = ((((p00 * f0) + (p01 * f1)) + (p02 * f2)) + (p03 * f3));
-    k1 = ((((p01 * f0) + (p11 * f1)) + (p12 * f2)) + (p13 * f3));
-    k2 = ((((p02 * f0) + (p12 * f1)) + (p22 * f2)) + (p23 * f3));
-    k3 = ((((p03 * f0) + (p13 * f1)) + (p23 * f2)) + (p33 * f3));
-    lam = (RF_ONE - (dt * cf[RF_C_HARD]));
-    den = ((((lam + (f0 * k0)) + (f1 * k1)) + (f2 * k2)) + (f3 * k3));
-    r2 = (((x * x) + (y * y)) + (z * z));
-    err = (r2 - ((((f0 * st[RF_S_HX]) + (f1 * st[RF_S_HY])) + (f2 * st[RF_S_HZ])) + (f3 * st[RF_S_HC])));
-    if (!((den > RF_ZERO) && isfinite(err))) {
+    if (!(isfinite(x) && isfinite(y) && isfinite(z))) {
         {
             const RF_REAL rf_t0 = mx;
             const RF_REAL rf_t1 = my;
@@ -572,39 +645,82 @@ static RF_INLINE void rf_k_hard_iron(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_
         }
         return;
     }
-    e = (err / den);
-    st[RF_S_HX] += (k0 * e);
-    st[RF_S_HY] += (k1 * e);
-    st[RF_S_HZ] += (k2 * e);
-    st[RF_S_HC] += (k3 * e);
-    il = (RF_ONE / lam);
-    idn = (RF_ONE / den);
-    st[RF_S_HP] = ((p00 - ((k0 * k0) * idn)) * il);
-    st[(RF_S_HP + 1)] = ((p01 - ((k0 * k1) * idn)) * il);
-    st[(RF_S_HP + 2)] = ((p02 - ((k0 * k2) * idn)) * il);
-    st[(RF_S_HP + 3)] = ((p03 - ((k0 * k3) * idn)) * il);
-    st[(RF_S_HP + 4)] = ((p11 - ((k1 * k1) * idn)) * il);
-    st[(RF_S_HP + 5)] = ((p12 - ((k1 * k2) * idn)) * il);
-    st[(RF_S_HP + 6)] = ((p13 - ((k1 * k3) * idn)) * il);
-    st[(RF_S_HP + 7)] = ((p22 - ((k2 * k2) * idn)) * il);
-    st[(RF_S_HP + 8)] = ((p23 - ((k2 * k3) * idn)) * il);
-    st[(RF_S_HP + 9)] = ((p33 - ((k3 * k3) * idn)) * il);
+    if ((st[RF_S_HMX] == RF_ZERO) && (st[RF_S_HMY] == RF_ZERO) && (st[RF_S_HMZ] == RF_ZERO)) {
+        {
+            const RF_REAL rf_t0 = (x - st[RF_S_HX]);
+            const RF_REAL rf_t1 = (y - st[RF_S_HY]);
+            const RF_REAL rf_t2 = (z - st[RF_S_HZ]);
+            st[RF_S_HMX] = rf_t0;
+            st[RF_S_HMY] = rf_t1;
+            st[RF_S_HMZ] = rf_t2;
+        }
+        st[RF_S_HGW] = RF_ONE;
+        st[RF_S_HGX] = RF_ZERO;
+        st[RF_S_HGY] = RF_ZERO;
+        st[RF_S_HGZ] = RF_ZERO;
+    }
+    if ((st[RF_S_HP] < RF_HARD_IRON_P0) && (st[(RF_S_HP + 6)] < RF_HARD_IRON_P0) && (st[(RF_S_HP + 11)] < RF_HARD_IRON_P0) && (st[(RF_S_HP + 15)] < RF_HARD_IRON_P0) && (st[(RF_S_HP + 18)] < RF_HARD_IRON_P0) && (st[(RF_S_HP + 20)] < RF_HARD_IRON_P0)) {
+        il = (RF_ONE / (RF_ONE - (dt * cf[RF_C_HARD])));
+        st[RF_S_HP] *= il;
+        st[(RF_S_HP + 1)] *= il;
+        st[(RF_S_HP + 2)] *= il;
+        st[(RF_S_HP + 3)] *= il;
+        st[(RF_S_HP + 4)] *= il;
+        st[(RF_S_HP + 5)] *= il;
+        st[(RF_S_HP + 6)] *= il;
+        st[(RF_S_HP + 7)] *= il;
+        st[(RF_S_HP + 8)] *= il;
+        st[(RF_S_HP + 9)] *= il;
+        st[(RF_S_HP + 10)] *= il;
+        st[(RF_S_HP + 11)] *= il;
+        st[(RF_S_HP + 12)] *= il;
+        st[(RF_S_HP + 13)] *= il;
+        st[(RF_S_HP + 14)] *= il;
+        st[(RF_S_HP + 15)] *= il;
+        st[(RF_S_HP + 16)] *= il;
+        st[(RF_S_HP + 17)] *= il;
+        st[(RF_S_HP + 18)] *= il;
+        st[(RF_S_HP + 19)] *= il;
+        st[(RF_S_HP + 20)] *= il;
+    }
+    gw = st[RF_S_HGW];
+    gx = st[RF_S_HGX];
+    gy = st[RF_S_HGY];
+    gz = st[RF_S_HGZ];
+    r00 = (RF_ONE - (RF_TWO * ((gy * gy) + (gz * gz))));
+    r10 = (RF_TWO * ((gx * gy) + (gw * gz)));
+    r20 = (RF_TWO * ((gx * gz) - (gw * gy)));
+    r01 = (RF_TWO * ((gx * gy) - (gw * gz)));
+    r11 = (RF_ONE - (RF_TWO * ((gx * gx) + (gz * gz))));
+    r21 = (RF_TWO * ((gy * gz) + (gw * gx)));
+    r02 = (RF_TWO * ((gx * gz) + (gw * gy)));
+    r12 = (RF_TWO * ((gy * gz) - (gw * gx)));
+    r22 = (RF_ONE - (RF_TWO * ((gx * gx) + (gy * gy))));
+    rf_k_rls6(st, RF_ONE, RF_ZERO, RF_ZERO, r00, r10, r20, x);
+    rf_k_rls6(st, RF_ZERO, RF_ONE, RF_ZERO, r01, r11, r21, y);
+    rf_k_rls6(st, RF_ZERO, RF_ZERO, RF_ONE, r02, r12, r22, z);
     hx = st[RF_S_HX];
     hy = st[RF_S_HY];
     hz = st[RF_S_HZ];
-    rr = (((st[RF_S_HC] + (hx * hx)) + (hy * hy)) + (hz * hz));
-    ka = ((dt * cf[RF_C_HARD]) * RF_HARD_IRON_SPREAD);
-    raw = RF_SQRT(r2);
+    ka = (st[RF_S_HTURN] * (RF_ONE / RF_HARD_IRON_SPREAD_RAD));
+    if (ka > RF_ONE) {
+        ka = RF_ONE;
+    }
+    raw = RF_SQRT((((x * x) + (y * y)) + (z * z)));
     st[RF_S_HMR] += (ka * (raw - st[RF_S_HMR]));
     dx = (x - hx);
     dy = (y - hy);
     dz = (z - hz);
     cor = RF_SQRT((((dx * dx) + (dy * dy)) + (dz * dz)));
-    rad = ((rr > RF_ZERO) ? RF_SQRT(rr) : cor);
+    rad = RF_SQRT((((st[RF_S_HMX] * st[RF_S_HMX]) + (st[RF_S_HMY] * st[RF_S_HMY])) + (st[RF_S_HMZ] * st[RF_S_HMZ])));
     st[RF_S_HVR] += (ka * (((raw - st[RF_S_HMR]) * (raw - st[RF_S_HMR])) - st[RF_S_HVR]));
     st[RF_S_HVC] += (ka * (((cor - rad) * (cor - rad)) - st[RF_S_HVC]));
     pmax = (RF_HARD_IRON_EXCITED * dt);
-    excited = ((st[RF_S_HP] < pmax) && (st[(RF_S_HP + 4)] < pmax) && (st[(RF_S_HP + 7)] < pmax));
+    excited = ((st[RF_S_HP] < pmax) && (st[(RF_S_HP + 6)] < pmax) && (st[(RF_S_HP + 11)] < pmax));
+    if (st[RF_S_HSEEN] < RF_HARD_IRON_MIN_TURN) {
+        st[RF_S_HSEEN] += st[RF_S_HTURN];
+        excited = 0;
+    }
     if (st[RF_S_HOK] == RF_ZERO) {
         use = ((excited && (st[RF_S_HVC] < (RF_HALF * st[RF_S_HVR])) && (st[RF_S_HVR] > (RF_HARD_IRON_MIN_SPREAD * RF_HARD_IRON_MIN_SPREAD))) ? RF_ONE : RF_ZERO);
     } else {
@@ -612,6 +728,7 @@ static RF_INLINE void rf_k_hard_iron(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_
     }
     if (use != st[RF_S_HOK]) {
         st[RF_S_HOK] = use;
+        st[RF_S_HSEEN] = RF_ZERO;
         st[RF_S_MREF] = (-RF_ONE);
         st[RF_S_MCN] = RF_ZERO;
         st[RF_S_MREJ_T] = RF_ZERO;
@@ -640,7 +757,7 @@ static RF_INLINE void rf_k_hard_iron(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:277: 1 − |deviation|/tolerance clipped to [0, 1]; always 1 when tolerance is 0 (no gate). */
+/* src/rotorfusion/filters/kernel.py:287: 1 − |deviation|/tolerance clipped to [0, 1]; always 1 when tolerance is 0 (no gate). */
 static RF_INLINE RF_REAL rf_k_gate(RF_REAL deviation, RF_REAL tolerance)
 {
     RF_REAL g = 0;
@@ -651,7 +768,7 @@ static RF_INLINE RF_REAL rf_k_gate(RF_REAL deviation, RF_REAL tolerance)
     return ((g > RF_ZERO) ? g : RF_ZERO);
 }
 
-/* src/rotorfusion/filters/kernel.py:510: The heading gate from the field's norm ``mn`` and dip sine ``dip``, in [0, 1]. */
+/* src/rotorfusion/filters/kernel.py:524: The heading gate from the field's norm ``mn`` and dip sine ``dip``, in [0, 1]. */
 static RF_INLINE RF_REAL rf_k_mag_gate(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL mn, RF_REAL dip, RF_REAL dt)
 {
     RF_REAL tol_n = 0;
@@ -714,7 +831,7 @@ static RF_INLINE RF_REAL rf_k_mag_gate(RF_REAL *RF_RESTRICT st, const RF_REAL *R
     return g;
 }
 
-/* src/rotorfusion/filters/kernel.py:636: Separate, gated inclination and heading corrections: a three-way stateful blend. */
+/* src/rotorfusion/filters/kernel.py:764: Separate, gated inclination and heading corrections: a three-way stateful blend. */
 static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL pw, RF_REAL px, RF_REAL py, RF_REAL pz, RF_REAL gx, RF_REAL gy, RF_REAL gz, RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL mx, RF_REAL my, RF_REAL mz, int acc_ok, int acc_feed, int mag_ok, RF_REAL dt, RF_REAL k, RF_REAL kh, int isqrt, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2, RF_REAL *rf_out3)
 {
     RF_REAL an = 0;
@@ -907,7 +1024,7 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:334: Advance the state ``st`` (in place) by one sample; returns the sample's flags. */
+/* src/rotorfusion/filters/kernel.py:344: Advance the state ``st`` (in place) by one sample; returns the sample's flags. */
 static RF_INLINE int rf_k_step(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL gx, RF_REAL gy, RF_REAL gz, RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL mx, RF_REAL my, RF_REAL mz, RF_REAL dt, RF_REAL k, RF_REAL kh)
 {
     int flags = 0;
@@ -976,6 +1093,9 @@ static RF_INLINE int rf_k_step(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRI
         }
         rf_k_gyro_rotor(hx, hy, hz, RF_ROTOR_OF(cf), &rw, &rx, &ry, &rz);
         rf_k_qmul(qw, qx, qy, qz, rw, rx, ry, rz, &qw, &qx, &qy, &qz);
+        if ((cf[RF_C_HARD] != RF_ZERO) && (st[RF_S_HS] != RF_ZERO)) {
+            rf_k_hard_iron_frame(st, rw, rx, ry, rz);
+        }
     }
     na = (((ax * ax) + (ay * ay)) + (az * az));
     acc_ok = (isfinite(na) && (na > RF_ZERO));
@@ -1086,6 +1206,9 @@ static RF_INLINE int rf_k_step(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRI
         qy = sy;
         qz = sz;
         flags |= RF_FLAG_INITIALIZED;
+        if ((cf[RF_C_HARD] != RF_ZERO) && (st[RF_S_HS] != RF_ZERO)) {
+            rf_k_hard_iron_restart(st);
+        }
         st[RF_S_GNORM] = RF_SQRT((((ax * ax) + (ay * ay)) + (az * az)));
         {
             const RF_REAL rf_t0 = RF_ZERO;
@@ -1147,7 +1270,7 @@ static RF_INLINE int rf_k_step(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRI
     return flags;
 }
 
-/* src/rotorfusion/filters/kernel.py:757: out_q[i] = (NWU → frame) ⊗ q, or NaN before initialisation. */
+/* src/rotorfusion/filters/kernel.py:885: out_q[i] = (NWU → frame) ⊗ q, or NaN before initialisation. */
 static RF_INLINE void rf_k_write_output(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, int flags, RF_REAL *RF_RESTRICT out_q, int i)
 {
     RF_REAL qw = 0;

@@ -12,8 +12,8 @@
  * the bit between two machines, compile with -ffp-contract=off (GCC's default with -std=c99).
  *
  * Sizes: sizeof(rf_state) = RF_NSTATE * sizeof(RF_REAL), sizeof(rf_coef) = RF_NCOEF *
- * sizeof(RF_REAL); see RF_STATE_BYTES / RF_COEF_BYTES below (float: 204 B and 124 B;
- * double: 408 B and 248 B). rf_step uses no memory besides these and its stack.
+ * sizeof(RF_REAL); see RF_STATE_BYTES / RF_COEF_BYTES below (float: 280 B and 124 B;
+ * double: 560 B and 248 B). rf_step uses no memory besides these and its stack.
  *
  * Units: gyro rad/s, acc any unit (m/s^2 in the defaults' thresholds), mag any unit (uT),
  * time s; sensor frame in, orientation sensor-to-earth out, scalar first.
@@ -43,7 +43,7 @@ typedef float RF_REAL;
 #define RF_API
 #endif
 
-#define RF_NSTATE 51 /* entries of the state */
+#define RF_NSTATE 70 /* entries of the state */
 #define RF_NCOEF 31 /* entries of the coefficients */
 
 /* state entries (rf_state.s[RF_S_*]), as filters/kernel.py S_* */
@@ -84,12 +84,20 @@ enum {
     RF_S_HX = 33,
     RF_S_HY = 34,
     RF_S_HZ = 35,
-    RF_S_HC = 36,
-    RF_S_HP = 37,
-    RF_S_HVR = 47,
-    RF_S_HVC = 48,
-    RF_S_HMR = 49,
-    RF_S_HOK = 50,
+    RF_S_HMX = 36,
+    RF_S_HMY = 37,
+    RF_S_HMZ = 38,
+    RF_S_HP = 39,
+    RF_S_HVR = 60,
+    RF_S_HVC = 61,
+    RF_S_HMR = 62,
+    RF_S_HOK = 63,
+    RF_S_HGW = 64,
+    RF_S_HGX = 65,
+    RF_S_HGY = 66,
+    RF_S_HGZ = 67,
+    RF_S_HTURN = 68,
+    RF_S_HSEEN = 69,
 };
 
 /* coefficient entries (rf_coef.c[RF_C_*]), as kernel.py C_* */
@@ -149,14 +157,14 @@ enum {
 
 /* layout of the Python streaming filter's buffer (rotorfusion.RotorFilter), kernel.py B_* */
 #define RF_B_STATE 0
-#define RF_B_CF_MAG 51
-#define RF_B_CF_NOMAG 82
-#define RF_B_DT 113
-#define RF_B_K 114
-#define RF_B_NOMAG 116
-#define RF_B_FLAGS 119
-#define RF_B_ROW 120
-#define RF_NBUF 121
+#define RF_B_CF_MAG 70
+#define RF_B_CF_NOMAG 101
+#define RF_B_DT 132
+#define RF_B_K 133
+#define RF_B_NOMAG 135
+#define RF_B_FLAGS 138
+#define RF_B_ROW 139
+#define RF_NBUF 140
 #define RF_BLOCK 256
 #define RF_UPDATE_FULL -4
 

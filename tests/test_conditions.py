@@ -103,6 +103,41 @@ def test_hard_iron_is_found_and_reported() -> None:
     assert np.all(off.mag_offset == 0.0)
 
 
+def test_hard_iron_found_soon_after_a_still_start() -> None:
+    # a still start (nothing tells a hard iron from the earth field), then motion: the fit of
+    # m = Gᵀ M + h (G the gyro-only attitude) learns h from any turn, where the sphere fit it
+    # replaced needed turns about several axes for tens of seconds (on this motion: 4.0° mean
+    # RMS with the sphere fit, 2.1° now)
+    offset = np.array([15.0, -10.0, 8.0])
+    errs = []
+    for seed in (1, 2, 3):
+        q = _still_then_moving(10.0, 120.0, seed=seed)
+        sim = S.imu_from_trajectory(q, RATE, seed=seed,
+                                    noise=S.SensorNoise.mpu9250(RATE, bias_dps=(0, 0, 0)))
+        res = rf.fuse(sim.gyr, sim.acc, 1.5 * sim.mag + offset, rate=RATE)
+        np.testing.assert_allclose(res.mag_offset, offset, atol=1.0)
+        e = _errors(res.quat, sim.quat).total_deg[int(10 * RATE):]
+        errs.append(np.sqrt(np.mean(e**2)))
+    assert np.mean(errs) < 3.0
+
+
+def test_hard_iron_kept_across_a_gap() -> None:
+    # after a gap the gyro frame of the fit no longer matches its field M: M is learned again,
+    # h is kept, and the estimate stays applied
+    q = S.random_motion(150.0, RATE, max_rate_dps=90.0, seed=7)
+    sim = S.imu_from_trajectory(q, RATE, noise=S.SensorNoise.mpu9250(RATE, bias_dps=(0, 0, 0)),
+                                seed=3)
+    offset = np.array([15.0, -10.0, 8.0])
+    mag = 1.5 * sim.mag + offset
+    t = np.arange(len(q)) / RATE
+    t[len(q) // 2:] += 3.0  # a 3-s dropout (gap_s is 1 s): the filter starts again there
+    res = rf.fuse(sim.gyr, sim.acc, mag, timestamps=t)
+    assert res.flags[len(q) // 2] & K.FLAG_GAP
+    np.testing.assert_allclose(res.mag_offset, offset, atol=1.0)
+    e = _errors(res.quat, sim.quat).total_deg[len(q) // 2 + int(10 * RATE):]
+    assert np.sqrt(np.mean(e**2)) < 1.5
+
+
 def test_hard_iron_not_applied_to_a_calibrated_field() -> None:
     q = S.random_motion(120.0, RATE, max_rate_dps=90.0, seed=8)
     sim = S.imu_from_trajectory(q, RATE, noise=S.SensorNoise.mpu9250(RATE), seed=1)

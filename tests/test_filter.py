@@ -487,7 +487,7 @@ def test_rotor_filter_argument_errors():
 
 
 @pytest.mark.parametrize("bad", [
-    {"version": 1}, {"version": 3, "quat_nwu": [1, 0, 0, 0], "gyr_bias": [0, 0, 0], "initialized": True},
+    {"version": 1}, {"version": 4, "quat_nwu": [1, 0, 0, 0], "gyr_bias": [0, 0, 0], "initialized": True},
     {"version": 1, "quat_nwu": [1, 0, 0], "gyr_bias": [0, 0, 0], "initialized": True},
     {"version": 1, "quat_nwu": [1, 0, 0, float("nan")], "gyr_bias": [0, 0, 0], "initialized": True},
     {"version": 1, "quat_nwu": [1, 0, 0, 0], "gyr_bias": [0, 0, 0], "initialized": "yes"},
@@ -666,7 +666,7 @@ def test_version_1_state_keeps_orientation_and_bias():
     old = {"version": 1, "quat_nwu": q_nwu, "gyr_bias": bias, "initialized": True,
            "internal": [0.0] * 25}  # the old layout's length: not used
     f.set_state(old)
-    assert f.state["version"] == 2
+    assert f.state["version"] == 3
     np.testing.assert_array_equal(f.state["quat_nwu"], q_nwu)
     np.testing.assert_array_equal(f.state["gyr_bias"], bias)
 

@@ -50,9 +50,10 @@ except ImportError:  # pragma: no cover - built wherever a C compiler was found
 
 __all__ = ["FusionResult", "RotorFilter", "fuse"]
 
-#: Layout of :attr:`RotorFilter.state` ("internal" holds ``kernel.NSTATE`` entries); version 1
-#: states are still read (orientation, bias and initialisation only).
-STATE_VERSION = 2
+#: Layout of :attr:`RotorFilter.state` ("internal" holds ``kernel.NSTATE`` entries); versions 1
+#: and 2 (before the gyro-aided hard-iron fit) are still read: orientation, bias and
+#: initialisation only.
+STATE_VERSION = 3
 
 
 @dataclass(frozen=True)
@@ -698,9 +699,9 @@ class RotorFilter:
         missing = sorted({"version", "quat_nwu", "gyr_bias", "initialized"} - set(state))
         if missing:
             raise ValueError(f"state is missing the key(s) {missing}")
-        if state["version"] not in (1, STATE_VERSION):
+        if state["version"] not in (1, 2, STATE_VERSION):
             raise ValueError(f"state version {state['version']!r} is not supported "
-                             f"(expected 1 or {STATE_VERSION})")
+                             f"(expected 1 to {STATE_VERSION})")
         q = np.asarray(state["quat_nwu"], dtype=float)
         b = np.asarray(state["gyr_bias"], dtype=float)
         if q.shape != (4,) or not np.isfinite(q).all():
@@ -715,8 +716,8 @@ class RotorFilter:
             raise ValueError(f"state was saved in frame {state['frame']}, this filter uses "
                              f"{self._frame.value}")
         st = np.zeros(K.NSTATE)
-        # a version-1 state (before the start-up, magnetic reference and hard-iron entries) keeps
-        # its orientation and bias; the rest of the filter learns anew
+        # an older state (another layout of the internal entries) keeps its orientation and bias;
+        # the rest of the filter learns anew
         if "internal" in state and state["version"] == STATE_VERSION:
             internal = np.asarray(state["internal"], dtype=float)
             if internal.shape != (K.NSTATE,) or not np.isfinite(internal).all():

@@ -38,14 +38,19 @@ S_NI, S_NH = 25, 26  # start-up weights of the inclination and heading correctio
 S_MREF = 27  # 1 once a magnetic reference (norm and dip) has been accepted
 S_MCN, S_MCD, S_MCT = 28, 29, 30  # candidate field: norm, dip sine, time it has been steady, s
 S_REST_SEEN = 31  # 1 once rest was detected (the gravity reference is then a measured one)
-# online hard-iron estimate: a recursive least-squares sphere fit |m − h|² = r² of the field,
-# in units of the first field norm S_HS: θ = (h, r² − |h|²) and its 4×4 covariance (upper half)
+# online hard-iron estimate: the field read in the sensor frame is m = Gᵀ M + h, with G the
+# attitude the gyro alone integrates (from the fit's first sample), M the field in G's frame and h
+# the hard iron; recursive least squares on θ = (h, M) in units of the first field norm S_HS
 S_HS = 32  # scale of the fit: the norm of the first field, µT (0 until the first sample)
-S_HX, S_HY, S_HZ, S_HC = 33, 34, 35, 36  # θ: hard iron / S_HS, and r² − |h|² (/ S_HS²)
-S_HP = 37  # P00 P01 P02 P03 P11 P12 P13 P22 P23 P33: 37 … 46
-S_HVR, S_HVC, S_HMR = 47, 48, 49  # low-passed squared spread of |m| raw and corrected; mean |m|
-S_HOK = 50  # 1 while the corrected field is steadier than the raw one (the estimate is applied)
-NSTATE = 51
+S_HX, S_HY, S_HZ = 33, 34, 35  # θ: hard iron h / S_HS …
+S_HMX, S_HMY, S_HMZ = 36, 37, 38  # … and the field M / S_HS in the gyro frame
+S_HP = 39  # the 6×6 matrix P of the fit, upper triangle row by row: 39 … 59
+S_HVR, S_HVC, S_HMR = 60, 61, 62  # averaged squared spread of |m| raw and corrected; mean |m|
+S_HOK = 63  # 1 while the corrected field is steadier than the raw one (the estimate is applied)
+S_HGW, S_HGX, S_HGY, S_HGZ = 64, 65, 66, 67  # G: the gyro-only attitude of the fit
+S_HTURN = 68  # the angle the gyro frame turned in the last step, rad
+S_HSEEN = 69  # the angle turned since the estimate was last switched (capped), rad
+NSTATE = 70
 
 #: After this long implausible, the current acc (mag) norm becomes the reference, s: a first
 #: sample that was a glitch cannot lock the corrections out for ever.
@@ -104,13 +109,18 @@ HEADING_ACC_FLOOR = 0.25
 #: Prior variance of the hard-iron fit's parameters, in units of the first field norm (squared).
 HARD_IRON_P0 = 1.0
 
-#: The spreads that decide whether the hard-iron estimate is applied are averaged over this
-#: fraction of the fit's memory.
-HARD_IRON_SPREAD = 4.0
+#: The norm spreads that decide whether the hard-iron estimate is applied are averaged over about
+#: this much rotation, rad (only rotation tells a hard iron from the earth field: the averages
+#: stand still while the sensor does).
+HARD_IRON_SPREAD_RAD = 12.0
 
 #: The hard-iron estimate is applied once the variance of each offset component is below this
 #: many time steps (in seconds) times the first field norm squared …
-HARD_IRON_EXCITED = 0.3
+HARD_IRON_EXCITED = 3.0
+
+#: … the sensor has turned by this much since the estimate was last switched, rad (the first
+#: moments of a new field, e.g. a magnet just attached, do not decide) …
+HARD_IRON_MIN_TURN = 6.283185307179586
 
 #: … and dropped when the corrected norm's spread grows past this fraction of the raw one's.
 HARD_IRON_KEEP = 0.8
@@ -360,6 +370,8 @@ def step(st, cf, gx, gy, gz, ax, ay, az, mx, my, mz, dt, k, kh):  # type: ignore
         rw, rx, ry, rz = gyro_rotor(hx, hy, hz, rotor_of(cf))
         # 2. prediction p = q ⊗ q_ω: body-frame rates act on the right (eq. (14) corrected)
         qw, qx, qy, qz = _scalar.qmul(qw, qx, qy, qz, rw, rx, ry, rz)
+        if cf[C_HARD] != ZERO and st[S_HS] != ZERO:
+            hard_iron_frame(st, rw, rx, ry, rz)
     na = ax * ax + ay * ay + az * az
     acc_ok = np.isfinite(na) and na > ZERO
     acc_finite = acc_ok
@@ -435,6 +447,8 @@ def step(st, cf, gx, gy, gz, ax, ay, az, mx, my, mz, dt, k, kh):  # type: ignore
             sw, sx, sy, sz = -sw, -sx, -sy, -sz
         qw, qx, qy, qz = sw, sx, sy, sz
         flags |= FLAG_INITIALIZED
+        if cf[C_HARD] != ZERO and st[S_HS] != ZERO:  # G lost track across the gap
+            hard_iron_restart(st)
         st[S_GNORM] = np.sqrt(ax * ax + ay * ay + az * az)
         st[S_AEX], st[S_AEY], st[S_AEZ] = ZERO, ZERO, st[S_GNORM]
         if split:  # the corrections start as the mean of the first samples
@@ -548,73 +562,186 @@ def mag_gate(st, cf, mn, dip, dt):  # type: ignore[no-untyped-def]
 
 
 @kernel
+def hard_iron_frame(st, rw, rx, ry, rz):  # type: ignore[no-untyped-def]
+    """Turn the hard-iron fit's gyro frame by this step's gyro rotor: ``G ← G ⊗ r`` (renormalised)."""
+    gw, gx, gy, gz = _scalar.qmul(st[S_HGW], st[S_HGX], st[S_HGY], st[S_HGZ], rw, rx, ry, rz)
+    s = ONE_HALF - HALF * (gw * gw + gx * gx + gy * gy + gz * gz)  # one Newton step from 1
+    st[S_HGW], st[S_HGX], st[S_HGY], st[S_HGZ] = gw * s, gx * s, gy * s, gz * s
+    st[S_HTURN] = TWO * np.sqrt(rx * rx + ry * ry + rz * rz)
+
+
+@kernel
+def hard_iron_restart(st):  # type: ignore[no-untyped-def]
+    """Forget the field M of the hard-iron fit (keep h): after a gap G no longer matches it."""
+    st[S_HP + 3] = st[S_HP + 4] = st[S_HP + 5] = ZERO  # h–M covariances
+    st[S_HP + 8] = st[S_HP + 9] = st[S_HP + 10] = ZERO
+    st[S_HP + 12] = st[S_HP + 13] = st[S_HP + 14] = ZERO
+    st[S_HP + 15] = st[S_HP + 18] = st[S_HP + 20] = HARD_IRON_P0
+    st[S_HP + 16] = st[S_HP + 17] = st[S_HP + 19] = ZERO
+    st[S_HGW], st[S_HGX], st[S_HGY], st[S_HGZ] = ONE, ZERO, ZERO, ZERO
+    st[S_HSEEN] = ZERO
+    st[S_HMX] = ZERO  # M is learned again from the next field
+    st[S_HMY] = ZERO
+    st[S_HMZ] = ZERO
+
+
+@kernel
+def rls6(st, f0, f1, f2, f3, f4, f5, y):  # type: ignore[no-untyped-def]
+    """One scalar reading ``y = φ·θ`` into the hard-iron fit (unit weight); returns its residual.
+
+    ``θ = st[S_HX:S_HX + 6]`` (h, then M), ``P = st[S_HP:S_HP + 21]`` (the upper triangle of
+    the 6×6 matrix, row by row). The forgetting is applied once per sample by :func:`hard_iron`.
+    """
+    k0 = (st[S_HP + 0] * f0 + st[S_HP + 1] * f1 + st[S_HP + 2] * f2 + st[S_HP + 3] * f3
+        + st[S_HP + 4] * f4 + st[S_HP + 5] * f5)
+    k1 = (st[S_HP + 1] * f0 + st[S_HP + 6] * f1 + st[S_HP + 7] * f2 + st[S_HP + 8] * f3
+        + st[S_HP + 9] * f4 + st[S_HP + 10] * f5)
+    k2 = (st[S_HP + 2] * f0 + st[S_HP + 7] * f1 + st[S_HP + 11] * f2 + st[S_HP + 12] * f3
+        + st[S_HP + 13] * f4 + st[S_HP + 14] * f5)
+    k3 = (st[S_HP + 3] * f0 + st[S_HP + 8] * f1 + st[S_HP + 12] * f2 + st[S_HP + 15] * f3
+        + st[S_HP + 16] * f4 + st[S_HP + 17] * f5)
+    k4 = (st[S_HP + 4] * f0 + st[S_HP + 9] * f1 + st[S_HP + 13] * f2 + st[S_HP + 16] * f3
+        + st[S_HP + 18] * f4 + st[S_HP + 19] * f5)
+    k5 = (st[S_HP + 5] * f0 + st[S_HP + 10] * f1 + st[S_HP + 14] * f2 + st[S_HP + 17] * f3
+        + st[S_HP + 19] * f4 + st[S_HP + 20] * f5)
+    den = ONE + f0 * k0 + f1 * k1 + f2 * k2 + f3 * k3 + f4 * k4 + f5 * k5
+    if not den >= ONE:  # P lost its positive definiteness (rounding): leave the fit alone
+        return ZERO
+    err = y - (f0 * st[S_HX + 0] + f1 * st[S_HX + 1] + f2 * st[S_HX + 2] + f3 * st[S_HX + 3]
+        + f4 * st[S_HX + 4] + f5 * st[S_HX + 5])
+    e = err / den
+    st[S_HX + 0] += k0 * e
+    st[S_HX + 1] += k1 * e
+    st[S_HX + 2] += k2 * e
+    st[S_HX + 3] += k3 * e
+    st[S_HX + 4] += k4 * e
+    st[S_HX + 5] += k5 * e
+    idn = ONE / den
+    ka = k0 * idn
+    st[S_HP + 0] -= ka * k0
+    st[S_HP + 1] -= ka * k1
+    st[S_HP + 2] -= ka * k2
+    st[S_HP + 3] -= ka * k3
+    st[S_HP + 4] -= ka * k4
+    st[S_HP + 5] -= ka * k5
+    ka = k1 * idn
+    st[S_HP + 6] -= ka * k1
+    st[S_HP + 7] -= ka * k2
+    st[S_HP + 8] -= ka * k3
+    st[S_HP + 9] -= ka * k4
+    st[S_HP + 10] -= ka * k5
+    ka = k2 * idn
+    st[S_HP + 11] -= ka * k2
+    st[S_HP + 12] -= ka * k3
+    st[S_HP + 13] -= ka * k4
+    st[S_HP + 14] -= ka * k5
+    ka = k3 * idn
+    st[S_HP + 15] -= ka * k3
+    st[S_HP + 16] -= ka * k4
+    st[S_HP + 17] -= ka * k5
+    ka = k4 * idn
+    st[S_HP + 18] -= ka * k4
+    st[S_HP + 19] -= ka * k5
+    ka = k5 * idn
+    st[S_HP + 20] -= ka * k5
+    return err
+
+
+@kernel
 def hard_iron(st, cf, mx, my, mz, dt):  # type: ignore[no-untyped-def]
     """Update the hard-iron fit with one field sample; returns the field to use, µT.
 
-    The earth field's norm is constant while the sensor rotates, so the readings lie on a
-    sphere ``|m − h| = r`` about the hard-iron offset ``h`` (an isotropic scale only changes
-    ``r``). Written as ``|m|² = 2 m·h + (r² − |h|²)`` the fit is linear in
-    ``θ = (h, r² − |h|²)``: recursive least squares with forgetting ``1 − dt·cf[C_HARD]``,
-    starting from ``h = 0``. The estimate is applied once the rotations seen fix ``h`` (rotation
-    about one axis alone cannot; then it stays near its prior 0), the raw norm varies by more
-    than ``HARD_IRON_MIN_SPREAD`` and the corrected norm varies by less than half as much; it
-    is dropped when the corrected norm's spread grows past ``HARD_IRON_KEEP`` of the raw one's.
-    Each switch makes the heading learn its magnetic reference anew.
+    A hard iron ``h`` is fixed in the sensor; the earth field ``M`` is fixed in a frame that the
+    gyro follows. With ``G`` the attitude the bias-corrected gyro alone integrates
+    (:func:`hard_iron_frame`), every reading is ``m = Gᵀ M + h``: three equations linear in
+    ``θ = (h, M)`` (an isotropic scale only changes ``|M|``). Recursive least squares with
+    forgetting ``1 − dt·cf[C_HARD]`` (not past the prior, so a long still spell cannot wind the
+    matrix up), starting from ``h = 0``. Any rotation informs ``h`` across its axis, so a few
+    seconds of ordinary motion fix it (a fit of the sphere ``|m − h| = r`` needs turns about
+    several axes, and ten times longer); the gyro's drift over the fit's memory is its error.
+    The estimate is applied once its variance is small, the raw norm varies by more than
+    ``HARD_IRON_MIN_SPREAD`` and the corrected norm by less than half as much; it is dropped
+    when the corrected norm's spread grows past ``HARD_IRON_KEEP`` of the raw one's. Each
+    switch makes the heading learn its magnetic reference anew.
     """
-    if st[S_HS] == ZERO:  # first sample: the scale of the fit, a prior r = 1, h = 0
+    if st[S_HS] == ZERO:  # first sample: the scale of the fit, h = 0, M = this field, G = 1
         st[S_HS] = np.sqrt(mx * mx + my * my + mz * mz)
-        st[S_HC] = ONE
-        st[S_HP] = st[S_HP + 4] = st[S_HP + 7] = HARD_IRON_P0
-        st[S_HP + 9] = HARD_IRON_P0
+        st[S_HP] = st[S_HP + 6] = st[S_HP + 11] = HARD_IRON_P0
+        st[S_HP + 15] = st[S_HP + 18] = st[S_HP + 20] = HARD_IRON_P0
+        st[S_HMX], st[S_HMY], st[S_HMZ] = mx / st[S_HS], my / st[S_HS], mz / st[S_HS]
         st[S_HMR] = ONE
+        st[S_HGW] = ONE
         return mx, my, mz
     sc = ONE / st[S_HS]
     x, y, z = mx * sc, my * sc, mz * sc
-    f0, f1, f2, f3 = TWO * x, TWO * y, TWO * z, ONE  # regressor φ
-    p00, p01, p02, p03 = st[S_HP], st[S_HP + 1], st[S_HP + 2], st[S_HP + 3]
-    p11, p12, p13 = st[S_HP + 4], st[S_HP + 5], st[S_HP + 6]
-    p22, p23, p33 = st[S_HP + 7], st[S_HP + 8], st[S_HP + 9]
-    k0 = p00 * f0 + p01 * f1 + p02 * f2 + p03 * f3  # P φ
-    k1 = p01 * f0 + p11 * f1 + p12 * f2 + p13 * f3
-    k2 = p02 * f0 + p12 * f1 + p22 * f2 + p23 * f3
-    k3 = p03 * f0 + p13 * f1 + p23 * f2 + p33 * f3
-    lam = ONE - dt * cf[C_HARD]
-    den = lam + f0 * k0 + f1 * k1 + f2 * k2 + f3 * k3
-    r2 = x * x + y * y + z * z
-    err = r2 - (f0 * st[S_HX] + f1 * st[S_HY] + f2 * st[S_HZ] + f3 * st[S_HC])
-    if not (den > ZERO and np.isfinite(err)):
+    if not (np.isfinite(x) and np.isfinite(y) and np.isfinite(z)):
         return mx, my, mz
-    e = err / den
-    st[S_HX] += k0 * e
-    st[S_HY] += k1 * e
-    st[S_HZ] += k2 * e
-    st[S_HC] += k3 * e
-    il, idn = ONE / lam, ONE / den
-    st[S_HP] = (p00 - k0 * k0 * idn) * il
-    st[S_HP + 1] = (p01 - k0 * k1 * idn) * il
-    st[S_HP + 2] = (p02 - k0 * k2 * idn) * il
-    st[S_HP + 3] = (p03 - k0 * k3 * idn) * il
-    st[S_HP + 4] = (p11 - k1 * k1 * idn) * il
-    st[S_HP + 5] = (p12 - k1 * k2 * idn) * il
-    st[S_HP + 6] = (p13 - k1 * k3 * idn) * il
-    st[S_HP + 7] = (p22 - k2 * k2 * idn) * il
-    st[S_HP + 8] = (p23 - k2 * k3 * idn) * il
-    st[S_HP + 9] = (p33 - k3 * k3 * idn) * il
-    # is the corrected field steadier than the raw one? compare low-passed squared spreads
+    if st[S_HMX] == ZERO and st[S_HMY] == ZERO and st[S_HMZ] == ZERO:  # after a restart
+        st[S_HMX], st[S_HMY], st[S_HMZ] = x - st[S_HX], y - st[S_HY], z - st[S_HZ]
+        st[S_HGW], st[S_HGX], st[S_HGY], st[S_HGZ] = ONE, ZERO, ZERO, ZERO
+    # forgetting, but no variance past the prior's (directions no motion excites stay bounded)
+    if (st[S_HP] < HARD_IRON_P0 and st[S_HP + 6] < HARD_IRON_P0 and st[S_HP + 11] < HARD_IRON_P0
+            and st[S_HP + 15] < HARD_IRON_P0 and st[S_HP + 18] < HARD_IRON_P0
+            and st[S_HP + 20] < HARD_IRON_P0):
+        il = ONE / (ONE - dt * cf[C_HARD])
+        st[S_HP] *= il
+        st[S_HP + 1] *= il
+        st[S_HP + 2] *= il
+        st[S_HP + 3] *= il
+        st[S_HP + 4] *= il
+        st[S_HP + 5] *= il
+        st[S_HP + 6] *= il
+        st[S_HP + 7] *= il
+        st[S_HP + 8] *= il
+        st[S_HP + 9] *= il
+        st[S_HP + 10] *= il
+        st[S_HP + 11] *= il
+        st[S_HP + 12] *= il
+        st[S_HP + 13] *= il
+        st[S_HP + 14] *= il
+        st[S_HP + 15] *= il
+        st[S_HP + 16] *= il
+        st[S_HP + 17] *= il
+        st[S_HP + 18] *= il
+        st[S_HP + 19] *= il
+        st[S_HP + 20] *= il
+    # the sensor axes in the gyro frame: the columns of G's rotation matrix
+    gw, gx, gy, gz = st[S_HGW], st[S_HGX], st[S_HGY], st[S_HGZ]
+    r00 = ONE - TWO * (gy * gy + gz * gz)
+    r10 = TWO * (gx * gy + gw * gz)
+    r20 = TWO * (gx * gz - gw * gy)
+    r01 = TWO * (gx * gy - gw * gz)
+    r11 = ONE - TWO * (gx * gx + gz * gz)
+    r21 = TWO * (gy * gz + gw * gx)
+    r02 = TWO * (gx * gz + gw * gy)
+    r12 = TWO * (gy * gz - gw * gx)
+    r22 = ONE - TWO * (gx * gx + gy * gy)
+    rls6(st, ONE, ZERO, ZERO, r00, r10, r20, x)
+    rls6(st, ZERO, ONE, ZERO, r01, r11, r21, y)
+    rls6(st, ZERO, ZERO, ONE, r02, r12, r22, z)
+    # is the corrected field steadier than the raw one? Compare the squared spreads of the norms
+    # (|m − h| against |M|, |m| against its mean), averaged over the last turns: only rotation
+    # tells a hard iron from the earth field, and a norm does not depend on when in a turn the
+    # field was sampled nor on the drift of G (a residual of the model itself would: it grows
+    # with a fast turn when the field lags the gyro, and with an unknown gyro bias)
     hx, hy, hz = st[S_HX], st[S_HY], st[S_HZ]
-    rr = st[S_HC] + hx * hx + hy * hy + hz * hz  # r²
-    ka = dt * cf[C_HARD] * HARD_IRON_SPREAD
-    raw = np.sqrt(r2)
+    ka = st[S_HTURN] * (ONE / HARD_IRON_SPREAD_RAD)
+    if ka > ONE:
+        ka = ONE
+    raw = np.sqrt(x * x + y * y + z * z)
     st[S_HMR] += ka * (raw - st[S_HMR])
     dx, dy, dz = x - hx, y - hy, z - hz
     cor = np.sqrt(dx * dx + dy * dy + dz * dz)
-    rad = np.sqrt(rr) if rr > ZERO else cor
+    rad = np.sqrt(st[S_HMX] * st[S_HMX] + st[S_HMY] * st[S_HMY] + st[S_HMZ] * st[S_HMZ])  # |M|
     st[S_HVR] += ka * ((raw - st[S_HMR]) * (raw - st[S_HMR]) - st[S_HVR])
     st[S_HVC] += ka * ((cor - rad) * (cor - rad) - st[S_HVC])
-    # applied once the rotations seen fix h (its variance small: several axes, tens of
-    # seconds) and it makes the norm clearly steadier; dropped when it no longer does
+    # applied once the motion seen fixes h (its variance small) and it makes the norm clearly
+    # steadier; dropped when it no longer does
     pmax = HARD_IRON_EXCITED * dt
-    excited = st[S_HP] < pmax and st[S_HP + 4] < pmax and st[S_HP + 7] < pmax
+    excited = st[S_HP] < pmax and st[S_HP + 6] < pmax and st[S_HP + 11] < pmax
+    if st[S_HSEEN] < HARD_IRON_MIN_TURN:
+        st[S_HSEEN] += st[S_HTURN]
+        excited = False
     if st[S_HOK] == ZERO:
         use = ONE if (excited and st[S_HVC] < HALF * st[S_HVR]
                       and st[S_HVR] > HARD_IRON_MIN_SPREAD * HARD_IRON_MIN_SPREAD) else ZERO
@@ -622,6 +749,7 @@ def hard_iron(st, cf, mx, my, mz, dt):  # type: ignore[no-untyped-def]
         use = ONE if st[S_HVC] < HARD_IRON_KEEP * st[S_HVR] else ZERO
     if use != st[S_HOK]:  # another field from now on: learn its reference, converge again
         st[S_HOK] = use
+        st[S_HSEEN] = ZERO
         st[S_MREF] = -ONE  # re-learn the reference, trusting no field until one is steady
         st[S_MCN] = ZERO
         st[S_MREJ_T] = ZERO

@@ -133,10 +133,13 @@ class FilterParams:
         units of the gravity reference) is averaged, also the implausible ones: the mean of a
         linear acceleration vanishes only over all of it. 0 disables it. Needs ``tau_heading``.
     hard_iron_tau : float or None, default 300.0
-        Memory of the online hard-iron estimate, s: a recursive least-squares fit of the sphere
-        ``|mag − h| = r`` on which a rotating sensor's readings lie (an isotropic scale only
-        changes ``r``). Applied once the rotations seen fix ``h`` and the corrected norm is
-        clearly steadier than the raw one; the magnetic reference is then learned anew.
+        Memory of the online hard-iron estimate, s. A hard iron ``h`` is fixed in the sensor and
+        the earth field in a frame the gyro follows, so every reading is ``mag = Gᵀ M + h``
+        with ``G`` the attitude the bias-corrected gyro alone integrates: a recursive
+        least-squares fit of ``(h, M)`` (an isotropic scale only changes ``|M|``) that any turn
+        informs. Applied once the fit is determined, the sensor has turned a full turn and the
+        corrected norm is clearly steadier than the raw one; the magnetic reference is then
+        learned anew.
         ``FusionResult.mag_offset`` and ``RotorFilter.state`` report it. ``None`` disables it.
 
     Robustness (not part of the method; :meth:`paper` keeps ``gap_s`` off so that the paper's
