@@ -14,10 +14,8 @@ from __future__ import annotations
 import struct
 
 import numpy as np
-from numba.core import types as nbtypes
-from numba.extending import intrinsic
 
-from ._jit import kernel, register_python_twin
+from ._jit import intrinsic, kernel
 
 ZERO = 0.0
 HALF = 0.5
@@ -48,30 +46,6 @@ QUAKE_MAGIC = 0x5F3759DF
 MOROZ_MAGIC = 0x5F1FFFF9
 
 
-@intrinsic
-def _f32_bits(typingctx, x):  # type: ignore[no-untyped-def]
-    """Reinterpret a float32 as int32 (the bit pattern), without memory traffic."""
-    if x != nbtypes.float32:
-        return None
-
-    def codegen(context, builder, sig, args):  # type: ignore[no-untyped-def]
-        return builder.bitcast(args[0], context.get_value_type(nbtypes.int32))
-
-    return nbtypes.int32(nbtypes.float32), codegen
-
-
-@intrinsic
-def _bits_f32(typingctx, i):  # type: ignore[no-untyped-def]
-    """Reinterpret an int32 bit pattern as float32."""
-    if i != nbtypes.int32:
-        return None
-
-    def codegen(context, builder, sig, args):  # type: ignore[no-untyped-def]
-        return builder.bitcast(args[0], context.get_value_type(nbtypes.float32))
-
-    return nbtypes.float32(nbtypes.int32), codegen
-
-
 def _f32_bits_py(x):  # type: ignore[no-untyped-def]
     if isinstance(x, np.ndarray):
         return np.asarray(x, dtype=np.float32).view(np.int32)
@@ -85,8 +59,34 @@ def _bits_f32_py(i):  # type: ignore[no-untyped-def]
     return struct.unpack("<f", struct.pack("<i", int(i)))[0]
 
 
-register_python_twin(_f32_bits, _f32_bits_py)
-register_python_twin(_bits_f32, _bits_f32_py)
+# numba intrinsics: created, and numba imported, only when a kernel that uses them is compiled
+# (numba.extending.intrinsic of the typing function below; see rotorfusion._jit.Intrinsic)
+@intrinsic(python=_f32_bits_py)
+def _f32_bits(typingctx, x):  # type: ignore[no-untyped-def]
+    """Reinterpret a float32 as int32 (the bit pattern), without memory traffic."""
+    from numba.core import types as nbtypes
+
+    if x != nbtypes.float32:
+        return None
+
+    def codegen(context, builder, sig, args):  # type: ignore[no-untyped-def]
+        return builder.bitcast(args[0], context.get_value_type(nbtypes.int32))
+
+    return nbtypes.int32(nbtypes.float32), codegen
+
+
+@intrinsic(python=_bits_f32_py)
+def _bits_f32(typingctx, i):  # type: ignore[no-untyped-def]
+    """Reinterpret an int32 bit pattern as float32."""
+    from numba.core import types as nbtypes
+
+    if i != nbtypes.int32:
+        return None
+
+    def codegen(context, builder, sig, args):  # type: ignore[no-untyped-def]
+        return builder.bitcast(args[0], context.get_value_type(nbtypes.float32))
+
+    return nbtypes.float32(nbtypes.int32), codegen
 
 
 @kernel

@@ -11,11 +11,11 @@ is rotated into the requested frame by one fixed product per sample.
 
 from __future__ import annotations
 
-import numba
+# `numba` (from _jit) is a stand-in: numba itself is imported when a kernel is first compiled
 import numpy as np
 
 from .. import _scalar
-from .._jit import kernel, stack_copy
+from .._jit import kernel, numba, stack_copy
 from .._scalar import HALF, ONE, ONE_HALF, SIXTH, TWO, ZERO
 from ..stateful import stateful_scalar
 from ..vectors.dcm import dcm_nwu, triad_rotor

@@ -19,8 +19,9 @@ from .._validation import FloatArray
 from ..conventions import Frame
 from ..stateful import stateful_sign
 from . import kernel as K
-from .complementary import FusionResult, run_pass
+from .engine import run_pass
 from .params import FilterParams
+from .result import FusionResult
 
 __all__ = ["smooth"]
 
@@ -35,7 +36,14 @@ def _reverse_state(st: np.ndarray) -> np.ndarray:
 
 def smooth(g: FloatArray, a: FloatArray, m: FloatArray | None, dt: np.ndarray,
            params: FilterParams, frame: Frame, st0: np.ndarray) -> FusionResult:
-    """Forward–backward smoothing of validated arrays; see the module docstring."""
+    """Forward–backward smoothing of validated arrays; see the module docstring.
+
+    ``g``, ``a``, ``m`` (N, 3) as :func:`rotorfusion.fuse` checked them (``m`` None for
+    6-axis), ``dt`` (1,) or (N,), s, ``st0`` the state before sample 0 (not changed). Returns
+    the :class:`FusionResult` of :func:`rotorfusion.fuse` with ``offline=True``: ``quat`` in
+    ``frame``, the flags of the last forward pass, the bias and gates averaged over the last
+    two passes.
+    """
     n = g.shape[0]
     if n < 2:
         return run_pass(g, a, m, dt, params, frame, st0.copy())
