@@ -1,7 +1,8 @@
 # rotorfusion: two commands set everything up on a fresh machine.
 #   make demo   creates .venv, installs, runs the main job on the bundled recording
 #   make test   creates .venv, installs (with the bench extra: the peer filters vqf, imufusion
-#               and ahrs, so that the comparisons with them run), runs ruff, mypy and every test
+#               and ahrs, so that the comparisons with them run; and the jit extra, numba, so that
+#               the C engine is tested against numba's builds), runs ruff, mypy and every test
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
@@ -16,11 +17,11 @@ $(BIN)/python:
 
 $(STAMP): pyproject.toml setup.py src/rotorfusion/_fastupdate.c src/rotorfusion/_engine*.[ch] \
 		csrc/rotorfusion.c csrc/rotorfusion.h | $(BIN)/python
-	$(BIN)/python -m pip install --quiet -e ".[dev,plot,data,parquet,batch]"
+	$(BIN)/python -m pip install --quiet -e ".[dev,jit,plot,data,parquet,batch]"
 	touch $(STAMP)
 
 $(BENCH_STAMP): $(STAMP)
-	$(BIN)/python -m pip install --quiet -e ".[dev,plot,data,parquet,batch,bench]"
+	$(BIN)/python -m pip install --quiet -e ".[dev,jit,plot,data,parquet,batch,bench]"
 	touch $(BENCH_STAMP)
 
 install: $(STAMP)

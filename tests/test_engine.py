@@ -19,6 +19,10 @@ pytestmark = pytest.mark.skipif(engine is None, reason="the C engine was not bui
 TWIN_RUN = _jit.rebuild(K.run)
 TWIN_STEP = _jit.rebuild(K.step)
 
+#: the tests that compare with numba's builds (the jit extra)
+needs_numba = pytest.mark.skipif(not _jit.numba_installed(),
+                                 reason="compares with numba's builds; numba (the jit extra) is missing")
+
 PARAMS = {
     "default": rf.FilterParams(),
     "paper": rf.FilterParams.paper(),
@@ -112,6 +116,7 @@ def test_c_engine_equals_the_python_oracle_on_bad_samples(name, frame, six_axis)
     assert flags & K.FLAG_ACC_INVALID
 
 
+@needs_numba
 @pytest.mark.parametrize("name", list(PARAMS))
 @pytest.mark.parametrize("frame", list(Frame))
 def test_c_engine_equals_numba_on_bad_samples(name, frame):

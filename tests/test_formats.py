@@ -264,12 +264,17 @@ def test_formats_rate_is_positive_and_warned_below_1_hz() -> None:
 
 def test_unwritable_numba_cache_compiles_in_memory_with_one_warning(tmp_path: Path) -> None:
     # numba finds no place for its cache (IPython's locator only, outside IPython): as with a
-    # read-only package folder and HOME. Import and fuse still work, with a single warning.
+    # read-only package folder and HOME. Import and fuse still work, with a single warning
+    # when a kernel is first compiled (fuse on the C engine compiles nothing).
+    pytest.importorskip("numba", reason="numba (the jit extra) is not installed")
     code = ("import warnings, numpy as np\n"
             "with warnings.catch_warnings(record=True) as w:\n"
             "    warnings.simplefilter('always')\n"
             "    import rotorfusion as rf\n"
+            "    from rotorfusion.filters import engine as E\n"
+            "    E.engine = None  # the numba kernels\n"
             "    q = rf.fuse(np.zeros((5, 3)), np.tile([0, 0, 9.8], (5, 1)), rate=100.0).quat\n"
+            "    d = rf.vectors.dcm(np.tile([0, 0, 9.8], (5, 1)), np.tile([20, 0, -40], (5, 1)))\n"
             "print(len([x for x in w if 'cannot cache' in str(x.message)]), bool(np.isfinite(q).all()))\n")
     env = {"NUMBA_CACHE_LOCATOR_CLASSES": "numba.core.caching.IPythonCacheLocator", "PATH": "/usr/bin:/bin",
            "HOME": str(tmp_path)}

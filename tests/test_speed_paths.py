@@ -25,6 +25,10 @@ PARAMS = {
     "single_blend": rf.FilterParams(tau_heading=None, acc_lp_tau=0.0),
 }
 
+#: the tests that compare with numba's builds (the jit extra)
+needs_numba = pytest.mark.skipif(not _jit.numba_installed(),
+                                 reason="compares with numba's builds; numba (the jit extra) is missing")
+
 
 def motion(seed, duration=6.0, rate=100.0):
     q = sim.random_motion(duration, rate, seed=seed, max_rate_dps=150.0)
@@ -76,6 +80,7 @@ def test_update_takes_the_c_fast_path():
     assert isinstance(rf.RotorFilter(rate=100.0)._fast, C._fastupdate.Updater)
 
 
+@needs_numba
 @pytest.mark.parametrize("name", sorted(PARAMS))
 def test_c_fast_path_equals_the_numba_path(name):
     """Every kind of call, fast or not, through the C path (the C engine's step) and through
@@ -266,6 +271,7 @@ def test_float32_within_tolerance_of_float64_on_simulated_motion(name):
     assert abs(np.sqrt(np.mean(e32**2)) - np.sqrt(np.mean(e64**2))) < 0.01
 
 
+@needs_numba
 def test_float32_step_has_no_double_arithmetic():
     run32 = _jit._compile_tree(K.run, _jit._constant_overrides({}, np.float32), {},
                                dtype=np.float32)  # an uncached build, so its IR can be read
@@ -294,6 +300,7 @@ def test_fuse_dtype_rejects_other_types():
 # --- compiled kernels against their pure-Python copies ----------------------------------------
 
 
+@needs_numba
 def test_update_kernel_equals_its_pure_python_copy():
     rec = motion(4, duration=0.5)
     bufs = []
@@ -307,6 +314,7 @@ def test_update_kernel_equals_its_pure_python_copy():
     np.testing.assert_allclose(bufs[0], bufs[1], rtol=0.0, atol=1e-12)  # inf entries too
 
 
+@needs_numba
 def test_run_many_equals_its_pure_python_copy():
     _, (g, a, m) = stack(n_sensors=2, duration=0.3)
     params = rf.FilterParams()
@@ -345,6 +353,7 @@ def _bad_samples(rec):
     return g, a, m
 
 
+@needs_numba
 @pytest.mark.parametrize("name", sorted(SPEC_CASES))
 @pytest.mark.parametrize("frame", ["ENU", "NED", "NWU"])
 def test_specialised_batch_loop_equals_the_generic_one(name, frame):

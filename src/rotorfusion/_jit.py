@@ -209,7 +209,7 @@ class Kernel:
                 warn_python_fallback(f"numba cannot be imported{reason}: {self.__name__} and "
                                      "any other compiled kernel run as pure Python, correct but "
                                      f"slow; {INSTALL_HINT}")
-                call = rebuild(self)
+                call = python_twin(self)
             self._call = call
         return call(*args)
 
@@ -357,6 +357,21 @@ def rebuild(fn: Any, overrides: dict[str, Any] | None = None,
         elif _ours(value):
             new_globals[name] = _module_copy(value, lambda k: rebuild(k, overrides, memo), memo)
     return clone
+
+
+@functools.cache
+def python_twin(fn: Any) -> Callable[..., Any]:
+    """``rebuild(fn)`` run as the compiled kernel runs: without numpy's floating-point
+    warnings (a NaN or inf sample is the kernel's to flag, not numpy's to warn about; the
+    compiled code never warns). What runs where numba is missing."""
+    twin = rebuild(fn)
+
+    @functools.wraps(twin)
+    def quiet(*args: Any) -> Any:
+        with np.errstate(all="ignore"):
+            return twin(*args)
+
+    return quiet
 
 
 def _constant_overrides(module_globals: dict[str, Any], dtype: Any) -> dict[str, Any]:

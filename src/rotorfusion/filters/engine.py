@@ -146,13 +146,8 @@ def batch_kernel(fn: Any, dtype: np.dtype, cf: np.ndarray) -> Any:
     """``fn`` (a batch kernel) compiled by numba for ``dtype`` and, for a preset's switches,
     for those switches; its pure-Python twin where numba is not installed."""
     if not _jit.numba_installed():
-        return _python_twin(fn)
+        return _jit.python_twin(fn)
     return _jit.specialize(fn, dtype, spec_constants(cf))
-
-
-@functools.cache
-def _python_twin(fn: Any) -> Any:
-    return _jit.rebuild(fn)
 
 
 def run_pass(g: FloatArray, a: FloatArray, m: FloatArray | None, dt: np.ndarray,
@@ -240,7 +235,7 @@ def _python_update(buf: np.ndarray, gyr: Any, acc: Any, mag: Any) -> int:
         if not (isinstance(x, np.ndarray) and x.dtype == np.float64 and x.ndim == 1
                 and x.flags.c_contiguous):
             raise TypeError("the per-sample kernel takes 1-D float64 contiguous arrays")
-    return int(_python_twin(K.update_sample)(buf, gyr, acc, mag))
+    return int(_jit.python_twin(K.update_sample)(buf, gyr, acc, mag))
 
 
 def update_address(constants: dict[str, int]) -> int | None:
