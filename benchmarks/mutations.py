@@ -41,7 +41,7 @@ class Mutation:
 K = "filters/kernel.py"
 C = "io/csv.py"
 M = "metrics.py"
-P = "filters/complementary.py"
+P = "filters/coefficients.py"  # the coefficients and weights (complementary.py before the split)
 
 MUTATIONS = [
     # --- kernel: the step's documented rules

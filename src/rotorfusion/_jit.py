@@ -192,6 +192,9 @@ class Kernel:
     :meth:`dispatcher` gives the numba dispatcher itself.
     """
 
+    __name__: str  # those of the function (functools.update_wrapper)
+    __qualname__: str
+
     def __init__(self, fn: Callable[..., Any], *, parallel: bool, inline: bool) -> None:
         functools.update_wrapper(self, fn)
         self.py_func = fn
@@ -221,6 +224,15 @@ class Kernel:
 
     def __repr__(self) -> str:
         return f"<rotorfusion kernel {self.__module__}.{self.__qualname__}>"
+
+    def __reduce__(self) -> tuple[Any, ...]:  # pickled by name, as functions are
+        return (_kernel_named, (self.__module__, self.__qualname__))
+
+
+def _kernel_named(module: str, qualname: str) -> Any:
+    import importlib
+
+    return getattr(importlib.import_module(module), qualname)
 
 
 _GENERIC: dict[int, Any] = {}  # the float64 builds without overrides, one per kernel and module
@@ -260,6 +272,8 @@ class Intrinsic:
     It has no ``py_func``: ``tools/gen_c.py`` knows the intrinsics by name, and :func:`rebuild`
     replaces them by ``python``.
     """
+
+    __name__: str  # the typing function's (functools.update_wrapper)
 
     def __init__(self, define: Callable[..., Any], python: Callable[..., Any]) -> None:
         functools.update_wrapper(self, define)
