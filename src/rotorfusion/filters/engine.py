@@ -20,8 +20,7 @@ import functools
 import os
 import types
 import warnings
-from concurrent.futures import ThreadPoolExecutor
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -33,6 +32,9 @@ from . import kernel as K
 from .coefficients import coefficients, mag_offset_of, measurement_weight
 from .params import GYRO_ROTORS, FilterParams
 from .result import FusionResult
+
+if TYPE_CHECKING:
+    from concurrent.futures import ThreadPoolExecutor
 
 __all__ = ["C_FRAMES", "c_array", "c_params", "engine", "run_pass", "run_stack", "update_address",
            "update_kernel"]
@@ -94,7 +96,9 @@ _POOL: ThreadPoolExecutor | None = None
 
 def _pool() -> ThreadPoolExecutor:
     global _POOL
-    if _POOL is None:
+    if _POOL is None:  # (concurrent.futures imported here: 10 ms of start-up otherwise)
+        from concurrent.futures import ThreadPoolExecutor
+
         _POOL = ThreadPoolExecutor(max_workers=os.cpu_count() or 1,
                                    thread_name_prefix="rotorfusion")
     return _POOL
