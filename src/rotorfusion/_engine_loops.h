@@ -14,19 +14,26 @@
 
 /* kernel.run: the step over n samples. dt has ndt entries (1: constant), k nk rows (k, kh);
  * mag NULL or with a row per sample (read only when cf[C_HAS_MAG]); out_bias, out_gate NULL to
- * skip them. The state and the coefficients live in local copies during the loop. */
+ * skip them. The state and the coefficients live in local copies during the loop (the caller's
+ * arrays are aligned for RF_REAL, all that rf_state / rf_coef need). */
 RF_CLONES void ENGINE(rf_run)(RF_REAL *state, const RF_REAL *coef, ptrdiff_t n, const RF_REAL *gyr,
                     const RF_REAL *acc, const RF_REAL *mag, const RF_REAL *dt, ptrdiff_t ndt,
                     const RF_REAL *k, ptrdiff_t nk, RF_REAL *out_q, uint8_t *out_flags,
                     RF_REAL *out_bias, RF_REAL *out_gate)
 {
-    RF_REAL st[RF_NSTATE];
-    RF_REAL cf[RF_NCOEF];
+    /* Whole-struct copies, not memcpy into arrays: a memcpy of more than a few words stays a
+     * call on the arrays' addresses, which keeps them in memory; a struct assignment lets GCC
+     * split them into scalars (SRA), so that the state and the coefficients stay in registers
+     * from sample to sample (what numba's stack_copy gets from LLVM). About 5 % of the loop. */
+    rf_state stv;
+    rf_coef cfv;
+    RF_REAL *const st = stv.s;
+    const RF_REAL *const cf = cfv.c;
     const RF_REAL zero[3] = {RF_R(0.0), RF_R(0.0), RF_R(0.0)};
     const int has_mag = coef[RF_C_HAS_MAG] != RF_R(0.0) && mag != NULL;
     ptrdiff_t i;
-    memcpy(st, state, sizeof st);
-    memcpy(cf, coef, sizeof cf);
+    stv = *(const rf_state *)state;
+    cfv = *(const rf_coef *)coef;
     for (i = 0; i < n; i++) {
         const RF_REAL *g = gyr + 3 * i, *a = acc + 3 * i;
         const RF_REAL *m = has_mag ? mag + 3 * i : (mag != NULL ? mag : zero);
@@ -43,7 +50,7 @@ RF_CLONES void ENGINE(rf_run)(RF_REAL *state, const RF_REAL *coef, ptrdiff_t n, 
             out_gate[2 * i + 1] = st[RF_S_GATE_H];
         }
     }
-    memcpy(state, st, sizeof st);
+    *(rf_state *)state = stv;
 }
 
 #ifndef RF_SPEC
