@@ -189,7 +189,7 @@ def test_c_engine_checks_its_arguments():
 @pytest.mark.parametrize("six_axis", [False, True])
 def test_specialised_builds_equal_the_generic_build(name, dtype, six_axis):
     """The builds for the presets' switches (RF_SPEC: compile-time switches, the dead code
-    dropped; with the exact inverse square root also fused multiply-adds, _engine_spec.h) give
+    dropped; fused multiply-adds and x86-64-v4/v3 clones, _engine_spec.h) give
     what the generic build gives: the same flags, every output and state within 1e-12
     (float32: 1e-5, a few units of its last place)."""
     params = PARAMS[name]
