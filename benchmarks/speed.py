@@ -75,6 +75,11 @@ TARGETS = [
     ("float32_rmse_change_deg", "float32 change of the mean BROAD total RMSE, °", "<", 0.05),
     ("startup_warm_s", "import rotorfusion + first fuse, warm cache, s", "<", 1.5),
     ("memory_ratio", "peak memory of a 10M-sample fuse / (input + output bytes)", "<=", 2.0),
+    # issue 15: the C engine no slower than the numba kernels it replaced (time ratios)
+    ("c_vs_numba_default", "C engine / numba: fuse, FilterParams() (time)", "<=", 1.0),
+    ("c_vs_numba_float32", "C engine / numba: fuse, float32 (time)", "<=", 1.0),
+    ("c_vs_numba_update", "C engine / numba callback: RotorFilter.update loop (time)", "<=", 1.0),
+    ("c_vs_numba_multi", f"C engine / numba: fuse of {SENSORS} sensors (time)", "<=", 1.0),
 ]
 
 
@@ -165,6 +170,8 @@ def timed_cases(rec: Recording) -> dict[str, tuple[Callable[[], Any], int, str]]
                              "rotorfusion RotorFilter.update, Python loop over (3,) rows"),
         "ours_default_numba": (numba(lambda: rf.fuse(g, a, m, rate=rate, params=default)), n,
                                "rotorfusion fuse, FilterParams(), numba kernels (no C engine)"),
+        "ours_paper_numba": (numba(lambda: rf.fuse(g, a, m, rate=rate, params=paper)), n,
+                             "rotorfusion fuse, FilterParams.paper(tau=2.0), numba kernels"),
         "ours_float32_numba": (numba(lambda: rf.fuse(g32, a32, m32, rate=rate, params=default,
                                                      dtype=np.float32)), n,
                                "rotorfusion fuse, FilterParams(), float32, numba kernels"),
@@ -385,6 +392,11 @@ def ratios(t: dict[str, dict[str, Any]]) -> dict[str, float]:
         "paper_float32_vs_float64": med["ours_paper_float32"] / med["ours_paper"],
         "default_vs_basicvqf": med["vqf_basic_batch"] / med["ours_default"],
         "default_vs_madgwick": med["ahrs_madgwick"] / med["ours_default"],
+        "c_vs_numba_default": med["ours_default"] / med["ours_default_numba"],
+        "c_vs_numba_paper": med["ours_paper"] / med["ours_paper_numba"],
+        "c_vs_numba_float32": med["ours_float32"] / med["ours_float32_numba"],
+        "c_vs_numba_update": med["ours_update_loop"] / med["ours_update_loop_numba_cfunc"],
+        "c_vs_numba_multi": med["ours_multi"] / med["ours_multi_numba"],
     }
 
 
