@@ -48,9 +48,10 @@ S_HP = 39  # the 6×6 matrix P of the fit, upper triangle row by row: 39 … 59
 S_HVR, S_HVC, S_HMR = 60, 61, 62  # averaged squared spread of |m| raw and corrected; mean |m|
 S_HOK = 63  # 1 while the corrected field is steadier than the raw one (the estimate is applied)
 S_HGW, S_HGX, S_HGY, S_HGZ = 64, 65, 66, 67  # G: the gyro-only attitude of the fit
-S_HTURN = 68  # the angle the gyro frame turned in the last step, rad
+S_HTURN = 68  # the angle the gyro frame turned since the fit's last update, rad
 S_HSEEN = 69  # the angle turned since the estimate was last switched (capped), rad
-NSTATE = 70
+S_HDT = 70  # the time since the fit's last update, s
+NSTATE = 71
 
 #: After this long implausible, the current acc (mag) norm becomes the reference, s: a first
 #: sample that was a glitch cannot lock the corrections out for ever.
@@ -106,6 +107,9 @@ MAG_CANDIDATE_LP = 1.0
 #: The heading gate on the acceleration (``acc_tol``) never falls below this.
 HEADING_ACC_FLOOR = 0.25
 
+#: The hard-iron fit takes one field reading per this interval, s (50 Hz).
+HARD_IRON_PERIOD = 0.02
+
 #: Prior variance of the hard-iron fit's parameters, in units of the first field norm (squared).
 HARD_IRON_P0 = 1.0
 
@@ -115,7 +119,7 @@ HARD_IRON_P0 = 1.0
 HARD_IRON_SPREAD_RAD = 12.0
 
 #: The hard-iron estimate is applied once the variance of each offset component is below this
-#: many time steps (in seconds) times the first field norm squared …
+#: many fit intervals (in seconds) times the first field norm squared …
 HARD_IRON_EXCITED = 3.0
 
 #: … the sensor has turned by this much since the estimate was last switched, rad (the first
@@ -126,8 +130,9 @@ HARD_IRON_MIN_TURN = 6.283185307179586
 HARD_IRON_KEEP = 0.8
 
 #: Only a raw norm that varies by more than this fraction of the field (rms) is corrected: a
-#: calibrated magnetometer's norm varies by its noise and a percent or so, and is left alone.
-HARD_IRON_MIN_SPREAD = 0.03
+#: calibrated magnetometer's norm varies by its noise, a percent or so, and indoors by a few
+#: percent more as the field changes from place to place; it is left alone.
+HARD_IRON_MIN_SPREAD = 0.04
 
 # per-sample flags
 FLAG_GYR_INVALID = 1  # non-finite gyro: the state was held
@@ -567,7 +572,7 @@ def hard_iron_frame(st, rw, rx, ry, rz):  # type: ignore[no-untyped-def]
     gw, gx, gy, gz = _scalar.qmul(st[S_HGW], st[S_HGX], st[S_HGY], st[S_HGZ], rw, rx, ry, rz)
     s = ONE_HALF - HALF * (gw * gw + gx * gx + gy * gy + gz * gz)  # one Newton step from 1
     st[S_HGW], st[S_HGX], st[S_HGY], st[S_HGZ] = gw * s, gx * s, gy * s, gz * s
-    st[S_HTURN] = TWO * np.sqrt(rx * rx + ry * ry + rz * rz)
+    st[S_HTURN] += TWO * np.sqrt(rx * rx + ry * ry + rz * rz)
 
 
 @kernel
@@ -679,11 +684,21 @@ def hard_iron(st, cf, mx, my, mz, dt):  # type: ignore[no-untyped-def]
     if st[S_HMX] == ZERO and st[S_HMY] == ZERO and st[S_HMZ] == ZERO:  # after a restart
         st[S_HMX], st[S_HMY], st[S_HMZ] = x - st[S_HX], y - st[S_HY], z - st[S_HZ]
         st[S_HGW], st[S_HGX], st[S_HGY], st[S_HGZ] = ONE, ZERO, ZERO, ZERO
+    # the fit takes a reading every HARD_IRON_PERIOD: the hard iron is constant and the field
+    # moves only as fast as the sensor turns, so more readings cost time and add little
+    st[S_HDT] += dt
+    if st[S_HDT] < HARD_IRON_PERIOD:
+        if st[S_HOK] == ZERO:
+            return mx, my, mz
+        s0 = st[S_HS]
+        return mx - st[S_HX] * s0, my - st[S_HY] * s0, mz - st[S_HZ] * s0
+    dth = st[S_HDT]
+    st[S_HDT] = ZERO
     # forgetting, but no variance past the prior's (directions no motion excites stay bounded)
     if (st[S_HP] < HARD_IRON_P0 and st[S_HP + 6] < HARD_IRON_P0 and st[S_HP + 11] < HARD_IRON_P0
             and st[S_HP + 15] < HARD_IRON_P0 and st[S_HP + 18] < HARD_IRON_P0
             and st[S_HP + 20] < HARD_IRON_P0):
-        il = ONE / (ONE - dt * cf[C_HARD])
+        il = ONE / (ONE - dth * cf[C_HARD])
         st[S_HP] *= il
         st[S_HP + 1] *= il
         st[S_HP + 2] *= il
@@ -737,11 +752,12 @@ def hard_iron(st, cf, mx, my, mz, dt):  # type: ignore[no-untyped-def]
     st[S_HVC] += ka * ((cor - rad) * (cor - rad) - st[S_HVC])
     # applied once the motion seen fixes h (its variance small) and it makes the norm clearly
     # steadier; dropped when it no longer does
-    pmax = HARD_IRON_EXCITED * dt
+    pmax = HARD_IRON_EXCITED * dth
     excited = st[S_HP] < pmax and st[S_HP + 6] < pmax and st[S_HP + 11] < pmax
     if st[S_HSEEN] < HARD_IRON_MIN_TURN:
         st[S_HSEEN] += st[S_HTURN]
         excited = False
+    st[S_HTURN] = ZERO
     if st[S_HOK] == ZERO:
         use = ONE if (excited and st[S_HVC] < HALF * st[S_HVR]
                       and st[S_HVR] > HARD_IRON_MIN_SPREAD * HARD_IRON_MIN_SPREAD) else ZERO
