@@ -766,7 +766,9 @@ def hard_iron(st, cf, mx, my, mz, dt):  # type: ignore[no-untyped-def]
     if use != st[S_HOK]:  # another field from now on: learn its reference, converge again
         st[S_HOK] = use
         st[S_HSEEN] = ZERO
-        st[S_MREF] = -ONE  # re-learn the reference, trusting no field until one is steady
+        # re-learn the reference: an estimate just applied has shown the corrected field steady,
+        # so it is trusted at once; after a drop no field is, until one has been steady
+        st[S_MREF] = ZERO if use != ZERO else -ONE
         st[S_MCN] = ZERO
         st[S_MREJ_T] = ZERO
         st[S_NH] = ONE
