@@ -130,7 +130,7 @@ static RF_INLINE float rf_bits_f32(int32_t i)
 //------------------------------------------------------------------------------
 // The kernel functions (generated; callees first)
 
-/* src/rotorfusion/filters/kernel.py:233: The rotor of a body rotation by ``2h`` rad (``h = ω dt / 2``), eqs. (11)–(12). */
+/* src/rotorfusion/filters/kernel.py:235: The rotor of a body rotation by ``2h`` rad (``h = ω dt / 2``), eqs. (11)–(12). */
 static RF_INLINE void rf_k_gyro_rotor(RF_REAL hx, RF_REAL hy, RF_REAL hz, int order, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2, RF_REAL *rf_out3)
 {
     RF_REAL h2 = 0;
@@ -179,7 +179,7 @@ static RF_INLINE void rf_k_qmul(RF_REAL aw, RF_REAL ax, RF_REAL ay, RF_REAL az, 
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:303: Update the rest detector; True when the sensor has been still for long enough. */
+/* src/rotorfusion/filters/kernel.py:305: Update the rest detector; True when the sensor has been still for long enough. */
 static RF_INLINE int rf_k_detect_rest(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL gx, RF_REAL gy, RF_REAL gz, RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL dt)
 {
     RF_REAL k = 0;
@@ -192,6 +192,9 @@ static RF_INLINE int rf_k_detect_rest(RF_REAL *RF_RESTRICT st, const RF_REAL *RF
     int still = 0;
     k = (dt * cf[RF_C_REST_LP]);
     if (k > RF_ONE) {
+        k = RF_ONE;
+    }
+    if ((st[RF_S_ALX] == RF_ZERO) && (st[RF_S_ALY] == RF_ZERO) && (st[RF_S_ALZ] == RF_ZERO)) {
         k = RF_ONE;
     }
     st[RF_S_GLX] += (k * (gx - st[RF_S_GLX]));
@@ -215,7 +218,7 @@ static RF_INLINE int rf_k_detect_rest(RF_REAL *RF_RESTRICT st, const RF_REAL *RF
     return (st[RF_S_REST_T] >= cf[RF_C_REST_MIN_T]);
 }
 
-/* src/rotorfusion/filters/kernel.py:565: Turn the hard-iron fit's gyro frame by this step's gyro rotor: ``G ← G ⊗ r`` (renormalised). */
+/* src/rotorfusion/filters/kernel.py:599: Turn the hard-iron fit's gyro frame by this step's gyro rotor: ``G ← G ⊗ r`` (renormalised). */
 static RF_INLINE void rf_k_hard_iron_frame(RF_REAL *RF_RESTRICT st, RF_REAL rw, RF_REAL rx, RF_REAL ry, RF_REAL rz)
 {
     RF_REAL gw = 0;
@@ -232,7 +235,7 @@ static RF_INLINE void rf_k_hard_iron_frame(RF_REAL *RF_RESTRICT st, RF_REAL rw, 
     st[RF_S_HTURN] = (RF_TWO * RF_SQRT((((rx * rx) + (ry * ry)) + (rz * rz))));
 }
 
-/* src/rotorfusion/filters/kernel.py:332: Scale the bias estimate back to the largest magnitude allowed. */
+/* src/rotorfusion/filters/kernel.py:336: Scale the bias estimate back to the largest magnitude allowed. */
 static RF_INLINE void rf_k_clip_bias(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf)
 {
     RF_REAL b2 = 0;
@@ -393,7 +396,7 @@ static RF_INLINE void rf_k_dcm_nwu(RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL m
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:574: Forget the field M of the hard-iron fit (keep h): after a gap G no longer matches it. */
+/* src/rotorfusion/filters/kernel.py:608: Forget the field M of the hard-iron fit (keep h): after a gap G no longer matches it. */
 static RF_INLINE void rf_k_hard_iron_restart(RF_REAL *RF_RESTRICT st)
 {
     st[(RF_S_HP + 3)] = st[(RF_S_HP + 4)] = st[(RF_S_HP + 5)] = RF_ZERO;
@@ -411,7 +414,7 @@ static RF_INLINE void rf_k_hard_iron_restart(RF_REAL *RF_RESTRICT st)
     st[RF_S_HMZ] = RF_ZERO;
 }
 
-/* src/rotorfusion/filters/kernel.py:257: NWU north (x axis) in sensor coordinates: the first row of the rotation matrix of q. */
+/* src/rotorfusion/filters/kernel.py:259: NWU north (x axis) in sensor coordinates: the first row of the rotation matrix of q. */
 static RF_INLINE void rf_k_north_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_REAL qz, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
 {
     *rf_out0 = (RF_ONE - (((qy * qy) + (qz * qz)) * RF_TWO));
@@ -420,7 +423,7 @@ static RF_INLINE void rf_k_north_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, R
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:277: NWU up (z axis) in sensor coordinates: the last row of the rotation matrix of q. */
+/* src/rotorfusion/filters/kernel.py:279: NWU up (z axis) in sensor coordinates: the last row of the rotation matrix of q. */
 static RF_INLINE void rf_k_up_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_REAL qz, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
 {
     *rf_out0 = (((qx * qz) - (qw * qy)) * RF_TWO);
@@ -429,7 +432,7 @@ static RF_INLINE void rf_k_up_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_R
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:512: The weight of a correction during start-up: ``max(k, 1/n)`` at its n-th use, so that the first estimate is the mean of the first measurements; then ``k`` for ever. */
+/* src/rotorfusion/filters/kernel.py:546: The weight of a correction during start-up: ``max(k, 1/n)`` at its n-th use, so that the first estimate is the mean of the first measurements; then ``k`` for ever. */
 static RF_INLINE RF_REAL rf_k_startup_weight(RF_REAL *RF_RESTRICT st, int index, RF_REAL k)
 {
     RF_REAL n = 0;
@@ -443,7 +446,7 @@ static RF_INLINE RF_REAL rf_k_startup_weight(RF_REAL *RF_RESTRICT st, int index,
     return ((n > k) ? n : k);
 }
 
-/* src/rotorfusion/filters/kernel.py:267: NWU west (y axis) in sensor coordinates: the second row of the rotation matrix of q. */
+/* src/rotorfusion/filters/kernel.py:269: NWU west (y axis) in sensor coordinates: the second row of the rotation matrix of q. */
 static RF_INLINE void rf_k_west_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_REAL qz, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
 {
     *rf_out0 = (((qx * qy) + (qw * qz)) * RF_TWO);
@@ -475,7 +478,7 @@ static RF_INLINE void rf_k_stateful_scalar(RF_REAL w, RF_REAL x, RF_REAL y, RF_R
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:296: Vector part of p* ⊗ s: half the small rotation from p to s, in sensor coordinates. */
+/* src/rotorfusion/filters/kernel.py:298: Vector part of p* ⊗ s: half the small rotation from p to s, in sensor coordinates. */
 static RF_INLINE void rf_k_error_vector(RF_REAL pw, RF_REAL px, RF_REAL py, RF_REAL pz, RF_REAL sw, RF_REAL sx, RF_REAL sy, RF_REAL sz, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
 {
     RF_REAL ex = 0;
@@ -490,7 +493,7 @@ static RF_INLINE void rf_k_error_vector(RF_REAL pw, RF_REAL px, RF_REAL py, RF_R
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:501: One term of the three-way blend: ``q + w (ŝ − p)`` with ``ŝ`` the rotor ``s`` made stateful against the prediction ``p`` (eqs. 3–4, 16), and the gated residual ``g · vec(p* ⊗ ŝ)`` that feeds the bias estimate. */
+/* src/rotorfusion/filters/kernel.py:535: One term of the three-way blend: ``q + w (ŝ − p)`` with ``ŝ`` the rotor ``s`` made stateful against the prediction ``p`` (eqs. 3–4, 16), and the gated residual ``g · vec(p* ⊗ ŝ)`` that feeds the bias estimate. */
 static RF_INLINE void rf_k_pull_towards(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_REAL qz, RF_REAL pw, RF_REAL px, RF_REAL py, RF_REAL pz, RF_REAL sw, RF_REAL sx, RF_REAL sy, RF_REAL sz, RF_REAL g, RF_REAL w, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2, RF_REAL *rf_out3, RF_REAL *rf_out4, RF_REAL *rf_out5, RF_REAL *rf_out6)
 {
     RF_REAL ex = 0;
@@ -508,7 +511,7 @@ static RF_INLINE void rf_k_pull_towards(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_R
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:589: One scalar reading ``y = φ·θ`` into the hard-iron fit (unit weight); returns its residual. */
+/* src/rotorfusion/filters/kernel.py:623: One scalar reading ``y = φ·θ`` into the hard-iron fit (unit weight); returns its residual. */
 static RF_INLINE RF_REAL rf_k_rls6(RF_REAL *RF_RESTRICT st, RF_REAL f0, RF_REAL f1, RF_REAL f2, RF_REAL f3, RF_REAL f4, RF_REAL f5, RF_REAL y)
 {
     RF_REAL k0 = 0;
@@ -571,7 +574,7 @@ static RF_INLINE RF_REAL rf_k_rls6(RF_REAL *RF_RESTRICT st, RF_REAL f0, RF_REAL 
     return err;
 }
 
-/* src/rotorfusion/filters/kernel.py:651: Update the hard-iron fit with one field sample; returns the field to use, µT. */
+/* src/rotorfusion/filters/kernel.py:685: Update the hard-iron fit with one field sample; returns the field to use, µT. */
 static RF_INLINE void rf_k_hard_iron(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL mx, RF_REAL my, RF_REAL mz, RF_REAL dt, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
 {
     RF_REAL sc = 0;
@@ -757,7 +760,7 @@ static RF_INLINE void rf_k_hard_iron(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:287: 1 − |deviation|/tolerance clipped to [0, 1]; always 1 when tolerance is 0 (no gate). */
+/* src/rotorfusion/filters/kernel.py:289: 1 − |deviation|/tolerance clipped to [0, 1]; always 1 when tolerance is 0 (no gate). */
 static RF_INLINE RF_REAL rf_k_gate(RF_REAL deviation, RF_REAL tolerance)
 {
     RF_REAL g = 0;
@@ -768,7 +771,30 @@ static RF_INLINE RF_REAL rf_k_gate(RF_REAL deviation, RF_REAL tolerance)
     return ((g > RF_ZERO) ? g : RF_ZERO);
 }
 
-/* src/rotorfusion/filters/kernel.py:524: The heading gate from the field's norm ``mn`` and dip sine ``dip``, in [0, 1]. */
+/* src/rotorfusion/filters/kernel.py:348: The integral gain of the bias estimate in motion, 1/s². */
+static RF_INLINE RF_REAL rf_k_bias_gain(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL dt)
+{
+    RF_REAL n = 0;
+    RF_REAL lp = 0;
+    RF_REAL n0 = 0;
+    n = st[RF_S_BN];
+    lp = cf[RF_C_BIAS_LP];
+    if ((n < RF_ZERO) || (lp == RF_ZERO)) {
+        return cf[RF_C_BIAS_KI];
+    }
+    n0 = ((RF_TWO * RF_TWO) / (lp * lp));
+    if (n < n0) {
+        n = n0;
+    }
+    if ((n * cf[RF_C_BIAS_KI]) >= RF_ONE) {
+        st[RF_S_BN] = (-RF_ONE);
+        return cf[RF_C_BIAS_KI];
+    }
+    st[RF_S_BN] = (n + (dt / lp));
+    return (RF_ONE / n);
+}
+
+/* src/rotorfusion/filters/kernel.py:558: The heading gate from the field's norm ``mn`` and dip sine ``dip``, in [0, 1]. */
 static RF_INLINE RF_REAL rf_k_mag_gate(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL mn, RF_REAL dip, RF_REAL dt)
 {
     RF_REAL tol_n = 0;
@@ -831,8 +857,8 @@ static RF_INLINE RF_REAL rf_k_mag_gate(RF_REAL *RF_RESTRICT st, const RF_REAL *R
     return g;
 }
 
-/* src/rotorfusion/filters/kernel.py:764: Separate, gated inclination and heading corrections: a three-way stateful blend. */
-static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL pw, RF_REAL px, RF_REAL py, RF_REAL pz, RF_REAL gx, RF_REAL gy, RF_REAL gz, RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL mx, RF_REAL my, RF_REAL mz, int acc_ok, int acc_feed, int mag_ok, RF_REAL dt, RF_REAL k, RF_REAL kh, int isqrt, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2, RF_REAL *rf_out3)
+/* src/rotorfusion/filters/kernel.py:798: Separate, gated inclination and heading corrections: a three-way stateful blend. */
+static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL pw, RF_REAL px, RF_REAL py, RF_REAL pz, RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL mx, RF_REAL my, RF_REAL mz, int acc_ok, int acc_feed, int mag_ok, RF_REAL dt, RF_REAL k, RF_REAL kh, int isqrt, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2, RF_REAL *rf_out3)
 {
     RF_REAL an = 0;
     RF_REAL vx = 0;
@@ -887,12 +913,10 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
     RF_REAL dx = 0;
     RF_REAL dy = 0;
     RF_REAL dz = 0;
-    RF_REAL r2 = 0;
-    RF_REAL along = 0;
-    RF_REAL px_ = 0;
-    RF_REAL py_ = 0;
-    RF_REAL pz_ = 0;
-    RF_REAL keep = 0;
+    RF_REAL kf = 0;
+    RF_REAL en = 0;
+    RF_REAL ew = 0;
+    RF_REAL eu = 0;
     RF_REAL kb = 0;
     RF_REAL rf_unused = 0;
     (void)rf_unused;
@@ -961,7 +985,7 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
             rf_k_triad_rotor(ux, uy, uz, mx, my, mz, 1, isqrt, &hw, &hx, &hy, &hz, &okh);
             if (okh) {
                 khe = ((gh > RF_HALF) ? rf_k_startup_weight(st, RF_S_NH, kh) : kh);
-                rf_k_pull_towards(qw, qx, qy, qz, pw, px, py, pz, hw, hx, hy, hz, gh, (gh * khe), &qw, &qx, &qy, &qz, &fx, &fy, &fz);
+                rf_k_pull_towards(qw, qx, qy, qz, pw, px, py, pz, hw, hx, hy, hz, (gh * gh), (gh * khe), &qw, &qx, &qy, &qz, &fx, &fy, &fz);
                 ex += fx;
                 ey += fy;
                 ez += fz;
@@ -989,21 +1013,35 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
                 }
             }
         }
-        rx = (gx - st[RF_S_BX]);
-        ry = (gy - st[RF_S_BY]);
-        rz = (gz - st[RF_S_BZ]);
-        r2 = (((rx * rx) + (ry * ry)) + (rz * rz));
-        if (r2 > RF_ZERO) {
-            along = ((((ex * rx) + (ey * ry)) + (ez * rz)) / r2);
-            px_ = (along * rx);
-            py_ = (along * ry);
-            pz_ = (along * rz);
-            keep = rf_k_gate(RF_SQRT(r2), cf[RF_C_BIAS_RATE]);
-            ex = (px_ + (keep * (ex - px_)));
-            ey = (py_ + (keep * (ey - py_)));
-            ez = (pz_ + (keep * (ez - pz_)));
+        rf_k_west_in_sensor(pw, px, py, pz, &wx, &wy, &wz);
+        if (st[RF_S_BN] == RF_ZERO) {
+            st[(RF_S_BF + 0)] = vx;
+            st[(RF_S_BF + 1)] = vy;
+            st[(RF_S_BF + 2)] = vz;
+            st[(RF_S_BF + 3)] = wx;
+            st[(RF_S_BF + 4)] = wy;
+            st[(RF_S_BF + 5)] = wz;
+            st[(RF_S_BF + 6)] = ux;
+            st[(RF_S_BF + 7)] = uy;
+            st[(RF_S_BF + 8)] = uz;
         }
-        kb = ((RF_TWO * dt) * cf[RF_C_BIAS_KI]);
+        kf = (dt * cf[RF_C_BIAS_LP]);
+        st[(RF_S_BF + 0)] += (kf * (vx - st[(RF_S_BF + 0)]));
+        st[(RF_S_BF + 1)] += (kf * (vy - st[(RF_S_BF + 1)]));
+        st[(RF_S_BF + 2)] += (kf * (vz - st[(RF_S_BF + 2)]));
+        st[(RF_S_BF + 3)] += (kf * (wx - st[(RF_S_BF + 3)]));
+        st[(RF_S_BF + 4)] += (kf * (wy - st[(RF_S_BF + 4)]));
+        st[(RF_S_BF + 5)] += (kf * (wz - st[(RF_S_BF + 5)]));
+        st[(RF_S_BF + 6)] += (kf * (ux - st[(RF_S_BF + 6)]));
+        st[(RF_S_BF + 7)] += (kf * (uy - st[(RF_S_BF + 7)]));
+        st[(RF_S_BF + 8)] += (kf * (uz - st[(RF_S_BF + 8)]));
+        en = (((vx * ex) + (vy * ey)) + (vz * ez));
+        ew = (((wx * ex) + (wy * ey)) + (wz * ez));
+        eu = (((ux * ex) + (uy * ey)) + (uz * ez));
+        ex = (((st[(RF_S_BF + 0)] * en) + (st[(RF_S_BF + 3)] * ew)) + (st[(RF_S_BF + 6)] * eu));
+        ey = (((st[(RF_S_BF + 1)] * en) + (st[(RF_S_BF + 4)] * ew)) + (st[(RF_S_BF + 7)] * eu));
+        ez = (((st[(RF_S_BF + 2)] * en) + (st[(RF_S_BF + 5)] * ew)) + (st[(RF_S_BF + 8)] * eu));
+        kb = ((RF_TWO * dt) * rf_k_bias_gain(st, cf, dt));
         st[RF_S_BX] -= (kb * ex);
         st[RF_S_BY] -= (kb * ey);
         st[RF_S_BZ] -= (kb * ez);
@@ -1024,7 +1062,7 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:344: Advance the state ``st`` (in place) by one sample; returns the sample's flags. */
+/* src/rotorfusion/filters/kernel.py:374: Advance the state ``st`` (in place) by one sample; returns the sample's flags. */
 static RF_INLINE int rf_k_step(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL gx, RF_REAL gy, RF_REAL gz, RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL mx, RF_REAL my, RF_REAL mz, RF_REAL dt, RF_REAL k, RF_REAL kh)
 {
     int flags = 0;
@@ -1050,6 +1088,7 @@ static RF_INLINE int rf_k_step(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRI
     RF_REAL nm = 0;
     int mag_ok = 0;
     RF_REAL m2 = 0;
+    RF_REAL tr = 0;
     RF_REAL kb = 0;
     int ok = 0;
     RF_REAL sw = 0;
@@ -1153,13 +1192,15 @@ static RF_INLINE int rf_k_step(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRI
     if (acc_ok && RF_SWITCH_REST(cf)) {
         if (rf_k_detect_rest(st, cf, gx, gy, gz, ax, ay, az, dt)) {
             flags |= RF_FLAG_REST;
-            kb = (dt * cf[RF_C_BIAS_REST]);
+            tr = ((st[RF_S_REST_T] - cf[RF_C_REST_MIN_T]) + dt);
+            kb = (((tr * cf[RF_C_BIAS_REST]) < RF_ONE) ? (dt / tr) : (dt * cf[RF_C_BIAS_REST]));
             st[RF_S_BX] += (kb * (st[RF_S_GLX] - st[RF_S_BX]));
             st[RF_S_BY] += (kb * (st[RF_S_GLY] - st[RF_S_BY]));
             st[RF_S_BZ] += (kb * (st[RF_S_GLZ] - st[RF_S_BZ]));
             rf_k_clip_bias(st, cf);
             st[RF_S_GNORM] += (kb * (RF_SQRT((((ax * ax) + (ay * ay)) + (az * az))) - st[RF_S_GNORM]));
             st[RF_S_REST_SEEN] = RF_ONE;
+            st[RF_S_BN] = (-RF_ONE);
         }
     }
     ok = 0;
@@ -1233,7 +1274,7 @@ static RF_INLINE int rf_k_step(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRI
             }
             if (RF_SWITCH_BIAS_KI(cf)) {
                 rf_k_error_vector(qw, qx, qy, qz, sw, sx, sy, sz, &ex, &ey, &ez);
-                kb = ((RF_TWO * dt) * cf[RF_C_BIAS_KI]);
+                kb = ((RF_TWO * dt) * rf_k_bias_gain(st, cf, dt));
                 st[RF_S_BX] -= (kb * ex);
                 st[RF_S_BY] -= (kb * ey);
                 st[RF_S_BZ] -= (kb * ez);
@@ -1246,7 +1287,7 @@ static RF_INLINE int rf_k_step(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRI
             qz = ((a * qz) + (k * sz));
         }
     } else if (acc_finite) {
-        rf_k_split_correction(st, cf, qw, qx, qy, qz, gx, gy, gz, ax, ay, az, mx, my, mz, acc_ok, acc_feed, mag_ok, dt, k, kh, isqrt, &qw, &qx, &qy, &qz);
+        rf_k_split_correction(st, cf, qw, qx, qy, qz, ax, ay, az, mx, my, mz, acc_ok, acc_feed, mag_ok, dt, k, kh, isqrt, &qw, &qx, &qy, &qz);
         if (st[RF_S_GATE_H] < RF_ZERO) {
             st[RF_S_GATE_H] = RF_ZERO;
             if (cf[RF_C_HAS_MAG] != RF_ZERO) {
@@ -1270,7 +1311,7 @@ static RF_INLINE int rf_k_step(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRI
     return flags;
 }
 
-/* src/rotorfusion/filters/kernel.py:885: out_q[i] = (NWU → frame) ⊗ q, or NaN before initialisation. */
+/* src/rotorfusion/filters/kernel.py:936: out_q[i] = (NWU → frame) ⊗ q, or NaN before initialisation. */
 static RF_INLINE void rf_k_write_output(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, int flags, RF_REAL *RF_RESTRICT out_q, int i)
 {
     RF_REAL qw = 0;
@@ -1458,7 +1499,7 @@ RF_API void rf_coefficients(const rf_params *params, rf_frame frame, int has_mag
     c[RF_C_YAW_W] = fr[4];
     c[RF_C_YAW_Z] = fr[5];
     c[RF_C_HARD] = p->hard_iron_tau < 0.0 ? 0.0 : 1.0 / p->hard_iron_tau;
-    c[RF_C_BIAS_RATE] = 2.0 / (p->tau + p->acc_lp_tau);
+    c[RF_C_BIAS_LP] = 1.0 / p->tau;
     for (i = 0; i < RF_NCOEF; i++) {
         coef->c[i] = (RF_REAL)c[i];
     }

@@ -12,8 +12,8 @@
  * the bit between two machines, compile with -ffp-contract=off (GCC's default with -std=c99).
  *
  * Sizes: sizeof(rf_state) = RF_NSTATE * sizeof(RF_REAL), sizeof(rf_coef) = RF_NCOEF *
- * sizeof(RF_REAL); see RF_STATE_BYTES / RF_COEF_BYTES below (float: 280 B and 124 B;
- * double: 560 B and 248 B). rf_step uses no memory besides these and its stack.
+ * sizeof(RF_REAL); see RF_STATE_BYTES / RF_COEF_BYTES below (float: 320 B and 124 B;
+ * double: 640 B and 248 B). rf_step uses no memory besides these and its stack.
  *
  * Units: gyro rad/s, acc any unit (m/s^2 in the defaults' thresholds), mag any unit (uT),
  * time s; sensor frame in, orientation sensor-to-earth out, scalar first.
@@ -43,7 +43,7 @@ typedef float RF_REAL;
 #define RF_API
 #endif
 
-#define RF_NSTATE 70 /* entries of the state */
+#define RF_NSTATE 80 /* entries of the state */
 #define RF_NCOEF 31 /* entries of the coefficients */
 
 /* state entries (rf_state.s[RF_S_*]), as filters/kernel.py S_* */
@@ -98,6 +98,8 @@ enum {
     RF_S_HGZ = 67,
     RF_S_HTURN = 68,
     RF_S_HSEEN = 69,
+    RF_S_BN = 70,
+    RF_S_BF = 71,
 };
 
 /* coefficient entries (rf_coef.c[RF_C_*]), as kernel.py C_* */
@@ -132,7 +134,7 @@ enum {
     RF_C_YAW_W = 27,
     RF_C_YAW_Z = 28,
     RF_C_HARD = 29,
-    RF_C_BIAS_RATE = 30,
+    RF_C_BIAS_LP = 30,
 };
 
 /* per-sample flags returned by rf_step, as kernel.py */
@@ -157,14 +159,14 @@ enum {
 
 /* layout of the Python streaming filter's buffer (rotorfusion.RotorFilter), kernel.py B_* */
 #define RF_B_STATE 0
-#define RF_B_CF_MAG 70
-#define RF_B_CF_NOMAG 101
-#define RF_B_DT 132
-#define RF_B_K 133
-#define RF_B_NOMAG 135
-#define RF_B_FLAGS 138
-#define RF_B_ROW 139
-#define RF_NBUF 140
+#define RF_B_CF_MAG 80
+#define RF_B_CF_NOMAG 111
+#define RF_B_DT 142
+#define RF_B_K 143
+#define RF_B_NOMAG 145
+#define RF_B_FLAGS 148
+#define RF_B_ROW 149
+#define RF_NBUF 150
 #define RF_BLOCK 256
 #define RF_UPDATE_FULL -4
 

@@ -213,3 +213,60 @@ def test_bias_in_motion_does_not_walk_away_over_an_hour() -> None:
     second, last = e[n // 3: n // 2], e[-n // 6:]
     assert np.sqrt(np.mean(last**2)) < 1.2 * np.sqrt(np.mean(second**2))
     assert np.sqrt(np.mean(last**2)) < 0.2
+
+
+def test_bias_in_motion_converges_within_two_minutes() -> None:
+    # never still: the fixed integral gain and the along-the-axis rule took ~6 min per e-fold
+    # (0.39 °/s of the 0.7 °/s offset left after 2 min); the regression on the low-passed
+    # rotation with the gain of a running mean learns it in about a minute
+    q = S.random_motion(180.0, RATE, max_rate_dps=100.0, seed=21)
+    sim = S.imu_from_trajectory(q, RATE, noise=S.SensorNoise.mpu9250(RATE), seed=3)
+    res = rf.fuse(sim.gyr, sim.acc, sim.mag, rate=RATE)
+    assert not (res.flags & K.FLAG_REST).any()
+    truth = np.radians([0.5, -0.3, 0.4])  # SensorNoise.mpu9250's residual offset
+    assert np.degrees(np.abs(res.bias[int(120 * RATE)] - truth)).max() < 0.12
+    e = _errors(res.quat, sim.quat).total_deg[int(60 * RATE):]
+    assert np.sqrt(np.mean(e**2)) < 0.6
+
+
+def test_short_still_start_gives_the_bias_before_the_first_burst() -> None:
+    # 3 s still, then 10 g bursts: the rest detector's low-passes started at zero and missed the
+    # first rest, and a rest shorter than bias_tau_rest learned only part of the offset
+    sc = S.translation_bursts(60.0, RATE, peak_g=10.0, seed=5)
+    sim = sc.simulate(noise=S.SensorNoise.mpu9250(RATE), seed=15)
+    res = rf.fuse(sim.gyr, sim.acc, sim.mag, rate=RATE)
+    i0 = int(np.argmax(sc.movement))
+    truth = np.radians([0.5, -0.3, 0.4])
+    assert np.degrees(np.abs(res.bias[i0 - 1] - truth)).max() < 0.05
+    assert np.sqrt(np.mean(_errors(res.quat, sim.quat).total_deg ** 2)) < 0.45
+
+
+def test_steady_rotation_about_one_axis_learns_the_bias_across_it() -> None:
+    # 90 °/s about a fixed axis for 20 min: the along-the-axis rule never learned the offset
+    # across the axis (0.64 °/s left for ever); the regressor learns it without circling away
+    rate = 50.0
+    t = np.arange(int(1200 * rate)) / rate
+    axis = np.array([1.0, 2.0, 3.0]) / np.sqrt(14.0)
+    q = rf.quaternion.multiply(rf.quaternion.quaternion_from_euler([0.3, -0.2, 1.0]),
+                               rf.quaternion.quaternion_from_axis_angle(axis, np.radians(90.0) * t))
+    sim = S.imu_from_trajectory(q, rate, noise=S.SensorNoise.mpu9250(rate), seed=4)
+    res = rf.fuse(sim.gyr, sim.acc, sim.mag, rate=rate)
+    err = np.degrees(np.linalg.norm(res.bias - np.radians([0.5, -0.3, 0.4]), axis=1))
+    n = len(t)
+    assert err[-1] < 0.4
+    assert err[n // 2:].max() < err[n // 4]  # shrinking, not circling
+    e = _errors(res.quat, sim.quat).total_deg
+    assert np.sqrt(np.mean(e[n // 2:] ** 2)) < 0.3
+
+
+def test_magnet_pass_does_not_corrupt_the_bias() -> None:
+    # a field the heading gate half trusts fed the bias at full weight; with gh² it moves the
+    # heading a little but not the bias
+    out = []
+    for seed in (0, 1, 2, 3):
+        sc = S.magnet_pass(60.0, RATE, seed=seed)
+        sim = sc.simulate(noise=S.SensorNoise.mpu9250(RATE), seed=seed)
+        res = rf.fuse(sim.gyr, sim.acc, sim.mag, rate=RATE)
+        start = int(np.flatnonzero(sc.movement)[0])
+        out.append(np.sqrt(np.mean(_errors(res.quat, sim.quat).total_deg[start:] ** 2)))
+    assert np.mean(out) < 3.0

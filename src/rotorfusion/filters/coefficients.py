@@ -91,9 +91,8 @@ def _coefficients_cached(params: FilterParams, frame: Frame, has_mag: bool) -> n
     # yaw 0 of the output frame before any heading is known (6-axis start): the DCM rotor with
     # sensor x as north, turned about the vertical to where the output frame's yaw 0 points
     cf[K.C_YAW_W], cf[K.C_YAW_Z] = yaw_zero_rotor(frame)
-    # the corrections remember about tau + acc_lp_tau: turning a radian in that time, the
-    # residual across the rotation axis is too late to learn the bias from
-    cf[K.C_BIAS_RATE] = 2.0 / (params.tau + params.acc_lp_tau)
+    # the bias in motion is learned through the inclination correction (time constant tau)
+    cf[K.C_BIAS_LP] = 1.0 / params.tau
     cf[K.C_HARD] = 0.0 if params.hard_iron_tau is None else 1.0 / params.hard_iron_tau
     cf.flags.writeable = False
     return cf

@@ -50,7 +50,9 @@ S_HOK = 63  # 1 while the corrected field is steadier than the raw one (the esti
 S_HGW, S_HGX, S_HGY, S_HGZ = 64, 65, 66, 67  # G: the gyro-only attitude of the fit
 S_HTURN = 68  # the angle the gyro frame turned in the last step, rad
 S_HSEEN = 69  # the angle turned since the estimate was last switched (capped), rad
-NSTATE = 70
+S_BN = 70  # 1 / the gain of the bias in motion, s² (0: nothing observed yet; −1: settled)
+S_BF = 71  # Φ: the sensor-to-NWU rotation matrix low-passed (row by row), 71 … 79
+NSTATE = 80
 
 #: After this long implausible, the current acc (mag) norm becomes the reference, s: a first
 #: sample that was a glitch cannot lock the corrections out for ever.
@@ -83,7 +85,7 @@ C_ACC_RANGE = 25  # accelerometer full scale, m/s²
 C_FRAME = 26  # which components of the output rotor C_F* are not 0: FRAME_*
 C_YAW_W, C_YAW_Z = 27, 28  # rotor (w, 0, 0, z) about NWU up from x-north to yaw 0 of the output
 C_HARD = 29  # forgetting rate of the hard-iron fit, 1/s (0: no estimate)
-C_BIAS_RATE = 30  # rate across whose axis the bias in motion is no longer learned, rad/s
+C_BIAS_LP = 30  # 1 / time constant of the corrections the bias in motion is learned through, 1/s
 NCOEF = 31
 
 #: |acc| and |mag| outside [1/PLAUSIBLE, PLAUSIBLE] times their reference are not measurements
@@ -309,6 +311,8 @@ def detect_rest(st, cf, gx, gy, gz, ax, ay, az, dt):  # type: ignore[no-untyped-
     k = dt * cf[C_REST_LP]
     if k > ONE:
         k = ONE
+    if st[S_ALX] == ZERO and st[S_ALY] == ZERO and st[S_ALZ] == ZERO:
+        k = ONE  # the first sample: the low-passes start there, so a still start is seen at once
     st[S_GLX] += k * (gx - st[S_GLX])
     st[S_GLY] += k * (gy - st[S_GLY])
     st[S_GLZ] += k * (gz - st[S_GLZ])
@@ -338,6 +342,32 @@ def clip_bias(st, cf):  # type: ignore[no-untyped-def]
         st[S_BX] *= k
         st[S_BY] *= k
         st[S_BZ] *= k
+
+
+@kernel
+def bias_gain(st, cf, dt):  # type: ignore[no-untyped-def]
+    """The integral gain of the bias estimate in motion, 1/s².
+
+    The residual ``e`` of corrections with time constant ``τ = 1/cf[C_BIAS_LP]`` measures a
+    bias error ``δb ≈ 2e/τ``. A running mean of that measurement over the time ``T`` it has
+    been observed has the gain ``1/T`` on it, i.e. ``1/(τ T)`` on ``2e``: large at first, so
+    that the estimate converges in seconds, then smaller as the mean averages over more. It
+    starts at ``1/(4τ²)`` (``T = 4τ``: the loop of correction and integral critically damped)
+    and ends at ``cf[C_BIAS_KI]`` (``1/bias_tau_motion²``), where it stays; a rest, which
+    measures the bias directly, settles it at once (``st[S_BN] = −1``).
+    """
+    n = st[S_BN]
+    lp = cf[C_BIAS_LP]
+    if n < ZERO or lp == ZERO:
+        return cf[C_BIAS_KI]
+    n0 = TWO * TWO / (lp * lp)
+    if n < n0:
+        n = n0
+    if n * cf[C_BIAS_KI] >= ONE:
+        st[S_BN] = -ONE
+        return cf[C_BIAS_KI]
+    st[S_BN] = n + dt / lp
+    return ONE / n
 
 
 @kernel
@@ -412,13 +442,17 @@ def step(st, cf, gx, gy, gz, ax, ay, az, mx, my, mz, dt, k, kh):  # type: ignore
     if acc_ok and switch(cf, C_REST):
         if detect_rest(st, cf, gx, gy, gz, ax, ay, az, dt):
             flags |= FLAG_REST
-            kb = dt * cf[C_BIAS_REST]
+            # the mean of the rest so far, until that is longer than the update's time constant
+            # (a short first rest, e.g. before a burst of motion, already gives the bias)
+            tr = st[S_REST_T] - cf[C_REST_MIN_T] + dt
+            kb = dt / tr if tr * cf[C_BIAS_REST] < ONE else dt * cf[C_BIAS_REST]
             st[S_BX] += kb * (st[S_GLX] - st[S_BX])
             st[S_BY] += kb * (st[S_GLY] - st[S_BY])
             st[S_BZ] += kb * (st[S_GLZ] - st[S_BZ])
             clip_bias(st, cf)
             st[S_GNORM] += kb * (np.sqrt(ax * ax + ay * ay + az * az) - st[S_GNORM])
             st[S_REST_SEEN] = ONE
+            st[S_BN] = -ONE  # measured at rest: the bias in motion only follows it slowly
     # 3. the measured rotor, eqs. (5)–(10)
     ok = False
     sw, sx, sy, sz = ONE, ZERO, ZERO, ZERO
@@ -463,7 +497,7 @@ def step(st, cf, gx, gy, gz, ax, ay, az, mx, my, mz, dt, k, kh):  # type: ignore
                 sw, sx, sy, sz = stateful_scalar(sw, sx, sy, sz, qw, qx, qy, qz)
             if switch(cf, C_BIAS_KI):
                 ex, ey, ez = error_vector(qw, qx, qy, qz, sw, sx, sy, sz)
-                kb = TWO * dt * cf[C_BIAS_KI]
+                kb = TWO * dt * bias_gain(st, cf, dt)
                 st[S_BX] -= kb * ex
                 st[S_BY] -= kb * ey
                 st[S_BZ] -= kb * ez
@@ -474,7 +508,7 @@ def step(st, cf, gx, gy, gz, ax, ay, az, mx, my, mz, dt, k, kh):  # type: ignore
             qy = a * qy + k * sy
             qz = a * qz + k * sz
     elif acc_finite:
-        qw, qx, qy, qz = split_correction(st, cf, qw, qx, qy, qz, gx, gy, gz, ax, ay, az,
+        qw, qx, qy, qz = split_correction(st, cf, qw, qx, qy, qz, ax, ay, az,
                                           mx, my, mz, acc_ok, acc_feed, mag_ok, dt, k, kh, isqrt)
         if st[S_GATE_H] < ZERO:  # the heading rotor could not be formed
             st[S_GATE_H] = ZERO
@@ -761,7 +795,7 @@ def hard_iron(st, cf, mx, my, mz, dt):  # type: ignore[no-untyped-def]
 
 
 @kernel
-def split_correction(st, cf, pw, px, py, pz, gx, gy, gz, ax, ay, az, mx, my, mz, acc_ok,
+def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
                      acc_feed, mag_ok, dt, k, kh, isqrt):  # type: ignore[no-untyped-def]
     """Separate, gated inclination and heading corrections: a three-way stateful blend.
 
@@ -832,8 +866,11 @@ def split_correction(st, cf, pw, px, py, pz, gx, gy, gz, ax, ay, az, mx, my, mz,
             hw, hx, hy, hz, okh = triad_rotor(ux, uy, uz, mx, my, mz, True, isqrt)
             if okh:
                 khe = startup_weight(st, S_NH, kh) if gh > HALF else kh
+                # the bias takes the residual with gh²: a field the gates half trust (a magnet
+                # coming near, a linear acceleration) moves the heading a little, but an error it
+                # left in the bias would turn the heading for as long as the bias takes to recover
                 qw, qx, qy, qz, fx, fy, fz = pull_towards(qw, qx, qy, qz, pw, px, py, pz,
-                                                          hw, hx, hy, hz, gh, gh * khe)
+                                                          hw, hx, hy, hz, gh * gh, gh * khe)
                 ex += fx
                 ey += fy
                 ez += fz
@@ -858,20 +895,34 @@ def split_correction(st, cf, pw, px, py, pz, gx, gy, gz, ax, ay, az, mx, my, mz,
                     ex += fx
                     ey += fy
                     ez += fz
-        # while the sensor turns fast about an axis, the corrections answer a bias across that
-        # axis late (their memory is tau + acc_lp_tau): fed back, such a residual would make the
-        # estimate circle away. Along the axis it is exact, and the axis keeps changing in real
-        # motions, so the part across it is used only in slow motion
-        rx, ry, rz = gx - st[S_BX], gy - st[S_BY], gz - st[S_BZ]
-        r2 = rx * rx + ry * ry + rz * rz
-        if r2 > ZERO:
-            along = (ex * rx + ey * ry + ez * rz) / r2
-            px_, py_, pz_ = along * rx, along * ry, along * rz
-            keep = gate(np.sqrt(r2), cf[C_BIAS_RATE])
-            ex = px_ + keep * (ex - px_)
-            ey = py_ + keep * (ey - py_)
-            ez = pz_ + keep * (ez - pz_)
-        kb = TWO * dt * cf[C_BIAS_KI]
+        # the earth-frame error follows the bias through the rotation, θ' ≈ R δb − θ/τ, so
+        # θ ≈ τ Φ δb with Φ the low-pass of R over the corrections' time constant: a regression
+        # of δb on θ, whose gradient Φᵀ θ is in phase with δb whatever the rotation. The part of
+        # δb across a fast rotation averages out of Φ, so its late answer is not fed back (fed
+        # back as it is, it made the estimate circle away under a steady rotation); in slow
+        # motion Φ ≈ R and Φᵀ θ is the residual itself
+        wx, wy, wz = west_in_sensor(pw, px, py, pz)
+        if st[S_BN] == ZERO:  # the first use: Φ starts at the attitude
+            st[S_BF + 0], st[S_BF + 1], st[S_BF + 2] = vx, vy, vz
+            st[S_BF + 3], st[S_BF + 4], st[S_BF + 5] = wx, wy, wz
+            st[S_BF + 6], st[S_BF + 7], st[S_BF + 8] = ux, uy, uz
+        kf = dt * cf[C_BIAS_LP]
+        st[S_BF + 0] += kf * (vx - st[S_BF + 0])
+        st[S_BF + 1] += kf * (vy - st[S_BF + 1])
+        st[S_BF + 2] += kf * (vz - st[S_BF + 2])
+        st[S_BF + 3] += kf * (wx - st[S_BF + 3])
+        st[S_BF + 4] += kf * (wy - st[S_BF + 4])
+        st[S_BF + 5] += kf * (wz - st[S_BF + 5])
+        st[S_BF + 6] += kf * (ux - st[S_BF + 6])
+        st[S_BF + 7] += kf * (uy - st[S_BF + 7])
+        st[S_BF + 8] += kf * (uz - st[S_BF + 8])
+        en = vx * ex + vy * ey + vz * ez  # the residual in the earth frame, R e
+        ew = wx * ex + wy * ey + wz * ez
+        eu = ux * ex + uy * ey + uz * ez
+        ex = st[S_BF + 0] * en + st[S_BF + 3] * ew + st[S_BF + 6] * eu  # Φᵀ R e
+        ey = st[S_BF + 1] * en + st[S_BF + 4] * ew + st[S_BF + 7] * eu
+        ez = st[S_BF + 2] * en + st[S_BF + 5] * ew + st[S_BF + 8] * eu
+        kb = TWO * dt * bias_gain(st, cf, dt)
         st[S_BX] -= kb * ex
         st[S_BY] -= kb * ey
         st[S_BZ] -= kb * ez

@@ -85,21 +85,23 @@ class FilterParams:
     rest_filter_tau : float, default 0.5
         Time constant of the rest detector's low-pass filters, s.
     bias_tau_rest : float, default 1.0
-        Time constant of the bias update at rest, s.
+        Time constant of the bias update at rest, s. A rest shorter than this gives the mean
+        rate of the rest so far (a short still start before a motion already gives the bias).
     bias_tau_motion : float, default 15.0
-        Bias estimation in motion, s: an integral of the correction residuals with gain
-        ``1/bias_tau_motion²``; ``inf`` turns it off. The inclination's part is the tilt error of
-        the raw acc against the prediction (used where the raw acc agrees with its earth-frame
-        low-pass within ``acc_tol``, i.e. without a linear acceleration), the heading's part the
-        gated magnetic residual: errors of *now*, so that the drift a bias error causes and the
-        integral's push cancel whatever the rotation (Mahony's argument). An integral of the
-        low-passed acc's residual instead walked away over hours of rotation (its direction in
-        the sensor frame lags the drift that caused it). While the sensor turns by more than two
-        radians in the corrections' memory (``tau + acc_lp_tau``), only the residual along the
-        rotation axis is used: across it the corrections answer too late, and a steady rotation
-        about one axis made the estimate circle away. Converges in minutes of motion without
-        rest; over 6 h of continuous rotation the estimate stays at the simulated offset, and
-        over 28 h of steady 90 °/s rotation about one axis at its part along that axis.
+        Bias estimation in motion, s: an integral of the correction residuals whose gain settles
+        at ``1/bias_tau_motion²``; ``inf`` turns it off. The inclination's part is the tilt
+        error of the raw acc against the prediction (used where the raw acc agrees with its
+        earth-frame low-pass within ``acc_tol``, i.e. without a linear acceleration), the
+        heading's part the gated magnetic residual: errors of *now* (an integral of the
+        low-passed acc's residual walked away over hours of rotation). The earth-frame error
+        answers a bias through the rotation, ``θ ≈ τ Φ δb`` with ``Φ`` the sensor-to-earth
+        rotation low-passed over ``tau``, so the residual is fed back as the regression's
+        gradient ``Φᵀ θ``: in phase with the bias whatever the rotation (the part across a fast
+        rotation about one axis averages out of ``Φ`` instead of making the estimate circle
+        away). The gain is that of a running mean over the time observed, ``1/(tau · T)``,
+        from ``1/(4 tau²)`` (the loop critically damped) down to ``1/bias_tau_motion²``; a rest
+        settles it there at once. Converges in about a minute of motion without rest; over
+        hours of continuous rotation the estimate stays at the simulated offset.
     bias_clip_dps : float, default 5.0
         Largest bias magnitude the estimate may take, °/s: the zero-rate offset consumer MEMS
         gyroscopes are specified to (±3–5 °/s).

@@ -33,9 +33,9 @@ except ImportError:  # pragma: no cover - built wherever a C compiler was found
 __all__ = ["STATE_VERSION", "RotorFilter"]
 
 #: Layout of :attr:`RotorFilter.state` ("internal" holds ``kernel.NSTATE`` entries); versions 1
-#: and 2 (before the gyro-aided hard-iron fit) are still read: orientation, bias and
-#: initialisation only.
-STATE_VERSION = 3
+#: and 2 (before the gyro-aided hard-iron fit) and 3 (before the bias regressor in motion) are
+#: still read: orientation, bias and initialisation only.
+STATE_VERSION = 4
 
 
 def _row_views(buf: np.ndarray) -> list[FloatArray]:
@@ -253,7 +253,7 @@ class RotorFilter:
         missing = sorted({"version", "quat_nwu", "gyr_bias", "initialized"} - set(state))
         if missing:
             raise ValueError(f"state is missing the key(s) {missing}")
-        if state["version"] not in (1, 2, STATE_VERSION):
+        if state["version"] not in (1, 2, 3, STATE_VERSION):
             raise ValueError(f"state version {state['version']!r} is not supported "
                              f"(expected 1 to {STATE_VERSION})")
         q = np.asarray(state["quat_nwu"], dtype=float)
