@@ -213,14 +213,14 @@ def test_rest_acc_threshold_on_the_deviation(amplitude, rests, axis):
 
 
 def test_rest_declared_after_rest_min_s_of_stillness():
-    """With both low-passes already settled (q0, constant readings from the start)…"""
+    """The low-passes start at the first sample, so constant readings are still from sample 0
+    and rest is declared once ``rest_min_s`` of them have been seen."""
     n = 600
     g, a, m, _ = still(n)
     res = rf.fuse(g, a, m, rate=100.0, params=rf.FilterParams(rest_min_s=2.0))
-    # the acc low-pass starts at 0: still once 9.81 (1 − k)^(i+1) < 0.5, k = dt/0.5 = 0.02
-    first_still = math.ceil(math.log(0.5 / GRAVITY) / math.log(0.98)) - 1
     first_rest = int(np.flatnonzero(res.flags & K.FLAG_REST)[0])
-    assert first_rest - first_still in (199, 200)  # 2 s of 0.01 s steps (rounding of the sum)
+    assert first_rest in (199, 200)  # 2 s of 0.01 s steps (rounding of the sum)
+    assert (res.flags[first_rest:] & K.FLAG_REST).all()
 
 
 def test_bias_clip_limits_the_motion_bias_estimate():
@@ -239,21 +239,34 @@ def test_bias_clip_limits_the_motion_bias_estimate():
 
 
 def test_bias_tau_rest_sets_the_convergence_of_the_rest_bias():
-    """At rest the estimate follows the gyro low-pass (k = dt/0.5 s from 0 at the first
-    sample) with the weight dt/τ_b per sample: two first-order recursions, written out."""
-    rate, offset, n = 100.0, 1.0, 2000
-    res, _ = rest_run(offset, rf.FilterParams(bias_tau_rest=2.0, bias_tau_motion=math.inf),
-                      seconds=n / rate)
+    """At rest the estimate follows the gyro low-pass (k = dt/0.5 s, starting at the first
+    sample): with the weight 1/(samples of rest so far) until that is below dt/τ_b, then dt/τ_b
+    (the mean of a short rest, then a first-order recursion). The offset steps from 1 to
+    1.5 °/s after 10 s (less than the rest threshold, so the rest goes on): written out."""
+    rate, n, tau_b, rest_min = 100.0, 2000, 2.0, 1.5
+    g, a, m, _ = still(n)
+    offset = np.where(np.arange(n) < 1000, 1.0, 1.5)
+    g[:, 2] = np.radians(offset)
+    res = rf.fuse(g, a, m, rate=rate,
+                  params=rf.FilterParams(bias_tau_rest=tau_b, bias_tau_motion=math.inf,
+                                         rest_min_s=rest_min))
     rest = np.flatnonzero(res.flags & K.FLAG_REST)
     i0 = int(rest[0])
     assert (np.diff(rest) == 1).all()
     assert rest[-1] == n - 1
-    lowpass = offset * (1.0 - (1.0 - 1.0 / (rate * 0.5)) ** np.arange(1, n + 1))
+    dt, k = 1.0 / rate, 1.0 / (rate * 0.5)
+    lowpass, lp = np.empty(n), offset[0]
+    for i in range(n):
+        lp += (k if i else 1.0) * (offset[i] - lp)
+        lowpass[i] = lp
     expected, b = np.zeros(n), 0.0
     for i in range(i0, n):
-        b += (lowpass[i] - b) / (rate * 2.0)
+        tr = (i + 1) * dt - rest_min + dt  # the rest so far, counted from the declaration
+        kb = dt / tr if tr / tau_b < 1.0 else dt / tau_b
+        b += kb * (lowpass[i] - b)
         expected[i] = b
     np.testing.assert_allclose(np.degrees(res.bias[:, 2]), expected, rtol=1e-9, atol=1e-12)
+    assert expected[999] == pytest.approx(1.0, abs=1e-9)  # the mean of a constant offset
 
 
 # --- a NaN sample never poisons the state -----------------------------------------------------
