@@ -84,7 +84,8 @@ def looks_like_deg_s(gyr: Any) -> bool:
     """
     g = np.asarray(gyr, dtype=float)
     with np.errstate(invalid="ignore", over="ignore"):  # NaN rows; huge readings give inf
-        over = np.linalg.norm(g, axis=-1) > DEG_S_SUSPECT_RAD_S
+        # (|g|² against the square: one pass, no temporaries; a square that overflows is inf, over)
+        over = np.einsum("...i,...i->...", g, g) > DEG_S_SUSPECT_RAD_S ** 2
     edges = np.diff(np.concatenate(([0], over.astype(np.int8), [0])))
     starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
     return bool(starts.size and (stops - starts).max() >= DEG_S_SUSPECT_SAMPLES)

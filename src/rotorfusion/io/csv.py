@@ -149,6 +149,8 @@ def held_rows(t: np.ndarray) -> np.ndarray:
     [False, False, True, True, False]
     """
     t = np.asarray(t, dtype=float)
+    if len(t) and np.isfinite(t[0]) and np.isfinite(t[-1]) and bool(np.all(t[1:] > t[:-1])):
+        return np.zeros(len(t), dtype=bool)  # (the usual case, in one pass: strictly increasing)
     finite = np.where(np.isfinite(t), t, -np.inf)
     before = np.concatenate(([-np.inf], np.maximum.accumulate(finite)[:-1]))
     with np.errstate(invalid="ignore"):
@@ -342,7 +344,9 @@ def read_csv(
             ncols = len(names)
             delim, dec = layout.delimiter, layout.decimal
             # a plain file goes through the compiled parser; damage, pipes, compression: below
+            widths = _widths(columns, read_time)
             fast = (parse_numbers(path, lines_before=source.first_line, ncols=ncols, picks=picks,
+                                  widths=widths,
                                   text_columns=() if columns.movement is None else (columns.movement,),
                                   delimiter=delim, decimal=dec)
                     if compression is None and encoding == "utf-8-sig" and str(path) != "-"
@@ -396,7 +400,7 @@ def read_csv(
                 if progress is not None:
                     progress(len(rows))
             if fast is not None:
-                blocks.append(fast[0])
+                parts: Any = fast[0]
                 all_lines = fast[1]  # type: ignore[assignment]
                 if columns.movement is not None:
                     movement = fast[2][columns.movement]
@@ -414,44 +418,45 @@ def read_csv(
             if compression is None:
                 raise
             raise CsvError(src, None, f"the {compression} data are damaged ({exc})") from None
-    if not blocks or not sum(len(b) for b in blocks):
+    if fast is None and (not blocks or not sum(len(b) for b in blocks)):
         raise CsvError(src, source.first_line, "no data rows after the header")
     line_arr = np.asarray(all_lines, dtype=np.int64)
     mov = (_parse_movement(movement, line_arr, src, names[columns.movement])
            if columns.movement is not None else None)
     meta = {"source": src, "format": "csv", "compression": compression, "encoding": source.encoding,
             "delimiter": layout.delimiter, "decimal": layout.decimal, "header": layout.header}
-    data = np.concatenate(blocks)
-    blocks.clear()  # (the chunks are copied: free them before the conversions)
-    return build_recording(data, line_arr, names, columns, mov, src=src,
+    if fast is None:
+        data = np.concatenate(blocks)
+        blocks.clear()  # (the chunks are copied: free them before the conversions)
+        parts = split_groups(data, widths)
+        del data
+    return build_recording(parts, line_arr, names, columns, mov, src=src,
                            rate=rate, frame=frame, notes=notes, meta=meta,
                            given={"gyr": gyr_unit, "acc": acc_unit, "mag": mag_unit,
                                   "time": time_unit})
 
 
-def build_recording(data: np.ndarray, line_arr: np.ndarray, names: Sequence[str], columns: Columns,
+def build_recording(data: np.ndarray | Sequence[np.ndarray], line_arr: np.ndarray, names: Sequence[str], columns: Columns,
                     mov: np.ndarray | None, *, src: str, rate: float | None, frame: Frame | str,
                     notes: list[str], meta: dict[str, Any],
                     given: Mapping[str, str | None]) -> Recording:
     """A Recording from a parsed table: held rows marked, units found, converted to SI.
 
     ``data`` holds, in this order, the gyr, acc, (mag), (time, unless ``rate``), (ref) columns
-    of ``columns`` as read; ``line_arr`` the source line (or row number) of each row. The
-    readers of CSV and Parquet share it.
+    of ``columns`` as read: one (N, k) table (left as it is), or one C-contiguous array per
+    quantity ((N, 3), (N, 1) for the time, (N, 4)), which are converted in place and become the
+    Recording's arrays (no copies). ``line_arr`` is the source line (or row number) of each row.
+    The readers of CSV, Parquet and NPZ share it.
     """
     read_time = rate is None
-    k = 0
-
-    def take(width: int) -> np.ndarray:
-        nonlocal k
-        block = data[:, k:k + width]
-        k += width
-        return block
-
-    g_raw, a_raw = take(3), take(3)
-    m_raw = take(3) if columns.mag is not None else None
-    t_raw = take(1)[:, 0] if read_time else None
-    q_ref = take(4) if columns.ref is not None else None
+    if isinstance(data, np.ndarray):  # one table: views of it (the conversions below copy)
+        groups, owned = list(_split_views(data, _widths(columns, read_time))), False
+    else:  # one array per quantity, the caller's to change: converted in place
+        groups, owned = list(data), True
+    g_raw, a_raw = groups.pop(0), groups.pop(0)
+    m_raw = groups.pop(0) if columns.mag is not None else None
+    t_raw = groups.pop(0)[:, 0] if read_time else None
+    q_ref = groups.pop(0) if columns.ref is not None else None
     held = None
     if t_raw is not None:
         if len(t_raw) < 2:
@@ -471,10 +476,11 @@ def build_recording(data: np.ndarray, line_arr: np.ndarray, names: Sequence[str]
     units = report.units
     notes.extend(report.notes)
     with np.errstate(over="ignore", invalid="ignore"):  # a finite reading too large becomes inf
-        g = g_raw * GYR_UNITS[units["gyr"]]  # type: ignore[index]
-        a = a_raw * ACC_UNITS[units["acc"]]  # type: ignore[index]
-        m = None if m_raw is None else (m_raw if units["mag"] is None else m_raw * MAG_UNITS[units["mag"]])
-        timestamps = None if t_raw is None else t_raw * TIME_UNITS[units["time"]]  # type: ignore[index]
+        g = _scaled(g_raw, GYR_UNITS[units["gyr"]], owned)  # type: ignore[index]
+        a = _scaled(a_raw, ACC_UNITS[units["acc"]], owned)  # type: ignore[index]
+        m = None if m_raw is None else (m_raw if units["mag"] is None else
+                                        _scaled(m_raw, MAG_UNITS[units["mag"]], owned))
+        timestamps = None if t_raw is None else _scaled(t_raw, TIME_UNITS[units["time"]], owned)  # type: ignore[index]
 
     def cols(idx: Sequence[int] | None) -> list[str] | None:
         return None if idx is None else [names[i] for i in idx]
@@ -499,6 +505,34 @@ def build_recording(data: np.ndarray, line_arr: np.ndarray, names: Sequence[str]
         return Recording(gyr=g, acc=a, mag=m, rate=rate, timestamps=timestamps, ref_quat=q_ref,
                          movement=mov, name=name, frame=Frame.parse(frame).value, meta=meta,
                          held=held)
+
+
+def _widths(columns: Columns, read_time: bool) -> list[int]:
+    """Columns per quantity in the order the readers pick them: gyr, acc, (mag), (time), (ref)."""
+    return [3, 3, *((3,) if columns.mag is not None else ()), *((1,) if read_time else ()),
+            *((4,) if columns.ref is not None else ())]
+
+
+def _split_views(data: np.ndarray, widths: Sequence[int]) -> Iterator[np.ndarray]:
+    k = 0
+    for w in widths:
+        yield data[:, k:k + w]
+        k += w
+
+
+def split_groups(data: np.ndarray, widths: Sequence[int]) -> list[np.ndarray]:
+    """An (N, sum(widths)) table as one C-contiguous array per group of columns (copies)."""
+    return [np.ascontiguousarray(v) for v in _split_views(data, widths)]
+
+
+def _scaled(x: np.ndarray, factor: float, owned: bool) -> np.ndarray:
+    """``x * factor``: ``x`` itself for a factor of 1, changed in place when ``owned``."""
+    if factor == 1.0:
+        return x if owned else x.copy()
+    if owned and x.flags.c_contiguous:
+        np.multiply(x, factor, out=x)
+        return x
+    return x * factor
 
 
 def _first_undecodable_file(path: str | os.PathLike[str]) -> tuple[int, int] | None:

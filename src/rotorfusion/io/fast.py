@@ -19,20 +19,22 @@ from __future__ import annotations
 
 import os
 import stat
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from ._atomic import atomic_output
+from .csvtext import format_rows
+from .stream import CSV_BLOCK_BYTES, Gather
 
-__all__ = ["WRITE_CHUNK_ROWS", "available", "parse_numbers", "write_columns_csv"]
+__all__ = ["WRITE_CHUNK_ROWS", "CsvWriter", "available", "csv_batches", "parse_numbers",
+           "plain_csv_offset", "write_columns_csv"]
 
-#: Rows formatted per call of pyarrow's CSV writer (bounds the text buffer it builds).
-WRITE_CHUNK_ROWS = 1 << 20
+#: Rows formatted at a time (bounds the text buffer: ~5 MB).
+WRITE_CHUNK_ROWS = 1 << 16
 _SCAN_BYTES = 1 << 24
-_QUOTE, _CR, _LF = 0x22, 0x0D, 0x0A
 
 
 def available() -> bool:
@@ -64,32 +66,113 @@ def _data_offset(path: str | os.PathLike[str], lines_before: int) -> int | None:
     return offset
 
 
-def _plain_ascii_rows(path: str | os.PathLike[str], offset: int) -> bool:
+def _plain_ascii_rows(path: str | os.PathLike[str], offset: int, *, blank_lines: bool = True) -> bool:
     """Whether the bytes from ``offset`` are ASCII text without quote characters or blank lines.
 
     (Bytes that are not ASCII may not be UTF-8, which the Python parser reports with their line;
     a quote may hide a line end inside a field; pyarrow reads a blank line as a row of empty
     fields, where the Python parser skips it. Ragged rows make pyarrow fail, so need no scan.)
+    ``blank_lines=False`` skips the search for blank lines, the slowest of the three: the
+    readers look for them only when pyarrow gives a row of nothing but empty fields
+    (:func:`has_blank_lines`).
     """
-    prev = _LF  # the data start on a fresh line
+    prev = b"\n"  # the data start on a fresh line
     with open(path, "rb") as f:
         f.seek(offset)
         while chunk := f.read(_SCAN_BYTES):
-            b = np.frombuffer(chunk, dtype=np.uint8)
-            if b.max(initial=0) >= 0x80 or (b == _QUOTE).any():
+            if not chunk.isascii() or b'"' in chunk:
                 return False
-            before = np.concatenate(([prev], b[:-1]))
-            # a line end right after a line end is a blank line, except the LF of a CR LF
-            blank = (((b == _LF) & (before == _LF)) | ((b == _CR) & ((before == _LF) | (before == _CR))))
-            if blank.any():
+            if blank_lines and _blank_line(prev, chunk):
                 return False
-            prev = int(b[-1])
+            prev = chunk[-1:]
     return True
 
 
+def _blank_line(prev: bytes, chunk: bytes) -> bool:
+    # a line end right after a line end is a blank line, except the LF of a CR LF
+    return (b"\n\n" in chunk or b"\n\r" in chunk or b"\r\r" in chunk
+            or prev + chunk[:1] in (b"\n\n", b"\n\r", b"\r\r"))
+
+
+def has_blank_lines(path: str | os.PathLike[str], offset: int) -> bool:
+    """Whether the text from ``offset`` has a blank line (which pyarrow reads as a row)."""
+    prev = b"\n"
+    with open(path, "rb") as f:
+        f.seek(offset)
+        while chunk := f.read(_SCAN_BYTES):
+            if _blank_line(prev, chunk):
+                return True
+            prev = chunk[-1:]
+    return False
+
+
+def empty_rows(arrays: Sequence[np.ndarray]) -> bool:
+    """Whether some row is NaN in every column of ``arrays`` (what a blank line gives)."""
+    first = arrays[0][:, 0]
+    rows = np.flatnonzero(np.isnan(first))
+    if not rows.size:
+        return False
+    return bool(np.all([np.isnan(a[rows]).all(axis=1) for a in arrays], axis=0).any())
+
+
+def plain_csv_offset(path: str | os.PathLike[str], lines_before: int, delimiter: str) -> int | None:
+    """The byte offset of the first data row of a file pyarrow may parse, or None.
+
+    None for anything but a regular file of plain ASCII rows without quotes
+    (:func:`_plain_ascii_rows`; blank lines are for the caller to rule out, see
+    :func:`empty_rows`) with a one-character delimiter other than a space.
+    """
+    if not available() or delimiter == " " or len(delimiter) != 1:
+        return None
+    try:
+        if not stat.S_ISREG(os.stat(path).st_mode):
+            return None
+        offset = _data_offset(path, lines_before)
+        if offset is None or not _plain_ascii_rows(path, offset, blank_lines=False):
+            return None
+    except OSError:
+        return None
+    return offset
+
+
+def csv_batches(path: str | os.PathLike[str], offset: int, *, ncols: int, picks: Sequence[int],
+                text_columns: Sequence[int] = (), delimiter: str, decimal: str,
+                block_size: int = CSV_BLOCK_BYTES) -> Iterator[tuple[list[np.ndarray], dict[int, Any]]]:
+    """Batches of the picked columns of a plain CSV file from ``offset``, with pyarrow's
+    streaming parser: ``(columns, texts)``, the picked columns as float64 (an empty field is
+    NaN) and ``texts`` the text columns (pyarrow arrays).
+
+    Raises
+    ------
+    pyarrow.ArrowInvalid
+        A row that does not parse (ragged, a field that is not a number), when its block is read.
+    """
+    import pyarrow as pa
+    import pyarrow.csv as pc
+
+    names = [f"c{i}" for i in range(ncols)]
+    types = {names[c]: pa.float64() for c in picks}
+    types.update({names[c]: pa.string() for c in text_columns})
+    include = list(dict.fromkeys([names[c] for c in (*picks, *text_columns)]))
+    with pa.OSFile(str(path), "rb") as f:
+        f.seek(offset)
+        reader = pc.open_csv(
+            f, read_options=pc.ReadOptions(column_names=names, block_size=block_size),
+            parse_options=pc.ParseOptions(delimiter=delimiter, quote_char=False,
+                                          ignore_empty_lines=False),
+            convert_options=pc.ConvertOptions(
+                column_types=types, include_columns=include, null_values=[""],
+                strings_can_be_null=False, quoted_strings_can_be_null=False,
+                decimal_point=decimal))
+        for batch in reader:
+            cols = [batch.column(names[c]).to_numpy(zero_copy_only=False) for c in picks]
+            yield cols, {c: batch.column(names[c]) for c in text_columns}
+
+
 def parse_numbers(path: str | os.PathLike[str], *, lines_before: int, ncols: int, picks: Sequence[int],
-                  text_columns: Sequence[int] = (), delimiter: str, decimal: str,
-                  ) -> tuple[np.ndarray, np.ndarray, dict[int, list[str]]] | None:
+                  widths: Sequence[int] | None = None, text_columns: Sequence[int] = (),
+                  delimiter: str, decimal: str,
+                  ) -> tuple[list[np.ndarray], np.ndarray, dict[int, list[str]]] | None:
     """The picked columns of a plain CSV file as numbers, with pyarrow; None where it cannot.
 
     Parameters
@@ -102,6 +185,8 @@ def parse_numbers(path: str | os.PathLike[str], *, lines_before: int, ncols: int
         Fields of every row (the header's).
     picks : sequence of int
         0-based columns to read as float64, in the order of the result's columns.
+    widths : sequence of int, optional
+        Consecutive picks that form one array (3 for gyr …); default: one array of all.
     text_columns : sequence of int
         Columns to return as text (the ``movement`` column).
     delimiter, decimal : str
@@ -109,51 +194,42 @@ def parse_numbers(path: str | os.PathLike[str], *, lines_before: int, ncols: int
 
     Returns
     -------
-    (data, lines, texts) or None
-        ``data`` (N, len(picks)) float64 (an empty field is NaN), ``lines`` the 1-based line
-        of every row, ``texts`` column → its fields; None when the file is not plain or a row
-        does not parse (the caller then reads it with the Python parser, which says why).
+    (arrays, lines, texts) or None
+        ``arrays`` one C-contiguous (N, width) float64 array per group (an empty field is NaN),
+        built once from the parser's batches; ``lines`` the 1-based line of every row, ``texts``
+        column → its fields; None when the file is not plain or a row does not parse (the
+        caller then reads it with the Python parser, which says why).
     """
-    if not available() or delimiter == " " or len(delimiter) != 1:
-        return None
-    try:
-        if not stat.S_ISREG(os.stat(path).st_mode):
-            return None
-        offset = _data_offset(path, lines_before)
-        if offset is None or not _plain_ascii_rows(path, offset):
-            return None
-    except OSError:
+    offset = plain_csv_offset(path, lines_before, delimiter)
+    if offset is None:
         return None
     import pyarrow as pa
-    import pyarrow.csv as pc
 
-    names = [f"c{i}" for i in range(ncols)]
-    types = {names[c]: pa.float64() for c in picks}
-    types.update({names[c]: pa.string() for c in text_columns})
-    include = list(dict.fromkeys([names[c] for c in (*picks, *text_columns)]))
+    widths = [len(picks)] if widths is None else list(widths)
+    size = os.path.getsize(path) - offset
+    with open(path, "rb") as f:
+        f.seek(offset)
+        head = f.read(1 << 16)
+    per_row = max(1, len(head) // max(head.count(b"\n"), 1))
+    # (a generous estimate: the pages never written cost no memory)
+    gather = Gather(widths, int(size / per_row * 1.25) + 1024)
+    texts: dict[int, list[str]] = {c: [] for c in text_columns}
     try:
-        with pa.OSFile(str(path), "rb") as f:
-            f.seek(offset)
-            table = pc.read_csv(
-                f,
-                read_options=pc.ReadOptions(column_names=names, block_size=1 << 24),
-                parse_options=pc.ParseOptions(delimiter=delimiter, quote_char=False,
-                                              ignore_empty_lines=False),
-                convert_options=pc.ConvertOptions(
-                    column_types=types, include_columns=include, null_values=[""],
-                    strings_can_be_null=False, quoted_strings_can_be_null=False,
-                    decimal_point=decimal))
+        for cols, text in csv_batches(path, offset, ncols=ncols, picks=picks,
+                                      text_columns=text_columns, delimiter=delimiter,
+                                      decimal=decimal):
+            gather.add(cols)
+            for c, arr in text.items():
+                texts[c].extend(arr.to_pylist())
     except (pa.ArrowInvalid, pa.ArrowNotImplementedError, OSError):
         return None  # a ragged or damaged row, a field that is not a number: the Python parser says which
-    n = table.num_rows
+    n = gather.n
     if n == 0:
         return None
-    data = np.empty((n, len(picks)))
-    for j, c in enumerate(picks):
-        data[:, j] = table.column(names[c]).to_numpy()
-    texts = {c: table.column(names[c]).to_pylist() for c in text_columns}
-    del table
-    return data, np.arange(lines_before + 1, lines_before + 1 + n, dtype=np.int64), texts
+    arrays = gather.arrays()
+    if empty_rows(arrays) and has_blank_lines(path, offset):
+        return None  # the Python parser skips blank lines
+    return arrays, np.arange(lines_before + 1, lines_before + 1 + n, dtype=np.int64), texts
 
 
 def write_columns_csv(path: str | os.PathLike[str], columns: Mapping[str, Any], *,
@@ -181,9 +257,6 @@ def write_columns_csv(path: str | os.PathLike[str], columns: Mapping[str, Any], 
     ValueError
         Columns of different lengths, not 1-D, or names with a comma.
     """
-    import pyarrow as pa
-    import pyarrow.csv as pc
-
     decimals = dict(decimals or {})
     arrays: dict[str, np.ndarray] = {}
     for name, values in columns.items():
@@ -196,18 +269,33 @@ def write_columns_csv(path: str | os.PathLike[str], columns: Mapping[str, Any], 
     if len({len(a) for a in arrays.values()}) > 1:
         raise ValueError(f"columns must have equal lengths, got { {k: len(a) for k, a in arrays.items()} }")
     n = len(next(iter(arrays.values())))
-    options = pc.WriteOptions(include_header=False, quoting_style="none")
     with atomic_output(path, "wb") as f:
-        f.write((",".join(arrays) + "\n").encode())
+        writer = CsvWriter(f, list(arrays), decimals=decimals)
         for start in range(0, n, WRITE_CHUNK_ROWS):
             stop = min(start + WRITE_CHUNK_ROWS, n)
-            part = {}
-            for name, a in arrays.items():
-                v = a[start:stop]
-                part[name] = np.round(v, decimals[name]) if name in decimals else np.ascontiguousarray(v)
-            pc.write_csv(pa.table(part), f, write_options=options)
+            writer.write({k: a[start:stop] for k, a in arrays.items()})
             if progress is not None:
                 progress(stop - start)
+
+
+class CsvWriter:
+    """Rows of numeric columns appended as CSV text to an open binary file, header first.
+
+    The text is :func:`rotorfusion.io.csvtext.format_rows`'s (pyarrow's writer's bytes).
+    """
+
+    def __init__(self, f: Any, names: Sequence[str], *, decimals: Mapping[str, int] | None = None
+                 ) -> None:
+        self.f, self.names = f, list(names)
+        self.decimals = dict(decimals or {})
+        f.write((",".join(self.names) + "\n").encode())
+
+    def write(self, columns: Mapping[str, np.ndarray]) -> None:
+        """Append the rows of ``columns`` (the header's names, in its order)."""
+        n = len(next(iter(columns.values())))
+        for start in range(0, n, WRITE_CHUNK_ROWS):
+            self.f.write(format_rows({k: columns[k][start:start + WRITE_CHUNK_ROWS]
+                                      for k in self.names}, decimals=self.decimals))
 
 
 def suffix_of(path: str | os.PathLike[str]) -> str:

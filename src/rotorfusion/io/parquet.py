@@ -77,35 +77,60 @@ def read_parquet(
     if time is not None and rate is not None:
         raise ValueError("give either a time column or a rate, not both")
     try:
-        table = pq.read_table(path)
+        pf = pq.ParquetFile(path)
+        names = [str(n) for n in pf.schema_arrow.names]
     except Exception as exc:  # pyarrow raises its own ArrowInvalid, OSError …
         raise ValueError(f"{src}: not a readable Parquet file ({exc})") from None
-    names = [str(n) for n in table.column_names]
     columns = find_columns(names, gyr=gyr, acc=acc, mag=mag, time=time, ref=ref, no_mag=no_mag)
     if columns.time is None and rate is None:
         raise ValueError(f"{src}: no time column and no rate; name the time column (time=..., --time) "
                          "or give the rate (rate=..., --rate)")
-    picks = [*columns.gyr, *columns.acc, *(columns.mag or ()),
-             *((columns.time,) if rate is None else ()), *(columns.ref or ())]
-    n = table.num_rows
+    n = pf.metadata.num_rows
     if n == 0:
         raise CsvError(src, None, "no data rows")
-    data = np.empty((n, len(picks)))
-    for j, c in enumerate(picks):
-        col = table.column(c)
-        try:
-            data[:, j] = col.to_numpy(zero_copy_only=False).astype(float)
-        except (TypeError, ValueError):
-            raise ValueError(f"{src}: column {names[c]!r} does not hold numbers ({col.type})") from None
+    groups = [columns.gyr, columns.acc, *((columns.mag,) if columns.mag is not None else ()),
+              *(((columns.time,),) if rate is None else ()),
+              *((columns.ref,) if columns.ref is not None else ())]
+    # one quantity at a time, each into its own array: only its columns are ever in pyarrow's
+    # memory, and each number is copied once
+    parts = [_read_group(pf, names, list(g), n, src) for g in groups]
     mov = None
     if columns.movement is not None:
-        mov = np.asarray(table.column(columns.movement).to_numpy(zero_copy_only=False)).astype(bool)
+        mov = np.asarray(_read_table(pf, [names[columns.movement]], src).column(0)
+                         .to_numpy(zero_copy_only=False)).astype(bool)
     if progress is not None:
         progress(n)
-    return build_recording(data, np.arange(1, n + 1), names, columns, mov, src=src, rate=rate,
+    return build_recording(parts, np.arange(1, n + 1), names, columns, mov, src=src, rate=rate,
                            frame=frame, notes=[], meta={"source": src, "format": "parquet"},
                            given={"gyr": gyr_unit, "acc": acc_unit, "mag": mag_unit,
                                   "time": time_unit})
+
+
+def _read_table(pf: Any, names: list[str], src: str) -> Any:
+    try:
+        return pf.read(columns=names)
+    except Exception as exc:  # pyarrow's own errors: a damaged file
+        raise ValueError(f"{src}: not a readable Parquet file ({exc})") from None
+
+
+def _read_group(pf: Any, names: list[str], idx: list[int], n: int, src: str) -> np.ndarray:
+    """The columns ``idx`` of a Parquet file as one C-contiguous (n, len(idx)) float64 array."""
+    table = _read_table(pf, [names[c] for c in idx], src)
+    if table.num_rows != n:
+        raise ValueError(f"{src}: not a readable Parquet file (its metadata says {n} rows, its "
+                         f"columns hold {table.num_rows})")
+    out = np.empty((n, len(idx)))
+    for j, c in enumerate(idx):
+        col = table.column(j)
+        try:
+            at = 0
+            for chunk in col.chunks:
+                k = len(chunk)
+                out[at:at + k, j] = chunk.to_numpy(zero_copy_only=False)
+                at += k
+        except (TypeError, ValueError, ArithmeticError):
+            raise ValueError(f"{src}: column {names[c]!r} does not hold numbers ({col.type})") from None
+    return out
 
 
 def write_parquet(path: str | os.PathLike[str], columns: Mapping[str, Any]) -> None:

@@ -146,7 +146,8 @@ def _angle(a: np.ndarray, b: np.ndarray) -> np.ndarray:
         return np.arctan2(np.linalg.norm(np.cross(a, b), axis=-1), np.sum(a * b, axis=-1))
 
 
-def gyro_mismatch(gyr: Any, refs: list[Any], dt: Any, factor: float) -> tuple[float, int]:
+def gyro_mismatch(gyr: Any, refs: list[Any], dt: Any, factor: float,
+                  medians: list[float] | None = None) -> tuple[float, int]:
     """How badly the gyro, scaled by ``factor``, explains the turning of reference directions.
 
     Over windows of 25 samples, the rotation the gyro integrates (``Σ factor·ω·dt``, body
@@ -166,6 +167,8 @@ def gyro_mismatch(gyr: Any, refs: list[Any], dt: Any, factor: float) -> tuple[fl
         Step of each sample as read (``dt[i] = t[i] − t[i−1]``), any unit.
     factor : float
         The unit hypothesis: ``gyr * dt * factor`` must be in rad.
+    medians : list of float, optional
+        The median norms of ``refs``, when known (they are the same for every hypothesis).
 
     Returns
     -------
@@ -189,9 +192,9 @@ def gyro_mismatch(gyr: Any, refs: list[Any], dt: Any, factor: float) -> tuple[fl
     # more than two turns in a window: not a rotation the directions could follow (a wrong unit)
     wild = phi_ok & (np.linalg.norm(np.where(phi_ok[:, None], phi, 0.0), axis=1) > 4 * math.pi)
     ratios = []
-    for ref in refs:
+    for i, ref in enumerate(refs):
         r = np.asarray(ref, dtype=float)
-        med = _median_norm(r)
+        med = _median_norm(r) if medians is None else medians[i]
         (a, ok_a), (b, ok_b) = _unit_rows(r[starts], med), _unit_rows(r[starts + w], med)
         use = ok_a & ok_b & phi_ok
         pred = _rotate(a, -phi)
@@ -336,10 +339,11 @@ def detect_units(
                 dt = np.diff(t_raw, prepend=np.nan)
             dt = np.where(np.isfinite(dt) & (dt > 0), dt, 0.0)
         refs = [a] + ([m] if m is not None else [])
+        medians = [med_a] + ([_median_norm(m)] if m is not None else [])
         scores = {}
         for gu, tu in itertools.product(g_units, t_units):
             f = GYR_UNITS[gu] * (TIME_UNITS[tu] if tu is not None else 1.0)
-            scores[(gu, tu)] = gyro_mismatch(g, refs, dt, f)
+            scores[(gu, tu)] = gyro_mismatch(g, refs, dt, f, medians)
         ranked = sorted((s, k) for k, (s, n) in scores.items() if n >= _MIN_WINDOWS and math.isfinite(s))
         best = ranked[0] if ranked else None
         clear = (best is not None and best[0] < 0.5
