@@ -104,10 +104,13 @@ def write_orientation(out: str | os.PathLike[str], table: Mapping[str, np.ndarra
     suffix = Path(out).suffix.lower()
     has_euler = "roll" in table
     if suffix == ".parquet":
+        from .chunked import PARQUET_ROW_GROUP
         from .io.parquet import write_parquet
 
-        # (uint16 flags whether or not rows were held: one schema, also for chunked outputs)
-        write_parquet(out, {**table, "flags": np.asarray(table["flags"]).astype(np.uint16)})
+        # (uint16 flags whether or not rows were held, row groups of a fixed size: the bytes of
+        # a chunked output)
+        write_parquet(out, {**table, "flags": np.asarray(table["flags"]).astype(np.uint16)},
+                      row_group_size=PARQUET_ROW_GROUP)
     elif suffix == ".npz":
         arrays: dict[str, Any] = {"time": table["time"],
                                   "quat": np.column_stack([table[k] for k in ("qw", "qx", "qy", "qz")]),
@@ -158,6 +161,12 @@ def process_file(src: Any, out: str | os.PathLike[str], options: RunOptions) -> 
                          frame=options.frame)
     if len(rec) == 0:
         raise ValueError(f"{src}: the recording has no samples")
+    if not options.offline and Path(out).suffix.lower() in (".csv", ".parquet"):
+        # fused and written a chunk at a time: the same bytes, without the filter's outputs
+        # for the whole recording in memory
+        rows, flagged = chunked.fuse_and_write(rec, out, options)
+        return RunSummary(rows=rows, flagged=flagged, notes=tuple(rec.meta.get("notes", ())),
+                          seconds=time.perf_counter() - t0)
     kwargs: dict[str, Any] = {"offline": True} if options.offline else {}
     result = fuse_recording(rec, params=options.params, frame=options.frame, **kwargs)
     table = orientation_columns(rec.time, result, euler=options.euler)

@@ -343,6 +343,9 @@ def _run(args: argparse.Namespace) -> int:
         raise CliError(f"cannot read {src}: {exc.strerror or exc}") from None
     if len(rec) == 0:
         raise CliError(f"{src}: the recording has no samples")
+    if plot is None and rec.ref_quat is None and not args.offline and \
+            out.suffix.lower() in (".csv", ".parquet"):
+        return _fuse_and_write(args, rec, out, params, bar_ok)
     result = _fuse(rec, params, args.frame, args.offline)
     for found in rec.meta.get("notes", ()):
         _found(found, args.quiet)
@@ -382,6 +385,32 @@ def _run(args: argparse.Namespace) -> int:
         except OSError as exc:
             raise CliError(f"cannot write {plot}: {exc.strerror or exc}") from None
         _note(f"wrote {plot}", args.quiet)
+    return 0
+
+
+def _fuse_and_write(args: argparse.Namespace, rec: Any, out: Path, params: Any, bar_ok: bool) -> int:
+    """Fuse a recording read whole and write it a chunk at a time (no orientations are kept
+    for a plot or a reference): the output of ``fuse`` + ``write_orientation``, in less memory."""
+    from . import chunked
+    from .pipeline import RunOptions
+
+    opts = RunOptions(params=params, frame=args.frame, euler=args.euler)
+    n = len(rec)
+    try:
+        with _progress(n, "writing", bar_ok and n > PROGRESS_MIN_ROWS) as update:
+            rows, flagged = chunked.fuse_and_write(rec, out, opts, progress=update)
+    except ValueError as exc:
+        raise CliError(f"{rec.meta.get('source', rec.name)}: {exc}") from None
+    except OSError as exc:
+        raise CliError(f"cannot write {out}: {exc.strerror or exc}") from None
+    for found in rec.meta.get("notes", ()):
+        _found(found, args.quiet)
+    if rec.mag is None:
+        _note(_six_axis_note(args.no_mag), args.quiet)
+    gyr_unit = rec.meta.get("units", {}).get("gyr", "rad/s")
+    if gyr_unit == "rad/s" and looks_like_deg_s(rec.gyr):
+        _warn(_deg_s_warning())
+    _note(f"wrote {out}: {rows} rows, {rows - flagged} valid", args.quiet)
     return 0
 
 

@@ -132,7 +132,7 @@ def _float_words(x: np.ndarray, d: int | None, prefix: str) -> np.ndarray:
         words.append(_LEAD[lo] | sign | pre)  # (lo < 100: bytes 0 and 1 of _LEAD[lo] are 0)
     if d:
         groups = _groups(d)
-        vals = []
+        vals: list[np.ndarray] = []
         rest = fp
         for w in reversed(groups):
             rest, g = np.divmod(rest, 10 ** w)

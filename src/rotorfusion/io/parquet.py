@@ -133,7 +133,8 @@ def _read_group(pf: Any, names: list[str], idx: list[int], n: int, src: str) -> 
     return out
 
 
-def write_parquet(path: str | os.PathLike[str], columns: Mapping[str, Any]) -> None:
+def write_parquet(path: str | os.PathLike[str], columns: Mapping[str, Any], *,
+                  row_group_size: int | None = None) -> None:
     """Write equally long 1-D columns to a Parquet file, atomically (as :func:`write_csv`).
 
     Parameters
@@ -141,6 +142,8 @@ def write_parquet(path: str | os.PathLike[str], columns: Mapping[str, Any]) -> N
     path : str or path-like
     columns : mapping of str to array_like (N,)
         Floats stay float64, booleans stay booleans, integers int64.
+    row_group_size : int, optional
+        Rows per row group (pyarrow's default: about a million).
 
     Raises
     ------
@@ -160,4 +163,4 @@ def write_parquet(path: str | os.PathLike[str], columns: Mapping[str, Any]) -> N
         raise ValueError(f"columns must have equal lengths, got { {k: len(a) for k, a in arrays.items()} }")
     table = pa.table(arrays)
     with atomic_output(path, "wb") as f:
-        pq.write_table(table, f)
+        pq.write_table(table, f, row_group_size=row_group_size)
