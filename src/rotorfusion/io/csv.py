@@ -437,8 +437,8 @@ def read_csv(
 
 
 def build_recording(data: np.ndarray | Sequence[np.ndarray], line_arr: np.ndarray,
-                    names: Sequence[str], columns: Columns, mov: np.ndarray | None, *, src: str, rate: float | None, frame: Frame | str,
-                    notes: list[str], meta: dict[str, Any],
+                    names: Sequence[str], columns: Columns, mov: np.ndarray | None, *, src: str,
+                    rate: float | None, frame: Frame | str, notes: list[str], meta: dict[str, Any],
                     given: Mapping[str, str | None]) -> Recording:
     """A Recording from a parsed table: held rows marked, units found, converted to SI.
 
