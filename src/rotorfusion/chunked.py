@@ -42,6 +42,8 @@ CHUNK_ROWS = 250_000
 STREAM_MIN_ROWS = 20_000_000
 #: Rows per row group of a Parquet output (one-pass and chunked alike).
 PARQUET_ROW_GROUP = 1 << 18
+#: Rows fused and written at a time by :func:`fuse_and_write` (a recording read whole).
+WRITE_ROWS = 1 << 17
 
 
 def _kind(path: Path) -> str | None:
@@ -203,7 +205,9 @@ def _parquet_source(path: Path, options: RunOptions, chunk_rows: int) -> _Source
         if r.get(k) is not None:
             raise ValueError(f"{path.name}: the option {k} does not apply to Parquet files")
     try:
-        pf = pq.ParquetFile(path)
+        # (read through a 1 MB buffer, not pre-buffered: with pre-buffering, pyarrow's memory
+        # grows by a row group's worth with every row group read)
+        pf = pq.ParquetFile(path, pre_buffer=False, buffer_size=1 << 20)
     except Exception as exc:  # pyarrow's own errors
         raise ValueError(f"{src}: not a readable Parquet file ({exc})") from None
     names = [str(n) for n in pf.schema_arrow.names]
@@ -555,7 +559,7 @@ class _Result:
 
 
 def fuse_and_write(rec: Any, out: str | os.PathLike[str], options: RunOptions, *,
-                   chunk_rows: int = CHUNK_ROWS,
+                   chunk_rows: int = WRITE_ROWS,
                    progress: Callable[[int], object] | None = None) -> tuple[int, int]:
     """Fuse a :class:`~rotorfusion.io.Recording` in memory and write its orientations to a
     ``.csv`` or ``.parquet`` output, ``chunk_rows`` rows at a time (the filter's outputs exist for

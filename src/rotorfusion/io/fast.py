@@ -27,7 +27,7 @@ import numpy as np
 
 from ._atomic import atomic_output
 from .csvtext import format_rows
-from .stream import CSV_BLOCK_BYTES, Gather
+from .stream import CSV_BLOCK_BYTES, Gather, release_memory
 
 __all__ = ["WRITE_CHUNK_ROWS", "CsvWriter", "available", "csv_batches", "parse_numbers",
            "plain_csv_offset", "write_columns_csv"]
@@ -229,6 +229,7 @@ def parse_numbers(path: str | os.PathLike[str], *, lines_before: int, ncols: int
     arrays = gather.arrays()
     if empty_rows(arrays) and has_blank_lines(path, offset):
         return None  # the Python parser skips blank lines
+    release_memory()
     return arrays, np.arange(lines_before + 1, lines_before + 1 + n, dtype=np.int64), texts
 
 

@@ -17,6 +17,7 @@ from ..conventions import Frame
 from ._atomic import atomic_output
 from .columns import find_columns
 from .recording import Recording
+from .stream import release_memory
 
 __all__ = ["read_parquet", "write_parquet"]
 
@@ -100,6 +101,7 @@ def read_parquet(
                          .to_numpy(zero_copy_only=False)).astype(bool)
     if progress is not None:
         progress(n)
+    release_memory()
     return build_recording(parts, np.arange(1, n + 1), names, columns, mov, src=src, rate=rate,
                            frame=frame, notes=[], meta={"source": src, "format": "parquet"},
                            given={"gyr": gyr_unit, "acc": acc_unit, "mag": mag_unit,

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Gather", "NpzMember", "chunks", "npz_members", "read_npz_rows"]
+__all__ = ["Gather", "NpzMember", "chunks", "npz_members", "read_npz_rows", "release_memory"]
 
 #: Bytes per block of pyarrow's streaming CSV parser (its batches; several are in flight).
 CSV_BLOCK_BYTES = 1 << 20
@@ -90,6 +90,28 @@ def chunks(batches: Iterator[Sequence[np.ndarray]], widths: Sequence[int], rows:
                 buf.n = 0
     if buf.n:
         yield buf.arrays()
+
+
+def release_memory() -> None:
+    """Give memory freed by pyarrow's pool and by ``malloc`` back to the system.
+
+    Both keep freed memory for reuse: after a large read (the parser's blocks freed once the
+    numbers are copied) it would otherwise stay in the process's resident size while the
+    filter's outputs are allocated beside it.
+    """
+    import sys
+
+    if "pyarrow" in sys.modules:
+        import pyarrow as pa
+
+        pa.default_memory_pool().release_unused()
+    if sys.platform.startswith("linux"):
+        import ctypes
+
+        try:
+            ctypes.CDLL(None).malloc_trim(0)
+        except (OSError, AttributeError):  # not glibc (musl): nothing to trim
+            pass
 
 
 # --- NPZ members read by row range ------------------------------------------------------------
