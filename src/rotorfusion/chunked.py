@@ -21,6 +21,7 @@ chunk, so that the filter's outputs never exist for the whole recording at once.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import os
 import time
@@ -537,17 +538,26 @@ class OutputWriter:
         self._have -= rows
 
     def __exit__(self, *exc: Any) -> None:
+        import sys
+
         try:
             if exc[0] is None:
-                self._wait()
+                self._wait()  # (a failed write of the worker raises here)
                 if self.parquet:
                     if self._have:
                         self._flush_group(self._have)
                     if self._pq is not None:
                         self._pq.close()
+        except BaseException:
+            exc = sys.exc_info()
+            raise
         finally:
             if self._pool is not None:
                 self._pool.shutdown(wait=True)
+            if exc[0] is not None and self._pq is not None and self._pq.is_open:
+                with contextlib.suppress(Exception):  # (into the file about to be removed)
+                    self._pq.close()
+            # the temporary file is renamed only when everything above succeeded
             self._stack.__exit__(*exc)
 
 

@@ -42,7 +42,20 @@ def _get(data: Mapping[str, np.ndarray], key: str, path: str) -> np.ndarray | No
 
 
 def _load_arrays(path: str | os.PathLike[str], src: str) -> dict[str, np.ndarray]:
-    """Every array of the NPZ file, or a ValueError saying it is not a readable NPZ file."""
+    """Every array of the NPZ file, or a ValueError saying it is not a readable NPZ file.
+
+    Uncompressed members (``np.savez``) are read straight from their offsets in the file, one
+    copy each (:mod:`rotorfusion.io.stream`); compressed ones through :func:`numpy.load`.
+    """
+    from .stream import npz_members, read_npz_member
+
+    members = npz_members(path)
+    if members:
+        try:
+            with open(path, "rb") as fh:
+                return {k: read_npz_member(fh, m) for k, m in members.items()}
+        except Exception:  # (damaged: numpy's reader below says what is wrong)
+            pass
     # The file is opened here, not by np.load: numpy leaves its own handle open when the zip
     # directory turns out to be broken (a truncated file).
     with open(path, "rb") as fh:
@@ -157,7 +170,8 @@ def read_npz(
         rate = float(file_rate.reshape(-1)[0])
     timestamps = None
     if rate is None and t is not None:
-        timestamps = t * _unit("time_unit", time_unit, TIME_UNITS)
+        t_scale = _unit("time_unit", time_unit, TIME_UNITS)
+        timestamps = t if t_scale == 1.0 else t * t_scale
         bad = np.flatnonzero(~np.isfinite(timestamps))
         if bad.size:
             raise ValueError(f"{src}: time[{bad[0]}] is {timestamps[bad[0]]}, not a finite number")
@@ -180,7 +194,8 @@ def read_npz(
         # over="ignore": a finite reading too large for the unit becomes inf (the filter skips
         # it); Recording's own check of the times uses np.diff, see above
         with np.errstate(over="ignore"):
-            return Recording(gyr=gyr * g_scale, acc=acc * a_scale, mag=mag, rate=rate,
+            return Recording(gyr=gyr if g_scale == 1.0 else gyr * g_scale,
+                             acc=acc if a_scale == 1.0 else acc * a_scale, mag=mag, rate=rate,
                              timestamps=timestamps, ref_quat=ref, movement=mov,
                              name=Path(path).stem, frame=Frame.parse(frame).value, meta=meta)
     except (TypeError, ValueError) as exc:

@@ -20,7 +20,8 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Gather", "NpzMember", "chunks", "npz_members", "read_npz_rows", "release_memory"]
+__all__ = ["Gather", "NpzMember", "chunks", "npz_members", "read_npz_member", "read_npz_rows",
+           "release_memory"]
 
 #: Bytes per block of pyarrow's streaming CSV parser (its batches; several are in flight).
 CSV_BLOCK_BYTES = 1 << 20
@@ -161,7 +162,9 @@ def npz_members(path: str | os.PathLike[str]) -> dict[str, NpzMember] | None:
                 if dtype.hasobject:
                     return None
                 out[info.filename[:-4]] = NpzMember(f.tell(), dtype, tuple(shape), bool(fortran))
-    except (OSError, ValueError, zipfile.BadZipFile, struct.error, EOFError):
+    # (a damaged file makes zipfile and numpy's header reader raise many kinds of exception:
+    # all mean "not readable in place"; numpy.load then says what is wrong)
+    except Exception:
         return None
     return out
 
@@ -184,3 +187,19 @@ def read_npz_rows(f: Any, member: NpzMember, start: int, stop: int) -> np.ndarra
         return np.stack(cols, axis=1).reshape((k, *shape[1:]))
     f.seek(member.offset + start * inner * item)
     return np.fromfile(f, dtype=member.dtype, count=k * inner).reshape((k, *shape[1:]))
+
+
+def read_npz_member(f: Any, member: NpzMember) -> np.ndarray:
+    """A whole NPZ member from the open file ``f``, read from its offset (no zip layer).
+
+    Raises
+    ------
+    ValueError
+        When the file ends before the member does (a truncated file).
+    """
+    count = int(np.prod(member.shape, dtype=np.int64))
+    f.seek(member.offset)
+    arr = np.fromfile(f, dtype=member.dtype, count=count)
+    if arr.size != count:
+        raise ValueError(f"the file ends inside an array ({arr.size} of {count} values)")
+    return arr.reshape(member.shape, order="F" if member.fortran else "C")
