@@ -106,7 +106,8 @@ def _float_words(x: np.ndarray, d: int | None, prefix: str) -> np.ndarray:
             return _text_words(_pyarrow_matrix(x), prefix)
         r = x
     else:
-        r = np.round(x, d)
+        with np.errstate(over="ignore", invalid="ignore"):  # (huge values: kept as they are)
+            r = np.round(x, d)
     n = len(r)
     scale = 10.0 ** d
     with np.errstate(invalid="ignore", over="ignore"):
@@ -182,9 +183,11 @@ def _exact_decimals(x: np.ndarray) -> int | None:
     """The least ``d`` ≤ 9 with ``round(x, d) == x`` everywhere (non-finite values aside), or None."""
     finite = x[np.isfinite(x)]
     probe = finite[:: max(1, len(finite) // 1000)]
-    for d in range(10):
-        if np.array_equal(np.round(probe, d), probe) and np.array_equal(np.round(finite, d), finite):
-            return d
+    with np.errstate(over="ignore", invalid="ignore"):
+        for d in range(10):
+            if np.array_equal(np.round(probe, d), probe) and np.array_equal(np.round(finite, d),
+                                                                            finite):
+                return d
     return None
 
 
