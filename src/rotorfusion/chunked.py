@@ -26,7 +26,7 @@ import dataclasses
 import os
 import time
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -45,6 +45,8 @@ STREAM_MIN_ROWS = 20_000_000
 PARQUET_ROW_GROUP = 1 << 18
 #: Rows fused and written at a time by :func:`fuse_and_write` (a recording read whole).
 WRITE_ROWS = 1 << 17
+#: Threads that format CSV text (at most 2: the filter and the reader want a core too).
+WRITE_THREADS = max(1, min(2, os.cpu_count() or 1))
 
 
 def _kind(path: Path) -> str | None:
@@ -173,7 +175,7 @@ def _csv_source(path: Path, options: RunOptions, chunk_rows: int) -> _Source:
     columns, picks = _table_columns(names, r, src)
     resolve_units(columns, gyr_unit=r.get("gyr_unit"), acc_unit=r.get("acc_unit"),
                   time_unit=r.get("time_unit"), mag_unit=r.get("mag_unit"))
-    offset = fast.plain_csv_offset(path, text.first_line, layout.delimiter)
+    offset = fast.plain_csv_offset(path, text.first_line, layout.delimiter, scan=False)
     if offset is None:
         raise ValueError(f"{src}: not a plain CSV file (space-delimited, quoted, not ASCII or with "
                          "blank lines): read it whole")
@@ -189,6 +191,9 @@ def _csv_source(path: Path, options: RunOptions, chunk_rows: int) -> _Source:
                                          "read it whole")
                     checked = True  # (no blank line anywhere: rows of empty fields are rows)
                 yield cols
+        except fast.NotPlain:
+            raise ValueError(f"{src}: not a plain CSV file (quoted or not ASCII): read it "
+                             "whole") from None
         except (pa.ArrowInvalid, pa.ArrowNotImplementedError) as exc:
             raise ValueError(f"{src}: a row does not parse ({exc}); read the file whole "
                              "(without chunks) to find and handle it") from None
@@ -460,7 +465,7 @@ class OutputWriter:
     """Orientation tables appended to a ``.csv`` or ``.parquet`` output, written atomically.
 
     CSV: the text of :func:`rotorfusion.pipeline.write_orientation` (quaternions rounded to 9
-    decimals, angles to 6), formatted by a worker thread while the next chunk is fused. Parquet:
+    decimals, angles to 6), formatted by worker threads while the next chunk is fused. Parquet:
     row groups of exactly :data:`PARQUET_ROW_GROUP` rows, whatever the chunks, through one
     ``ParquetWriter``. Use as a context manager: the output appears (renamed) only when the block
     completes.
@@ -470,12 +475,13 @@ class OutputWriter:
         self.out = Path(out)
         self.euler = euler
         self.parquet = self.out.suffix.lower() == ".parquet"
-        self._pending: list[Any] = []
+        self._pending: list[Any] = []  # Parquet: tables not yet in a row group
         self._have = 0
+        self._texts: list[Any] = []  # CSV: futures of text blocks, in order
         self._pq: Any = None
         self._csv: Any = None
         self._pool: ThreadPoolExecutor | None = None
-        self._future: Future[None] | None = None
+        self._decimals: dict[str, int] = {}
 
     def __enter__(self) -> OutputWriter:
         from contextlib import ExitStack
@@ -499,21 +505,28 @@ class OutputWriter:
             self._write_csv(table)
 
     def _write_csv(self, table: dict[str, np.ndarray]) -> None:
-        from .io.fast import CsvWriter
+        from .io.csvtext import format_rows
+        from .io.fast import WRITE_CHUNK_ROWS
         from .pipeline import EULER_DECIMALS, QUAT_DECIMALS
 
-        if self._csv is None:
+        if self._pool is None:
             dec = {k: QUAT_DECIMALS for k in ("qw", "qx", "qy", "qz")}
             dec.update({k: EULER_DECIMALS for k in ("roll", "pitch", "yaw")})
-            self._csv = CsvWriter(self.f, list(table), decimals=dec)
-            self._pool = ThreadPoolExecutor(1, thread_name_prefix="rotorfusion-write")
-        self._wait()
-        self._future = self._pool.submit(self._csv.write, table)  # type: ignore[union-attr]
+            self._decimals = dec
+            self.f.write((",".join(table) + "\n").encode())
+            # blocks of text formatted by worker threads (numpy lets go of the GIL) while the
+            # next chunk is fused; written in order
+            self._pool = ThreadPoolExecutor(WRITE_THREADS, thread_name_prefix="rotorfusion-write")
+        n = len(table["time"])
+        for lo in range(0, n, WRITE_CHUNK_ROWS):
+            block = {k: v[lo:lo + WRITE_CHUNK_ROWS] for k, v in table.items()}
+            self._texts.append(self._pool.submit(format_rows, block, decimals=self._decimals))
+            while len(self._texts) > 2 * WRITE_THREADS:
+                self.f.write(self._texts.pop(0).result())
 
     def _wait(self) -> None:
-        if self._future is not None:
-            self._future.result()
-            self._future = None
+        while self._texts:
+            self.f.write(self._texts.pop(0).result())
 
     def _write_parquet(self, table: dict[str, np.ndarray]) -> None:
         import pyarrow as pa
@@ -553,7 +566,7 @@ class OutputWriter:
             raise
         finally:
             if self._pool is not None:
-                self._pool.shutdown(wait=True)
+                self._pool.shutdown(wait=True, cancel_futures=True)
             if exc[0] is not None and self._pq is not None and self._pq.is_open:
                 with contextlib.suppress(Exception):  # (into the file about to be removed)
                     self._pq.close()

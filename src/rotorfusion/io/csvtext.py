@@ -38,15 +38,14 @@ _MAX_K = 1e15  # K / 10**d is then far from the precision of a double (2**53 ≈
 def _table(strip_lead: bool, strip_trail: bool) -> np.ndarray:
     """(10000,) uint32: the 4 ASCII digits of 0 … 9999 in memory order, with leading or
     trailing zeros as 0 bytes (``0`` keeps its last digit when leading zeros are stripped)."""
-    out = np.zeros((10_000, 4), dtype=np.uint8)
-    for v in range(10_000):
-        text = f"{v:04d}"
-        if strip_lead:
-            text = " " * (4 - len(text.lstrip("0") or "0")) + (text.lstrip("0") or "0")
-        if strip_trail:
-            text = text.rstrip("0").ljust(4)
-        out[v] = [0 if c == " " else ord(c) for c in text]
-    return out.view(np.uint32)[:, 0].copy()
+    v = np.arange(10_000)[:, None]
+    place = 10 ** np.arange(3, -1, -1)[None, :]  # 1000, 100, 10, 1
+    out = (_ZERO + (v // place) % 10).astype(np.uint8)
+    if strip_lead:  # digits before the first that is not 0 (the last digit always stays)
+        out[(v < place) & (place > 1)] = 0
+    if strip_trail:  # digits from which on all are 0
+        out[v % (place * 10) == 0] = 0
+    return np.ascontiguousarray(out).view(np.uint32)[:, 0].copy()
 
 
 _FULL, _LEAD, _TRAIL = _table(False, False), _table(True, False), _table(False, True)

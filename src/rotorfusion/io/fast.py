@@ -26,14 +26,13 @@ from typing import Any
 import numpy as np
 
 from ._atomic import atomic_output
-from .csvtext import format_rows
 from .stream import CSV_BLOCK_BYTES, Gather, release_memory
 
-__all__ = ["WRITE_CHUNK_ROWS", "CsvWriter", "available", "csv_batches", "parse_numbers",
+__all__ = ["WRITE_CHUNK_ROWS", "CsvWriter", "NotPlain", "available", "csv_batches", "parse_numbers",
            "plain_csv_offset", "write_columns_csv"]
 
-#: Rows formatted at a time (bounds the text buffer: ~5 MB).
-WRITE_CHUNK_ROWS = 1 << 16
+#: Rows formatted at a time (bounds the text buffer: ~2.5 MB, ~12 MB of temporaries).
+WRITE_CHUNK_ROWS = 1 << 15
 _SCAN_BYTES = 1 << 24
 
 
@@ -115,12 +114,14 @@ def empty_rows(arrays: Sequence[np.ndarray]) -> bool:
     return bool(np.all([np.isnan(a[rows]).all(axis=1) for a in arrays], axis=0).any())
 
 
-def plain_csv_offset(path: str | os.PathLike[str], lines_before: int, delimiter: str) -> int | None:
+def plain_csv_offset(path: str | os.PathLike[str], lines_before: int, delimiter: str, *,
+                     scan: bool = True) -> int | None:
     """The byte offset of the first data row of a file pyarrow may parse, or None.
 
     None for anything but a regular file of plain ASCII rows without quotes
     (:func:`_plain_ascii_rows`; blank lines are for the caller to rule out, see
-    :func:`empty_rows`) with a one-character delimiter other than a space.
+    :func:`empty_rows`) with a one-character delimiter other than a space. ``scan=False``
+    leaves the rows to be checked as they are read (:func:`csv_batches` does it).
     """
     if not available() or delimiter == " " or len(delimiter) != 1:
         return None
@@ -128,11 +129,48 @@ def plain_csv_offset(path: str | os.PathLike[str], lines_before: int, delimiter:
         if not stat.S_ISREG(os.stat(path).st_mode):
             return None
         offset = _data_offset(path, lines_before)
-        if offset is None or not _plain_ascii_rows(path, offset, blank_lines=False):
+        if offset is None or (scan and not _plain_ascii_rows(path, offset, blank_lines=False)):
             return None
     except OSError:
         return None
     return offset
+
+
+class NotPlain(ValueError):
+    """The rows of a CSV file hold bytes that are not ASCII, or a quote character."""
+
+
+class _PlainReader:
+    """A binary file whose reads fail (:class:`NotPlain`) on bytes that are not plain ASCII or
+    on a quote character: the check of :func:`_plain_ascii_rows` done on the bytes pyarrow
+    reads anyway, instead of in a pass of its own."""
+
+    def __init__(self, path: str | os.PathLike[str], offset: int) -> None:
+        self._f = open(path, "rb")  # (closed by close())
+        self._f.seek(offset)
+        self.closed = False
+
+    def read(self, n: int = -1) -> bytes:
+        data = self._f.read(n)
+        if not data.isascii() or b'"' in data:
+            raise NotPlain("not plain ASCII rows without quotes")
+        return data
+
+    def readable(self) -> bool:
+        return True
+
+    def seekable(self) -> bool:
+        return False
+
+    def writable(self) -> bool:
+        return False
+
+    def tell(self) -> int:
+        return self._f.tell()
+
+    def close(self) -> None:
+        self._f.close()
+        self.closed = True
 
 
 def csv_batches(path: str | os.PathLike[str], offset: int, *, ncols: int, picks: Sequence[int],
@@ -140,10 +178,13 @@ def csv_batches(path: str | os.PathLike[str], offset: int, *, ncols: int, picks:
                 block_size: int = CSV_BLOCK_BYTES) -> Iterator[tuple[list[np.ndarray], dict[int, Any]]]:
     """Batches of the picked columns of a plain CSV file from ``offset``, with pyarrow's
     streaming parser: ``(columns, texts)``, the picked columns as float64 (an empty field is
-    NaN) and ``texts`` the text columns (pyarrow arrays).
+    NaN) and ``texts`` the text columns (pyarrow arrays). The bytes are checked to be plain
+    ASCII without quotes as they are read.
 
     Raises
     ------
+    NotPlain
+        Bytes that are not ASCII, or a quote character.
     pyarrow.ArrowInvalid
         A row that does not parse (ragged, a field that is not a number), when its block is read.
     """
@@ -154,19 +195,27 @@ def csv_batches(path: str | os.PathLike[str], offset: int, *, ncols: int, picks:
     types = {names[c]: pa.float64() for c in picks}
     types.update({names[c]: pa.string() for c in text_columns})
     include = list(dict.fromkeys([names[c] for c in (*picks, *text_columns)]))
-    with pa.OSFile(str(path), "rb") as f:
-        f.seek(offset)
-        reader = pc.open_csv(
-            f, read_options=pc.ReadOptions(column_names=names, block_size=block_size),
-            parse_options=pc.ParseOptions(delimiter=delimiter, quote_char=False,
-                                          ignore_empty_lines=False),
-            convert_options=pc.ConvertOptions(
-                column_types=types, include_columns=include, null_values=[""],
-                strings_can_be_null=False, quoted_strings_can_be_null=False,
-                decimal_point=decimal))
-        for batch in reader:
-            cols = [batch.column(names[c]).to_numpy(zero_copy_only=False) for c in picks]
-            yield cols, {c: batch.column(names[c]) for c in text_columns}
+    raw = _PlainReader(path, offset)
+    try:
+        with pa.PythonFile(raw, mode="r") as f:
+            try:
+                reader = pc.open_csv(
+                    f, read_options=pc.ReadOptions(column_names=names, block_size=block_size),
+                    parse_options=pc.ParseOptions(delimiter=delimiter, quote_char=False,
+                                                  ignore_empty_lines=False),
+                    convert_options=pc.ConvertOptions(
+                        column_types=types, include_columns=include, null_values=[""],
+                        strings_can_be_null=False, quoted_strings_can_be_null=False,
+                        decimal_point=decimal))
+                for batch in reader:
+                    cols = [batch.column(names[c]).to_numpy(zero_copy_only=False) for c in picks]
+                    yield cols, {c: batch.column(names[c]) for c in text_columns}
+            except pa.ArrowException as exc:
+                if "not plain ASCII" in str(exc):  # (our NotPlain, raised through pyarrow)
+                    raise NotPlain(str(exc)) from None
+                raise
+    finally:
+        raw.close()
 
 
 def parse_numbers(path: str | os.PathLike[str], *, lines_before: int, ncols: int, picks: Sequence[int],
@@ -200,7 +249,7 @@ def parse_numbers(path: str | os.PathLike[str], *, lines_before: int, ncols: int
         column → its fields; None when the file is not plain or a row does not parse (the
         caller then reads it with the Python parser, which says why).
     """
-    offset = plain_csv_offset(path, lines_before, delimiter)
+    offset = plain_csv_offset(path, lines_before, delimiter, scan=False)
     if offset is None:
         return None
     import pyarrow as pa
@@ -221,8 +270,10 @@ def parse_numbers(path: str | os.PathLike[str], *, lines_before: int, ncols: int
             gather.add(cols)
             for c, arr in text.items():
                 texts[c].extend(arr.to_pylist())
-    except (pa.ArrowInvalid, pa.ArrowNotImplementedError, OSError):
-        return None  # a ragged or damaged row, a field that is not a number: the Python parser says which
+    except (NotPlain, pa.ArrowInvalid, pa.ArrowNotImplementedError, OSError):
+        # not ASCII, a quote, a ragged or damaged row, a field that is not a number: the Python
+        # parser says which
+        return None
     n = gather.n
     if n == 0:
         return None
@@ -293,6 +344,8 @@ class CsvWriter:
 
     def write(self, columns: Mapping[str, np.ndarray]) -> None:
         """Append the rows of ``columns`` (the header's names, in its order)."""
+        from .csvtext import format_rows
+
         n = len(next(iter(columns.values())))
         for start in range(0, n, WRITE_CHUNK_ROWS):
             self.f.write(format_rows({k: columns[k][start:start + WRITE_CHUNK_ROWS]

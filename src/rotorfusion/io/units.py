@@ -120,7 +120,8 @@ def time_units_from_steps(t: np.ndarray) -> tuple[float, list[str]]:
     steps = steps[steps > 0]
     if not steps.size:
         return math.nan, []
-    med = float(np.median(steps))
+    with np.errstate(over="ignore"):  # (the mean of two steps near the float range: inf)
+        med = float(np.median(steps))
     return med, [u for u, f in TIME_UNITS.items() if MIN_RATE_HZ <= 1.0 / (med * f) <= MAX_RATE_HZ]
 
 
