@@ -477,7 +477,7 @@ class OutputWriter:
         self.parquet = self.out.suffix.lower() == ".parquet"
         self._pending: list[Any] = []  # Parquet: tables not yet in a row group
         self._have = 0
-        self._texts: list[Any] = []  # CSV: futures of text blocks, in order
+        self._texts: list[Any] = []  # futures of CSV text blocks or Parquet row groups, in order
         self._pq: Any = None
         self._csv: Any = None
         self._pool: ThreadPoolExecutor | None = None
@@ -526,7 +526,9 @@ class OutputWriter:
 
     def _wait(self) -> None:
         while self._texts:
-            self.f.write(self._texts.pop(0).result())
+            done = self._texts.pop(0).result()
+            if done is not None:  # (CSV text; a Parquet row group is written by its task)
+                self.f.write(done)
 
     def _write_parquet(self, table: dict[str, np.ndarray]) -> None:
         import pyarrow as pa
@@ -546,7 +548,11 @@ class OutputWriter:
         group, rest = whole.slice(0, rows), whole.slice(rows)
         if self._pq is None:
             self._pq = pq.ParquetWriter(self.f, group.schema)
-        self._pq.write_table(group.combine_chunks(), row_group_size=rows)
+            # (row groups encoded and written by a worker thread while the next rows are fused)
+            self._pool = ThreadPoolExecutor(1, thread_name_prefix="rotorfusion-write")
+        self._wait()  # one row group in flight, in order
+        self._texts.append(self._pool.submit(self._pq.write_table, group.combine_chunks(),  # type: ignore[union-attr]
+                                             row_group_size=rows))
         self._pending = [rest] if rest.num_rows else []
         self._have -= rows
 
@@ -559,6 +565,7 @@ class OutputWriter:
                 if self.parquet:
                     if self._have:
                         self._flush_group(self._have)
+                    self._wait()
                     if self._pq is not None:
                         self._pq.close()
         except BaseException:

@@ -132,6 +132,10 @@ def write_orientation(out: str | os.PathLike[str], table: Mapping[str, np.ndarra
 def process_file(src: Any, out: str | os.PathLike[str], options: RunOptions) -> RunSummary:
     """Read a recording, fuse it and write its orientations to ``out`` (atomically).
 
+    A large input (or ``options.chunk_rows``) is streamed in chunks (:mod:`rotorfusion.chunked`);
+    otherwise it is read whole, and a ``.csv`` or ``.parquet`` output is fused and written
+    131,072 rows at a time (:func:`rotorfusion.chunked.fuse_and_write`: the same bytes).
+
     Parameters
     ----------
     src : path-like or sequence of path-like

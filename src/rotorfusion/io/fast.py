@@ -1,18 +1,21 @@
-"""Compiled CSV reading and writing through pyarrow, for files at the speed of the filter.
+"""Compiled CSV reading through pyarrow, and CSV writing, for files at the speed of the filter.
 
 :func:`rotorfusion.io.csv.read_csv` finds the layout, the columns and the units itself, then asks
-:func:`parse_numbers` to turn the data rows into numbers with pyarrow's multithreaded C++ parser.
+:func:`parse_numbers` to turn the data rows into numbers with pyarrow's streaming C++ parser,
+batch by batch straight into one array per quantity (:class:`rotorfusion.io.stream.Gather`).
 That parser is used only where its answer is certain to be the one the Python parser would give:
 a regular, uncompressed, ASCII file with no quote characters after the header, no blank lines,
-every row with the header's number of fields and every picked field a number. Anything else (a
-damaged last line, a stray byte, a pipe, a compressed file) returns None, and the Python parser
-reads the file and reports the damage line by line as before. Both parsers round a decimal text
-to the nearest float64 (pyarrow uses fast_float, Python ``float``), so the numbers are the same
-bit for bit.
+every row with the header's number of fields and every picked field a number. The bytes are
+checked as pyarrow reads them (:class:`NotPlain`), blank lines are looked for only when a row
+comes back empty. Anything else (a damaged last line, a stray byte, a pipe, a compressed file)
+returns None, and the Python parser reads the file and reports the damage line by line as
+before. Both parsers round a decimal text to the nearest float64 (pyarrow uses fast_float,
+Python ``float``), so the numbers are the same bit for bit.
 
-:func:`write_columns_csv` writes a table with pyarrow's CSV writer: floats as the shortest text that
-reads back to the same number (after rounding to ``decimals`` where asked), integers as integers.
-pyarrow is optional (``pip install rotorfusion[parquet]``); :func:`available` tells.
+:func:`write_columns_csv` and :class:`CsvWriter` write a table as the text of pyarrow's CSV
+writer (:mod:`rotorfusion.io.csvtext`): floats as the shortest text that reads back to the same
+number (after rounding to ``decimals`` where asked), integers as integers. pyarrow is optional
+(``pip install rotorfusion[parquet]``); :func:`available` tells.
 """
 
 from __future__ import annotations
