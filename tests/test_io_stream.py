@@ -191,3 +191,16 @@ def test_fast_csv_reader_gives_the_python_parsers_rows(tmp_path: Path) -> None:
         assert fast.count(b"\n") == len(lines) + 1 - (name == "blank")
     with pytest.raises(ValueError, match="blank lines"):
         process_chunked(tmp_path / "blank.csv", tmp_path / "c.csv", RunOptions(), chunk_rows=50)
+
+
+def test_chunked_csv_with_units_found_from_the_data_equals_whole(tmp_path: Path) -> None:
+    t, g, a, m = simulated(20.0, 10)
+    names = ["t", "gx", "gy", "gz", "ax", "ay", "az", "mx", "my", "mz"]  # (no unit suffixes)
+    table = np.column_stack([t * 1e3, np.degrees(g), a / 9.80665, m * 1e-2])  # ms, deg/s, g, G
+    src = tmp_path / "in.csv"
+    src.write_text(",".join(names) + "\n" + "\n".join(",".join(map(repr, r)) for r in table.tolist())
+                   + "\n")
+    process_file(src, tmp_path / "whole.csv", RunOptions())
+    s = process_chunked(src, tmp_path / "chunked.csv", RunOptions(), chunk_rows=700)
+    assert (tmp_path / "chunked.csv").read_bytes() == (tmp_path / "whole.csv").read_bytes()
+    assert any("deg/s" in note for note in s.notes)

@@ -685,7 +685,9 @@ def process_chunked(src: str | os.PathLike[str], out: str | os.PathLike[str], op
             for parts in chunks(source.batches, source.widths, chunk_rows):
                 n = len(parts[0])
                 if scale is None:  # the first chunk: units found as the whole-file reader would
-                    rec = build_recording(parts, np.arange(source.lines_before + 1,
+                    # (copies: build_recording converts the arrays it is given in place)
+                    rec = build_recording([p.copy() for p in parts],
+                                          np.arange(source.lines_before + 1,
                                                            source.lines_before + 1 + n),
                                           source.names, source.columns, None, src=str(path),
                                           rate=rate, frame=frame, notes=[],
