@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from rotorfusion import cli
-from rotorfusion.chunked import process_chunked
+from rotorfusion.chunked import estimated_rows, process_chunked
 from rotorfusion.io.csvtext import format_rows
 from rotorfusion.io.stream import Gather, chunks, npz_members, read_npz_member, read_npz_rows
 from rotorfusion.pipeline import RunOptions, process_file
@@ -119,6 +119,7 @@ def test_chunked_npz_equals_whole_npz(tmp_path: Path, case: str) -> None:
         arrays["mag"] = m
     src = tmp_path / "in.npz"
     np.savez(src, **arrays)  # type: ignore[arg-type]
+    assert estimated_rows(src) == len(g)  # (> STREAM_MIN_ROWS would stream it by default)
     for out in ("whole.csv", "whole.parquet"):
         process_file(src, tmp_path / out, RunOptions(reader=reader, euler=True))
         chunked_out = tmp_path / out.replace("whole", "chunked")
@@ -151,8 +152,11 @@ def test_chunked_broad_hdf5_equals_whole(tmp_path: Path) -> None:
         f["movement"] = np.ones(n, dtype=bool)
         f["opt_pos"] = np.zeros((n, 3))
         f.attrs["sampling_rate"] = RATE
+    assert estimated_rows(src) == n
     process_file(src, tmp_path / "whole.csv", RunOptions())
     process_chunked(src, tmp_path / "chunked.csv", RunOptions(), chunk_rows=333)
+    assert cli.main(["run", str(src), "-o", str(tmp_path / "cli.csv"), "-q", "--chunk-rows", "500"]) == 0
+    assert (tmp_path / "cli.csv").read_bytes() == (tmp_path / "whole.csv").read_bytes()
     assert (tmp_path / "chunked.csv").read_bytes() == (tmp_path / "whole.csv").read_bytes()
 
 

@@ -161,9 +161,10 @@ def add_parser(subparsers: Any) -> None:
                      help="non-causal processing of the whole recording (fuse(offline=True))")
     run.add_argument("--plot", metavar="FILE", help="also draw roll/pitch/yaw to FILE (.png/.pdf/.svg)")
     run.add_argument("--chunk-rows", type=int, metavar="N",
-                     help="read, fuse and write a CSV or Parquet file N rows at a time, in bounded "
-                          "memory (the default for files of more than 20 million rows; units "
-                          "from the first chunk)")
+                     help="read, fuse and write a CSV, Parquet, uncompressed NPZ or BROAD HDF5 "
+                          "file N rows at a time, in memory that does not grow with the length "
+                          "(the default for files of more than 20 million rows; units from the "
+                          "first chunk)")
     run.add_argument("-q", "--quiet", action="store_true", help="no progress bar and no notes")
     run.set_defaults(func=_run)
     stream = subparsers.add_parser(
@@ -426,8 +427,8 @@ def _chunked(args: argparse.Namespace, src: Any, out: Path, plot: Path | None,
                       offline=args.offline, euler=args.euler, chunk_rows=args.chunk_rows)
     if plot is not None or not chunked.wants_chunks(src, out, opts):
         if args.chunk_rows is not None:
-            raise CliError("--chunk-rows: only a CSV or Parquet file into a .csv or .parquet output, "
-                           "without --offline or --plot, can be processed in chunks")
+            raise CliError("--chunk-rows: only a CSV, Parquet, NPZ or HDF5 file into a .csv or "
+                           ".parquet output, without --offline or --plot, can be processed in chunks")
         return False
     bar_ok = not args.quiet and hasattr(sys.stderr, "isatty") and sys.stderr.isatty()
     try:
