@@ -395,12 +395,16 @@ class ChunkFuser:
         if t is not None:
             if self.strict:
                 self._check_increasing(t)
-            finite = np.where(np.isfinite(t), t, -np.inf)
-            before = np.concatenate(([self.t_max], np.maximum.accumulate(finite)[:-1]))
-            before = np.maximum(before, self.t_max)
-            with np.errstate(invalid="ignore"):
-                held = ~(t > before)
-            self.t_max = max(self.t_max, float(finite.max()))
+            if n and t[0] > self.t_max and np.isfinite(t[-1]) and bool(np.all(t[1:] > t[:-1])):
+                held = np.zeros(n, dtype=bool)  # (the usual case, in one pass: increasing)
+                self.t_max = float(t[-1])
+            else:
+                finite = np.where(np.isfinite(t), t, -np.inf)
+                before = np.concatenate(([self.t_max], np.maximum.accumulate(finite)[:-1]))
+                before = np.maximum(before, self.t_max)
+                with np.errstate(invalid="ignore"):
+                    held = ~(t > before)
+                self.t_max = max(self.t_max, float(finite.max()))
             keep = ~held
             tk = t[keep] if held.any() else t
             dt = np.empty(tk.size)
