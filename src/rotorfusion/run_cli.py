@@ -84,7 +84,8 @@ def looks_like_deg_s(gyr: Any) -> bool:
     """
     g = np.asarray(gyr, dtype=float)
     with np.errstate(invalid="ignore", over="ignore"):  # NaN rows; huge readings give inf
-        over = np.linalg.norm(g, axis=-1) > DEG_S_SUSPECT_RAD_S
+        # (|g|² against the square: one pass, no temporaries; a square that overflows is inf, over)
+        over = np.einsum("...i,...i->...", g, g) > DEG_S_SUSPECT_RAD_S ** 2
     edges = np.diff(np.concatenate(([0], over.astype(np.int8), [0])))
     starts, stops = np.flatnonzero(edges == 1), np.flatnonzero(edges == -1)
     return bool(starts.size and (stops - starts).max() >= DEG_S_SUSPECT_SAMPLES)
@@ -160,9 +161,10 @@ def add_parser(subparsers: Any) -> None:
                      help="non-causal processing of the whole recording (fuse(offline=True))")
     run.add_argument("--plot", metavar="FILE", help="also draw roll/pitch/yaw to FILE (.png/.pdf/.svg)")
     run.add_argument("--chunk-rows", type=int, metavar="N",
-                     help="read, fuse and write a CSV or Parquet file N rows at a time, in bounded "
-                          "memory (the default for files of more than 20 million rows; units "
-                          "from the first chunk)")
+                     help="read, fuse and write a CSV, Parquet, uncompressed NPZ or BROAD HDF5 "
+                          "file N rows at a time, in memory that does not grow with the length "
+                          "(the default for files of more than 20 million rows; units from the "
+                          "first chunk)")
     run.add_argument("-q", "--quiet", action="store_true", help="no progress bar and no notes")
     run.set_defaults(func=_run)
     stream = subparsers.add_parser(
@@ -342,6 +344,9 @@ def _run(args: argparse.Namespace) -> int:
         raise CliError(f"cannot read {src}: {exc.strerror or exc}") from None
     if len(rec) == 0:
         raise CliError(f"{src}: the recording has no samples")
+    if plot is None and rec.ref_quat is None and not args.offline and \
+            out.suffix.lower() in (".csv", ".parquet"):
+        return _fuse_and_write(args, rec, out, params, bar_ok)
     result = _fuse(rec, params, args.frame, args.offline)
     for found in rec.meta.get("notes", ()):
         _found(found, args.quiet)
@@ -384,6 +389,32 @@ def _run(args: argparse.Namespace) -> int:
     return 0
 
 
+def _fuse_and_write(args: argparse.Namespace, rec: Any, out: Path, params: Any, bar_ok: bool) -> int:
+    """Fuse a recording read whole and write it a chunk at a time (no orientations are kept
+    for a plot or a reference): the output of ``fuse`` + ``write_orientation``, in less memory."""
+    from . import chunked
+    from .pipeline import RunOptions
+
+    opts = RunOptions(params=params, frame=args.frame, euler=args.euler)
+    n = len(rec)
+    try:
+        with _progress(n, "writing", bar_ok and n > PROGRESS_MIN_ROWS) as update:
+            rows, flagged = chunked.fuse_and_write(rec, out, opts, progress=update)
+    except ValueError as exc:
+        raise CliError(f"{rec.meta.get('source', rec.name)}: {exc}") from None
+    except OSError as exc:
+        raise CliError(f"cannot write {out}: {exc.strerror or exc}") from None
+    for found in rec.meta.get("notes", ()):
+        _found(found, args.quiet)
+    if rec.mag is None:
+        _note(_six_axis_note(args.no_mag), args.quiet)
+    gyr_unit = rec.meta.get("units", {}).get("gyr", "rad/s")
+    if gyr_unit == "rad/s" and looks_like_deg_s(rec.gyr):
+        _warn(_deg_s_warning())
+    _note(f"wrote {out}: {rows} rows, {rows - flagged} valid", args.quiet)
+    return 0
+
+
 def _chunked(args: argparse.Namespace, src: Any, out: Path, plot: Path | None,
              options: dict[str, Any]) -> bool:
     """Run a large (or ``--chunk-rows``) CSV/Parquet input in chunks; whether it was."""
@@ -396,8 +427,8 @@ def _chunked(args: argparse.Namespace, src: Any, out: Path, plot: Path | None,
                       offline=args.offline, euler=args.euler, chunk_rows=args.chunk_rows)
     if plot is not None or not chunked.wants_chunks(src, out, opts):
         if args.chunk_rows is not None:
-            raise CliError("--chunk-rows: only a CSV or Parquet file into a .csv or .parquet output, "
-                           "without --offline or --plot, can be processed in chunks")
+            raise CliError("--chunk-rows: only a CSV, Parquet, NPZ or HDF5 file into a .csv or "
+                           ".parquet output, without --offline or --plot, can be processed in chunks")
         return False
     bar_ok = not args.quiet and hasattr(sys.stderr, "isatty") and sys.stderr.isatty()
     try:
