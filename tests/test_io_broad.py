@@ -107,6 +107,14 @@ def test_find_broad_files_expands_folders(tmp_path: Path, rec: Recording) -> Non
     assert [p.name for p in found] == ["a.hdf5", "b.hdf5", "c.h5"]
 
 
+def test_find_broad_files_takes_one_path_alone(tmp_path: Path, rec: Recording) -> None:
+    # a str is iterable: it was once read as a list of one-character paths
+    for name in ("b.hdf5", "a.hdf5"):
+        write_broad_file(tmp_path / name, rec)
+    assert [p.name for p in find_broad_files(str(tmp_path))] == ["a.hdf5", "b.hdf5"]
+    assert find_broad_files(tmp_path / "a.hdf5") == [tmp_path / "a.hdf5"]
+
+
 def test_find_broad_files_errors(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match=r"contains no \.hdf5"):
         find_broad_files([tmp_path])

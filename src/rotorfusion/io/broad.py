@@ -205,14 +205,14 @@ def load_broad(path: str | os.PathLike[str], *, with_position: bool = False) -> 
         raise ValueError(f"{p}: {exc}") from exc
 
 
-def find_broad_files(paths: Iterable[str | os.PathLike[str]]) -> list[Path]:
+def find_broad_files(paths: str | os.PathLike[str] | Iterable[str | os.PathLike[str]]) -> list[Path]:
     """Expand files and folders into the list of ``.hdf5`` trial files.
 
     Parameters
     ----------
-    paths : iterable of str or path-like
+    paths : str or path-like, or an iterable of them
         Files (taken as they are) and folders (their ``*.hdf5`` and ``*.h5`` files, sorted by
-        name, not recursive).
+        name, not recursive); one path alone is one path (not the characters of a string).
 
     Returns
     -------
@@ -228,7 +228,9 @@ def find_broad_files(paths: Iterable[str | os.PathLike[str]]) -> list[Path]:
     """
     out: list[Path] = []
     seen: set[Path] = set()
-    given = [Path(p) for p in paths]
+    if isinstance(paths, (str, bytes, os.PathLike)):
+        paths = [paths]  # type: ignore[list-item]
+    given = [Path(os.fsdecode(p)) for p in paths]
     if not given:
         raise ValueError("no trial path given")
     for p in given:
