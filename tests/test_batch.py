@@ -290,3 +290,40 @@ def test_evaluate_trials_on_the_cluster_equal_in_process(client) -> None:  # typ
     there = evaluate_trials(recs, client=client)
     assert [t.name for t in there.trials] == ["t0", "t1", "t2"]
     assert [t.results for t in there.trials] == [t.results for t in here.trials]
+
+
+# --- the local process pool (-j N without a cluster) ---------------------------------------
+
+def _dies_once(item: int, marker_dir: str) -> int:
+    """Task 3 ends its worker process the first time it runs (as a kill by pid would)."""
+    marker = Path(marker_dir) / f"{item}.died"
+    if item == 3 and not marker.exists():
+        marker.touch()
+        os._exit(3)
+    return item * 10
+
+
+def _always_dies(item: int) -> int:
+    if item == 1:
+        os._exit(3)
+    return item * 10
+
+
+def test_local_pool_runs_again_the_tasks_of_a_dead_worker(tmp_path: Path) -> None:
+    from rotorfusion.batch import map_tasks
+
+    got = dict(map_tasks(_dies_once, list(range(8)), str(tmp_path), jobs=2))
+    assert got == {i: i * 10 for i in range(8)}  # nothing lost, nothing twice
+    assert (tmp_path / "3.died").exists()
+
+
+def test_local_pool_reports_a_task_that_always_kills_its_worker() -> None:
+    from concurrent.futures.process import BrokenProcessPool
+
+    from rotorfusion.batch import LOCAL_ATTEMPTS, map_tasks
+
+    got = dict(map_tasks(_always_dies, list(range(4)), jobs=2))
+    assert sorted(got) == [0, 1, 2, 3]
+    assert isinstance(got[1], BrokenProcessPool)
+    assert LOCAL_ATTEMPTS >= 2
+    assert {i: got[i] for i in (0, 2, 3)} == {0: 0, 2: 20, 3: 30}

@@ -292,31 +292,62 @@ def process_item(item: BatchItem, options: RunOptions) -> FileResult:
 
 # --- running many tasks ---------------------------------------------------------------------
 
-def _executor(jobs: int, client: Any, scheduler: str | None) -> tuple[Any, Callable[[], None], bool]:
-    """(something with ``submit``, its closer, whether it is Dask)."""
+def _dask_executor(client: Any, scheduler: str | None) -> tuple[Any, Callable[[], None]]:
+    """The Dask client to submit to, and its closer: ``client`` as given, or one connected to
+    ``scheduler``."""
     if client is not None:
-        return client, lambda: None, True
-    if scheduler is not None:
-        from distributed import Client
+        return client, lambda: None
+    from distributed import Client
 
-        c = Client(scheduler)
-        return c, c.close, True
-    try:
-        from distributed import Client, LocalCluster
-    except ModuleNotFoundError:
-        import multiprocessing
+    c = Client(scheduler)
+    return c, c.close
 
-        pool = ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn"))
-        return pool, lambda: pool.shutdown(wait=True, cancel_futures=True), False
-    cluster = LocalCluster(n_workers=jobs, threads_per_worker=1, processes=True, host="127.0.0.1",
-                           dashboard_address=None)
-    c = Client(cluster)
 
-    def close() -> None:
-        c.close()
-        cluster.close()
+#: A local task whose worker process died is run again in a fresh pool up to this many times in
+#: all (every task of a pool that broke counts one attempt: which of them killed it is unknown).
+LOCAL_ATTEMPTS = 3
 
-    return c, close, True
+
+def _local_tasks(fn: Callable[..., Any], items: Sequence[Any], args: tuple[Any, ...],
+                 jobs: int) -> Iterator[tuple[int, Any]]:
+    """``fn(item, *args)`` on a pool of ``jobs`` worker processes (spawned), as each finishes.
+
+    Plain processes, not a Dask ``LocalCluster``: on one machine Dask's scheduler, nannies and
+    worker threads cost more than they bring (a 20-file batch took 13.5 s on 2 Dask workers, 8.5 s
+    in one process, 5.8 s on this pool). A worker that dies breaks the pool: the tasks it took
+    with it are run again in a new pool (``LOCAL_ATTEMPTS``), so nothing is lost."""
+    import multiprocessing
+    from concurrent.futures import as_completed
+    from concurrent.futures.process import BrokenProcessPool
+
+    ctx = multiprocessing.get_context("spawn")
+    attempts = [0] * len(items)
+    pending = list(range(len(items)))
+    while pending:
+        pool = ProcessPoolExecutor(min(jobs, len(pending)), mp_context=ctx)
+        futures: dict[Future[Any], int] = {}
+        again: list[int] = []
+        try:
+            for i in pending:
+                attempts[i] += 1
+                futures[pool.submit(fn, items[i], *args)] = i
+            for fut in as_completed(futures):
+                i = futures[fut]
+                try:
+                    res = fut.result()
+                except BrokenProcessPool as exc:
+                    if attempts[i] < LOCAL_ATTEMPTS:
+                        again.append(i)
+                        continue
+                    res = exc
+                except Exception as exc:
+                    res = exc
+                yield i, res
+        finally:
+            for fut in futures:
+                fut.cancel()
+            pool.shutdown(wait=True, cancel_futures=True)
+        pending = sorted(again)
 
 
 def map_tasks(fn: Callable[..., Any], items: Sequence[Any], *args: Any, jobs: int = 1,
@@ -325,9 +356,9 @@ def map_tasks(fn: Callable[..., Any], items: Sequence[Any], *args: Any, jobs: in
 
     In this process when ``jobs == 1`` and no cluster is named; else on ``client`` (a
     ``dask.distributed.Client``), on the cluster at ``scheduler`` (``tcp://host:8786``), or on a
-    ``LocalCluster`` of ``jobs`` single-threaded worker processes (a process pool without Dask).
-    A task whose worker died is run again by Dask on another worker; if it cannot be run at all
-    the exception is yielded as its result. Stopping the iteration (Ctrl-C) cancels what is left.
+    pool of ``jobs`` worker processes (:func:`_local_tasks`). A task whose worker died is run
+    again (by Dask on another worker, or in a new pool); if it cannot be run at all the
+    exception is yielded as its result. Stopping the iteration (Ctrl-C) cancels what is left.
     """
     if jobs < 1:
         raise ValueError(f"jobs must be at least 1, got {jobs}")
@@ -337,32 +368,23 @@ def map_tasks(fn: Callable[..., Any], items: Sequence[Any], *args: Any, jobs: in
         return
     if not items:
         return
-    ex, close, is_dask = _executor(jobs, client, scheduler)
+    if client is None and scheduler is None:
+        yield from _local_tasks(fn, items, args, jobs)
+        return
+    from distributed import as_completed
+
+    ex, close = _dask_executor(client, scheduler)
     futures: list[Any] = []
     try:
-        if is_dask:
-            from distributed import as_completed
-
-            futures = [ex.submit(fn, item, *args, pure=False) for item in items]
-            index = {f.key: i for i, f in enumerate(futures)}
-            for fut in as_completed(futures):
-                try:
-                    res = fut.result()
-                except Exception as exc:  # a task that killed its workers (KilledWorker) …
-                    res = exc
-                yield index[fut.key], res
-                fut.release()
-        else:
-            from concurrent.futures import as_completed as cf_completed
-
-            futures = [ex.submit(fn, item, *args) for item in items]
-            pos: dict[Future[Any], int] = {f: i for i, f in enumerate(futures)}
-            for fut in cf_completed(futures):
-                try:
-                    res = fut.result()
-                except Exception as exc:  # a worker process that died (BrokenProcessPool)
-                    res = exc
-                yield pos[fut], res
+        futures = [ex.submit(fn, item, *args, pure=False) for item in items]
+        index = {f.key: i for i, f in enumerate(futures)}
+        for fut in as_completed(futures):
+            try:
+                res = fut.result()
+            except Exception as exc:  # a task that killed its workers (KilledWorker) …
+                res = exc
+            yield index[fut.key], res
+            fut.release()
     finally:
         for fut in futures:
             fut.cancel()
@@ -415,8 +437,8 @@ def run_many(
     suffix : {".csv", ".parquet", ".npz"}, default ".csv"
         Output format.
     jobs : int, default 1
-        Local worker processes (a Dask ``LocalCluster`` of ``jobs`` single-threaded workers if
-        Dask is installed, else a process pool); 1 runs in this process.
+        Local worker processes (a process pool; Dask is used only with ``client`` or
+        ``scheduler``); 1 runs in this process.
     client : dask.distributed.Client, optional
         Run on this client's cluster.
     scheduler : str, optional

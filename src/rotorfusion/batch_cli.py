@@ -33,7 +33,7 @@ def add_parser(subparsers: Any) -> None:
     p.add_argument("--format", choices=("csv", "parquet", "npz"), default="csv",
                    help="output format (default csv)")
     p.add_argument("-j", "--jobs", type=int, default=1, metavar="N",
-                   help="worker processes on this machine (a Dask LocalCluster; default 1: this "
+                   help="worker processes on this machine (a process pool; default 1: this "
                         "process)")
     p.add_argument("--scheduler", metavar="ADDRESS",
                    help="run on an existing dask.distributed cluster, e.g. tcp://HOST:8786")
