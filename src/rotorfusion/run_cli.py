@@ -91,6 +91,18 @@ def looks_like_deg_s(gyr: Any) -> bool:
     return bool(starts.size and (stops - starts).max() >= DEG_S_SUSPECT_SAMPLES)
 
 
+def _recording_notes(rec: Any, args: argparse.Namespace) -> None:
+    """The notes of a recording that was fused: what reading it found, a 6-axis run, a gyro
+    that looks like deg/s read as rad/s."""
+    for found in rec.meta.get("notes", ()):
+        _found(found, args.quiet)
+    if rec.mag is None:
+        _note(_six_axis_note(args.no_mag), args.quiet)
+    gyr_unit = rec.meta.get("units", {}).get("gyr", "rad/s")
+    if gyr_unit == "rad/s" and looks_like_deg_s(rec.gyr):
+        _warn(_deg_s_warning())
+
+
 def _deg_s_warning(unit_flag: str = "--gyr-unit deg/s") -> str:
     return (f"the gyroscope reads above {DEG_S_SUSPECT_RAD_S:g} rad/s for "
             f"{DEG_S_SUSPECT_SAMPLES}+ consecutive samples, which looks like deg/s; if it is, pass "
@@ -348,14 +360,8 @@ def _run(args: argparse.Namespace) -> int:
             out.suffix.lower() in (".csv", ".parquet"):
         return _fuse_and_write(args, rec, out, params, bar_ok)
     result = _fuse(rec, params, args.frame, args.offline)
-    for found in rec.meta.get("notes", ()):
-        _found(found, args.quiet)
     # (notes only once the fusion has worked: a failed run says one line, its error)
-    if rec.mag is None:
-        _note(_six_axis_note(args.no_mag), args.quiet)
-    gyr_unit = rec.meta.get("units", {}).get("gyr", "rad/s")
-    if gyr_unit == "rad/s" and looks_like_deg_s(rec.gyr):
-        _warn(_deg_s_warning())
+    _recording_notes(rec, args)
     q = result.quat
     valid = result.valid
     t = rec.time
@@ -404,13 +410,7 @@ def _fuse_and_write(args: argparse.Namespace, rec: Any, out: Path, params: Any, 
         raise CliError(f"{rec.meta.get('source', rec.name)}: {exc}") from None
     except OSError as exc:
         raise CliError(f"cannot write {out}: {exc.strerror or exc}") from None
-    for found in rec.meta.get("notes", ()):
-        _found(found, args.quiet)
-    if rec.mag is None:
-        _note(_six_axis_note(args.no_mag), args.quiet)
-    gyr_unit = rec.meta.get("units", {}).get("gyr", "rad/s")
-    if gyr_unit == "rad/s" and looks_like_deg_s(rec.gyr):
-        _warn(_deg_s_warning())
+    _recording_notes(rec, args)
     _note(f"wrote {out}: {rows} rows, {rows - flagged} valid", args.quiet)
     return 0
 
