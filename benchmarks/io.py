@@ -217,7 +217,7 @@ def main() -> None:
             f"Input: {n:,} rows × 10 columns (time, gyr, acc, mag), CSV {mb:.0f} MB; arrays in memory "
             f"{in_mb:.0f} MB in, {out_mb:.0f} MB out (2× = {2 * (in_mb + out_mb):.0f} MB). "
             f"Peak RSS is the whole process; 'above start-up' subtracts the start-up row "
-            f"({base_rss:.0f} MB: Python, numpy, numba, pyarrow).",
+            f"({base_rss:.0f} MB: Python, numpy, the package).",
             "",
             "| command | seconds (median) | range | ÷ peer | peak RSS MB | above start-up MB |",
             "|---|---:|---:|---:|---:|---:|",
@@ -290,7 +290,8 @@ def main() -> None:
                 "",
                 f"`rotorfusion batch cohort/ --out-dir OUT -j N`: {args.files} recordings of one hour at "
                 f"100 Hz ({per:,} rows, {(folder / 'p000.csv').stat().st_size / 1e6:.0f} MB CSV each), "
-                "CSV out; wall time including the start of the Dask LocalCluster for N = 2.",
+                "CSV out; wall time including the start of the worker processes for N = 2 (a process "
+                "pool; Dask only runs with --scheduler).",
                 "",
                 "| workers | seconds | recordings/s | M rows/s |",
                 "|---:|---:|---:|---:|",
