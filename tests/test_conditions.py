@@ -107,7 +107,7 @@ def test_hard_iron_found_soon_after_a_still_start() -> None:
     # a still start (nothing tells a hard iron from the earth field), then motion: the fit of
     # m = Gᵀ M + h (G the gyro-only attitude) learns h from any turn, where the sphere fit it
     # replaced needed turns about several axes for tens of seconds (on this motion: 4.0° mean
-    # RMS with the sphere fit, 2.1° now)
+    # RMS with the sphere fit, 1.6° now)
     offset = np.array([15.0, -10.0, 8.0])
     errs = []
     for seed in (1, 2, 3):
