@@ -693,15 +693,18 @@ def hard_iron(st, cf, mx, my, mz, dt):  # type: ignore[no-untyped-def]
     A hard iron ``h`` is fixed in the sensor; the earth field ``M`` is fixed in a frame that the
     gyro follows. With ``G`` the attitude the bias-corrected gyro alone integrates
     (:func:`hard_iron_frame`), every reading is ``m = Gᵀ M + h``: three equations linear in
-    ``θ = (h, M)`` (an isotropic scale only changes ``|M|``). Recursive least squares with
-    forgetting ``1 − dt·cf[C_HARD]`` (not past the prior, so a long still spell cannot wind the
-    matrix up), starting from ``h = 0``. Any rotation informs ``h`` across its axis, so a few
-    seconds of ordinary motion fix it (a fit of the sphere ``|m − h| = r`` needs turns about
-    several axes, and ten times longer); the gyro's drift over the fit's memory is its error.
-    The estimate is applied once its variance is small, the raw norm varies by more than
-    ``HARD_IRON_MIN_SPREAD`` and the corrected norm by less than half as much; it is dropped
-    when the corrected norm's spread grows past ``HARD_IRON_KEEP`` of the raw one's. Each
-    switch makes the heading learn its magnetic reference anew.
+    ``θ = (h, M)`` (an isotropic scale only changes ``|M|``). Recursive least squares
+    (:func:`rls6`, one reading per ``HARD_IRON_PERIOD``) with forgetting ``1 − dt·cf[C_HARD]``
+    (not past the prior, so a long still spell cannot wind the matrix up), starting from
+    ``h = 0``. Any rotation informs ``h`` across its axis, so a few seconds of ordinary motion fix
+    it (a fit of the sphere ``|m − h| = r`` needs turns about several axes, and far longer); the
+    gyro's drift over the fit's memory is its error. The estimate is applied once its variance
+    is small, the sensor has turned ``HARD_IRON_MIN_TURN`` since the last switch, the raw norm
+    varies by more than ``HARD_IRON_MIN_SPREAD`` and the corrected norm by less than half as much
+    (spreads averaged over the last ``HARD_IRON_SPREAD_RAD`` of rotation); it is dropped when the
+    corrected norm's spread grows past ``HARD_IRON_KEEP`` of the raw one's. Each switch makes the
+    heading learn its magnetic reference anew: at once from an estimate just applied (the fit has
+    shown the corrected field steady), from the first steady field after a drop.
     """
     if st[S_HS] == ZERO:  # first sample: the scale of the fit, h = 0, M = this field, G = 1
         st[S_HS] = np.sqrt(mx * mx + my * my + mz * mz)
