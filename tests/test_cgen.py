@@ -13,7 +13,7 @@ import pytest
 
 import rotorfusion as rf
 from rotorfusion.conventions import Frame
-from rotorfusion.filters import complementary as C
+from rotorfusion.filters import coefficients as CO
 from rotorfusion.filters import kernel as K
 from rotorfusion.filters.engine import C_FRAMES, c_params, engine
 
@@ -98,7 +98,7 @@ PARAM_SETS = [
 @pytest.mark.parametrize("frame", list(Frame))
 @pytest.mark.parametrize("has_mag", [True, False])
 def test_c_coefficients_equal_the_python_derivation(params, frame, has_mag):
-    py = C._coefficients(params, frame, has_mag)
+    py = CO.coefficients(params, frame, has_mag)
     c64 = engine.coefficients(c_params(params), C_FRAMES[frame], has_mag, False)
     np.testing.assert_allclose(c64, py, rtol=2e-16, atol=0)
     c32 = engine.coefficients(c_params(params), C_FRAMES[frame], has_mag, True)
@@ -108,7 +108,7 @@ def test_c_coefficients_equal_the_python_derivation(params, frame, has_mag):
 @pytest.mark.parametrize("params", PARAM_SETS)
 @pytest.mark.parametrize("dt", [1e-4, 1 / 286, 0.01, 0.5, 3.0, 700.0])
 def test_c_weights_equal_the_python_weights(params, dt):
-    k, kh = C._measurement_weight(params, np.array([dt]))[0]
+    k, kh = CO.measurement_weight(params, np.array([dt]))[0]
     ck, ckh = engine.weights(c_params(params), dt)
     np.testing.assert_allclose([ck, ckh], [k, kh], rtol=4e-16, atol=0)
 
@@ -119,11 +119,11 @@ def test_preset_specs_equal_the_kernel():
     presets = {"DEFAULT": rf.FilterParams(), "PAPER": rf.FilterParams.paper(),
                "OFFLINE": rf.FilterParams.offline_default()}
     for name, params in presets.items():
-        cf = C._coefficients(params, Frame.ENU, True)
+        cf = CO.coefficients(params, Frame.ENU, True)
         assert f"#define RF_SPEC_{name} {K.spec_of(cf)} " in header
     for params in PARAM_SETS:
         for has_mag in (True, False):
-            cf = C._coefficients(params, Frame.NED, has_mag)
+            cf = CO.coefficients(params, Frame.NED, has_mag)
             assert engine.spec(cf)[0] == K.spec_of(cf)
             assert engine.spec(cf.astype(np.float32))[0] == K.spec_of(cf)
     for index, bit in K.SPEC_SWITCHES.items():

@@ -11,7 +11,9 @@ from rotorfusion import cli
 from rotorfusion.chunked import process_chunked
 from rotorfusion.conventions import Frame
 from rotorfusion.filters import FilterParams
-from rotorfusion.filters.complementary import _initial_state, _time_steps, run_pass
+from rotorfusion.filters.coefficients import initial_state as _initial_state
+from rotorfusion.filters.coefficients import time_steps as _time_steps
+from rotorfusion.filters.engine import run_pass
 from rotorfusion.pipeline import RunOptions, process_file
 from rotorfusion.simulate import SensorNoise, imu_from_trajectory, random_motion
 

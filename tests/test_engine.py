@@ -10,7 +10,7 @@ import rotorfusion as rf
 from rotorfusion import _jit
 from rotorfusion import simulate as sim
 from rotorfusion.conventions import Frame
-from rotorfusion.filters import complementary as C
+from rotorfusion.filters import coefficients as CO
 from rotorfusion.filters import kernel as K
 from rotorfusion.filters.engine import engine
 
@@ -84,9 +84,9 @@ def _bad_samples(n: int, seed: int) -> tuple[np.ndarray, ...]:
 
 def _run(fn, g, a, m, dt, params, frame, dtype=np.float64):  # type: ignore[no-untyped-def]
     n = g.shape[0]
-    k = C._measurement_weight(params, dt).astype(dtype)
-    cf = C._coefficients(params, frame, m is not None).astype(dtype)
-    st = C._initial_state(None, frame).astype(dtype)
+    k = CO.measurement_weight(params, dt).astype(dtype)
+    cf = CO.coefficients(params, frame, m is not None).astype(dtype)
+    st = CO.initial_state(None, frame).astype(dtype)
     outs = (np.empty((n, 4), dtype), np.empty(n, np.uint8), np.empty((n, 3), dtype),
             np.empty((n, 2), dtype))
     mm = np.zeros((1, 3), dtype) if m is None else m.astype(dtype)
@@ -145,9 +145,9 @@ def test_c_engine_flags_cover_every_bad_sample_branch():
 def test_c_step_equals_the_oracle_step_sample_by_sample(name):
     g, a, m, dt = _bad_samples(300, seed=5)
     params = PARAMS[name]
-    cf = C._coefficients(params, Frame.NED, True)
-    k = C._measurement_weight(params, dt)
-    st_c, st_py = C._initial_state(None, Frame.NED), C._initial_state(None, Frame.NED)
+    cf = CO.coefficients(params, Frame.NED, True)
+    k = CO.measurement_weight(params, dt)
+    st_c, st_py = CO.initial_state(None, Frame.NED), CO.initial_state(None, Frame.NED)
     for i in range(g.shape[0]):
         fc = engine.step(st_c, cf, g[i], a[i], m[i], dt[i], k[i, 0], k[i, 1])
         fp = TWIN_STEP(st_py, cf, *g[i], *a[i], *m[i], dt[i], k[i, 0], k[i, 1])
@@ -198,7 +198,7 @@ def test_specialised_builds_equal_the_generic_build(name, dtype, six_axis):
     what the generic build gives: the same flags, every output and state within 1e-12
     (float32: 1e-5, a few units of its last place)."""
     params = PARAMS[name]
-    cf = C._coefficients(params, Frame.NED, True)
+    cf = CO.coefficients(params, Frame.NED, True)
     spec, built = engine.spec(cf)
     assert spec == K.spec_of(cf)
     assert built
@@ -215,7 +215,7 @@ def test_specialised_builds_equal_the_generic_build(name, dtype, six_axis):
 
 
 def test_other_switches_run_the_generic_build():
-    cf = C._coefficients(PARAMS["exact_moroz_stateless"], Frame.ENU, True)
+    cf = CO.coefficients(PARAMS["exact_moroz_stateless"], Frame.ENU, True)
     spec, built = engine.spec(cf)
     assert spec == K.spec_of(cf)
     assert not built

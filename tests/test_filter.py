@@ -257,7 +257,8 @@ def test_pure_python_step_equals_compiled():
         for runner in (K.run, rebuild(K.run)):
             res = rf.fuse(rec.gyr[:1], rec.acc[:1], rec.mag[:1], rate=100.0, params=params)
             del res
-            from rotorfusion.filters.complementary import _coefficients, _measurement_weight
+            from rotorfusion.filters.coefficients import coefficients as _coefficients
+            from rotorfusion.filters.coefficients import measurement_weight as _measurement_weight
             cf = _coefficients(params, rf.Frame.ENU, True)
             k = _measurement_weight(params, np.array([0.01]))
             st = np.zeros(K.NSTATE)
@@ -526,7 +527,7 @@ def test_rebuild_reaches_kernels_called_through_a_module():
         setattr(fake_np, name, getattr(np, name))
     fake_np.sqrt = spy_sqrt
     pure = rebuild(K.step, {"np": fake_np})
-    from rotorfusion.filters.complementary import _coefficients
+    from rotorfusion.filters.coefficients import coefficients as _coefficients
     cf = _coefficients(rf.FilterParams(), rf.Frame.ENU, True)
     st = np.zeros(K.NSTATE)
     pure(st, cf, 0.1, 0.0, 0.0, 0.0, 0.0, 9.81, 0.0, 20.0, -40.0, 0.01, 0.1, 0.1)

@@ -15,9 +15,11 @@ import pytest
 import rotorfusion as rf
 from rotorfusion import _jit
 from rotorfusion import simulate as sim
-from rotorfusion.filters import complementary as C
+from rotorfusion.filters import engine as EN
 from rotorfusion.filters import kernel as K
-from rotorfusion.filters.complementary import _coefficients, _measurement_weight
+from rotorfusion.filters import stream as ST
+from rotorfusion.filters.coefficients import coefficients as _coefficients
+from rotorfusion.filters.coefficients import measurement_weight as _measurement_weight
 
 PARAMS = {
     "default": rf.FilterParams(),
@@ -74,10 +76,9 @@ def _python_path(f):
 
 
 def test_update_takes_the_c_fast_path():
-    from rotorfusion.filters import complementary as C
 
-    assert C._fastupdate is not None, "the C extension rotorfusion._fastupdate was not built"
-    assert isinstance(rf.RotorFilter(rate=100.0)._fast, C._fastupdate.Updater)
+    assert ST._fastupdate is not None, "the C extension rotorfusion._fastupdate was not built"
+    assert isinstance(rf.RotorFilter(rate=100.0)._fast, ST._fastupdate.Updater)
 
 
 @needs_numba
@@ -379,10 +380,10 @@ def test_specialised_batch_loop_equals_the_generic_one(name, frame):
     # without the C engine, fuse runs that build for a preset's switches, the generic one for
     # any other; with it, the C step (the same to rounding, tests/test_engine.py)
     res = rf.fuse(g, a, m, rate=100.0, params=params, frame=frame)
-    used = q1 if spec in C._preset_specs() else q0
-    assert (spec in C._preset_specs()) == (name in ("default", "paper"))
+    used = q1 if spec in EN._preset_specs() else q0
+    assert (spec in EN._preset_specs()) == (name in ("default", "paper"))
     assert np.array_equal(res.flags, f1)
-    tol = 0.0 if C.E.engine is None else 1e-12 if params.inv_sqrt == "exact" else 1e-5
+    tol = 0.0 if EN.engine is None else 1e-12 if params.inv_sqrt == "exact" else 1e-5
     assert np.nanmax(np.abs(res.quat - used)) <= tol
 
 

@@ -182,11 +182,13 @@ def _imports_within_filters(path: Path) -> set[str]:
 
 
 def test_filters_import_graph_has_no_cycles():
-    """params → coefficients → engine → front ends: every import points one way, and nothing
-    inside the package needs the compatibility module ``complementary``."""
+    """params → coefficients → engine → front ends: every import points one way."""
     modules = {p.stem for p in FILTERS.glob("*.py")} - {"__init__"}
+    assert {"params", "coefficients", "engine", "batch", "stream", "offline"} <= modules
     graph = {m: _imports_within_filters(FILTERS / f"{m}.py") & modules for m in modules}
-    assert not any("complementary" in deps for m, deps in graph.items() if m != "complementary")
+    for front in ("batch", "stream", "offline"):
+        assert "engine" in graph[front], front
+    assert not graph["params"] & {"coefficients", "engine", "batch", "stream", "offline"}
     state: dict[str, int] = {}  # 1 on the path, 2 done
 
     def visit(m: str, path: list[str]) -> None:

@@ -49,7 +49,7 @@ import numpy as np  # noqa: E402
 from rotorfusion import _scalar  # noqa: E402
 from rotorfusion.conventions import Frame, frame_rotation  # noqa: E402
 from rotorfusion.filters import kernel as K  # noqa: E402
-from rotorfusion.filters.complementary import _yaw_zero_rotor  # noqa: E402
+from rotorfusion.filters.coefficients import yaw_zero_rotor as _yaw_zero_rotor  # noqa: E402
 
 CSRC = ROOT / "csrc"
 TEMPLATES = Path(__file__).resolve().parent / "c_templates"
@@ -677,7 +677,7 @@ def preset_specs() -> dict[str, int]:
     """``kernel.spec_of`` of the presets' coefficients (their switches; the frame and the
     magnetometer do not change them)."""
     from rotorfusion.conventions import Frame as Fr
-    from rotorfusion.filters.complementary import _coefficients
+    from rotorfusion.filters.coefficients import coefficients as _coefficients
     from rotorfusion.filters.params import FilterParams
 
     presets = {"DEFAULT": FilterParams(), "PAPER": FilterParams.paper(),

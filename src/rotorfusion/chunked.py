@@ -371,7 +371,8 @@ class ChunkFuser:
                  strict: bool = False) -> None:
         from .conventions import Frame
         from .filters import FilterParams
-        from .filters.complementary import _initial_state, _time_steps
+        from .filters.coefficients import initial_state as _initial_state
+        from .filters.coefficients import time_steps as _time_steps
 
         self.params = params if params is not None else FilterParams()
         self.frame = Frame.parse(frame)
@@ -388,7 +389,7 @@ class ChunkFuser:
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(time (n,), quat (n, 4), flags (n,) uint16)`` of the next ``n`` rows."""
         from .filters import kernel as K
-        from .filters.complementary import run_pass
+        from .filters.engine import run_pass
         from .io.recording import FLAG_HELD
 
         n = len(g)

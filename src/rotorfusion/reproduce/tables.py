@@ -205,13 +205,13 @@ def count_step(params: Any, *, q: Any, gyr: Any, acc: Any, mag: Any, dt: float,
         If the step takes a parameter this function does not know how to supply.
     """
     from ..conventions import Frame
-    from ..filters import complementary as C
+    from ..filters import coefficients as CO
     from ..filters import kernel as K
 
     fr = Frame.parse(frame)
-    cf = C._coefficients(params, fr, True)
-    st0 = C._initial_state(np.asarray(q, dtype=float), fr)
-    weights = C._measurement_weight(params, np.array([float(dt)]))[0]
+    cf = CO.coefficients(params, fr, True)
+    st0 = CO.initial_state(np.asarray(q, dtype=float), fr)
+    weights = CO.measurement_weight(params, np.array([float(dt)]))[0]
     values: dict[str, Any] = {"cf": cf.tolist(), "dt": float(dt), "k": float(weights[0]),
                               "kh": float(weights[-1])}
     counter = OpCounter()
