@@ -327,3 +327,21 @@ def test_local_pool_reports_a_task_that_always_kills_its_worker() -> None:
     assert isinstance(got[1], BrokenProcessPool)
     assert LOCAL_ATTEMPTS >= 2
     assert {i: got[i] for i in (0, 2, 3)} == {0: 0, 2: 20, 3: 30}
+
+
+def test_clean_partials_removes_what_a_killed_worker_left(tmp_path: Path) -> None:
+    # a worker killed while it wrote its output, or the record of it (atomic_output's
+    # temporary name), leaves those behind; nothing else is touched
+    from rotorfusion.batch import _clean_partials
+
+    rec_dir = tmp_path / ".rotorfusion" / "run"
+    rec_dir.mkdir(parents=True)
+    stale = [tmp_path / ".p001_orientation.partial-0123456789ab.csv",
+             rec_dir / ".p002_orientation.csv.json.f91564a4ffec.tmp"]
+    kept = [tmp_path / "p003_orientation.csv", rec_dir / "p003_orientation.csv.json",
+            tmp_path / ".hidden.tmp", tmp_path / ".notes.abc.tmp"]
+    for p in stale + kept:
+        p.write_text("x")
+    _clean_partials(tmp_path)
+    assert not any(p.exists() for p in stale)
+    assert all(p.exists() for p in kept)

@@ -29,6 +29,7 @@ import hashlib
 import io
 import json
 import os
+import re
 import sys
 import time
 import uuid
@@ -404,11 +405,18 @@ def _write_manifest(path: Path, results: Iterable[FileResult | None]) -> None:
         f.write(buf.getvalue())
 
 
+#: The temporary name ``io._atomic.atomic_output`` gives a file before its rename.
+_ATOMIC_TMP = re.compile(r"^\..+\.[0-9a-f]{12}\.tmp$")
+
+
 def _clean_partials(out_dir: Path) -> None:
-    """Remove the temporary files of tasks that were killed (none is running now)."""
-    for p in out_dir.rglob(f".*{_PARTIAL}*"):
-        with suppress(OSError):
-            p.unlink()
+    """Remove the temporary files of tasks that were killed (none is running now): partial
+    outputs, and the atomic writer's temporary files (a record or manifest being written when
+    its worker died)."""
+    for p in out_dir.rglob(".*"):
+        if p.is_file() and (_PARTIAL in p.name or _ATOMIC_TMP.match(p.name)):
+            with suppress(OSError):
+                p.unlink()
 
 
 def run_many(
