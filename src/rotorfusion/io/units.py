@@ -38,7 +38,7 @@ MAX_RATE_HZ = 10_000.0
 _ACC_BANDS = {"m/s2": (4.9, 19.6), "g": (0.5, 2.0), "mg": (500.0, 2000.0)}
 # median |mag|: the earth field (25–65 µT) within a factor 2, bands that do not overlap
 _MAG_BANDS = {"uT": (12.0, 100.0), "G": (0.12, 1.0), "mG": (120.0, 1000.0), "nT": (12_000.0, 100_000.0)}
-_SAMPLE_ROWS = 200_000  # rows used for the medians (evenly spread)
+_SAMPLE_ROWS = 50_000  # rows used for the medians (evenly spread: a median to ~0.5 %)
 _WINDOW = 25  # samples per window of the gyro check
 _MAX_WINDOWS = 3000
 _MOVE_DEG = 2.0  # a window counts when a direction turns (or should turn) this far
@@ -287,6 +287,7 @@ def detect_units(
                          f"converting — pass --acc-unit to silence")
 
     # magnetometer: by the norm of the earth field; a norm that fits no unit is used as read
+    med_m: float | None = None
     if m is None:
         units["mag"] = None
     elif "mag" in given:
@@ -340,7 +341,9 @@ def detect_units(
                 dt = np.diff(t_raw, prepend=np.nan)
             dt = np.where(np.isfinite(dt) & (dt > 0), dt, 0.0)
         refs = [a] + ([m] if m is not None else [])
-        medians = [med_a] + ([_median_norm(m)] if m is not None else [])
+        if m is not None and med_m is None:
+            med_m = _median_norm(m)
+        medians = [med_a] + ([med_m] if m is not None and med_m is not None else [])
         scores = {}
         for gu, tu in itertools.product(g_units, t_units):
             f = GYR_UNITS[gu] * (TIME_UNITS[tu] if tu is not None else 1.0)
