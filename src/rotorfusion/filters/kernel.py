@@ -629,7 +629,7 @@ def rls6(st, f0, f1, f2, f3, f4, f5, y):  # type: ignore[no-untyped-def]
     """One scalar reading ``y = φ·θ`` into the hard-iron fit (unit weight); returns its residual.
 
     ``θ = st[S_HX:S_HX + 6]`` (h, then M), ``P = st[S_HP:S_HP + 21]`` (the upper triangle of
-    the 6×6 matrix, row by row). The forgetting is applied once per sample by :func:`hard_iron`.
+    the 6×6 matrix, row by row). The forgetting is applied once per reading by :func:`hard_iron`.
     """
     k0 = (st[S_HP + 0] * f0 + st[S_HP + 1] * f1 + st[S_HP + 2] * f2 + st[S_HP + 3] * f3
         + st[S_HP + 4] * f4 + st[S_HP + 5] * f5)
