@@ -320,13 +320,13 @@ def test_local_pool_runs_again_the_tasks_of_a_dead_worker(tmp_path: Path) -> Non
 def test_local_pool_reports_a_task_that_always_kills_its_worker() -> None:
     from concurrent.futures.process import BrokenProcessPool
 
-    from rotorfusion.batch import LOCAL_ATTEMPTS, map_tasks
+    from rotorfusion.batch import map_tasks
 
-    got = dict(map_tasks(_always_dies, list(range(4)), jobs=2))
-    assert sorted(got) == [0, 1, 2, 3]
+    # the others are in the pools it breaks, until each task runs alone: only it is blamed
+    got = dict(map_tasks(_always_dies, list(range(6)), jobs=2))
+    assert sorted(got) == list(range(6))
     assert isinstance(got[1], BrokenProcessPool)
-    assert LOCAL_ATTEMPTS >= 2
-    assert {i: got[i] for i in (0, 2, 3)} == {0: 0, 2: 20, 3: 30}
+    assert {i: got[i] for i in (0, 2, 3, 4, 5)} == {0: 0, 2: 20, 3: 30, 4: 40, 5: 50}
 
 
 def test_clean_partials_removes_what_a_killed_worker_left(tmp_path: Path) -> None:

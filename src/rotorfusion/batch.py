@@ -304,9 +304,10 @@ def _dask_executor(client: Any, scheduler: str | None) -> tuple[Any, Callable[[]
     return c, c.close
 
 
-#: A local task whose worker process died is run again in a fresh pool up to this many times in
-#: all (every task of a pool that broke counts one attempt: which of them killed it is unknown).
-LOCAL_ATTEMPTS = 3
+#: After this many pools broke under a batch's tasks (a worker process died), the tasks still to
+#: run each get a pool of their own, so that the one that kills its worker is found and only it
+#: is reported.
+LOCAL_SHARED_ROUNDS = 2
 
 
 def _local_tasks(fn: Callable[..., Any], items: Sequence[Any], args: tuple[Any, ...],
@@ -315,39 +316,44 @@ def _local_tasks(fn: Callable[..., Any], items: Sequence[Any], args: tuple[Any, 
 
     Plain processes, not a Dask ``LocalCluster``: on one machine Dask's scheduler, nannies and
     worker threads cost more than they bring (a 20-file batch took 13.5 s on 2 Dask workers, 8.5 s
-    in one process, 5.8 s on this pool). A worker that dies breaks the pool: the tasks it took
-    with it are run again in a new pool (``LOCAL_ATTEMPTS``), so nothing is lost."""
+    in one process, 5.8 s on this pool). A worker that dies breaks the pool and takes the tasks
+    still in it along: those are run again in a new pool; if that breaks too
+    (``LOCAL_SHARED_ROUNDS``), each remaining task runs in a pool of its own, and a task whose
+    own pool breaks is reported with the ``BrokenProcessPool`` error. Nothing is lost, and no
+    task is blamed for another's death."""
     import multiprocessing
     from concurrent.futures import as_completed
     from concurrent.futures.process import BrokenProcessPool
 
     ctx = multiprocessing.get_context("spawn")
-    attempts = [0] * len(items)
     pending = list(range(len(items)))
+    rounds = 0
     while pending:
-        pool = ProcessPoolExecutor(min(jobs, len(pending)), mp_context=ctx)
-        futures: dict[Future[Any], int] = {}
+        rounds += 1
+        solo = rounds > LOCAL_SHARED_ROUNDS
         again: list[int] = []
-        try:
-            for i in pending:
-                attempts[i] += 1
-                futures[pool.submit(fn, items[i], *args)] = i
-            for fut in as_completed(futures):
-                i = futures[fut]
-                try:
-                    res = fut.result()
-                except BrokenProcessPool as exc:
-                    if attempts[i] < LOCAL_ATTEMPTS:
-                        again.append(i)
-                        continue
-                    res = exc
-                except Exception as exc:
-                    res = exc
-                yield i, res
-        finally:
-            for fut in futures:
-                fut.cancel()
-            pool.shutdown(wait=True, cancel_futures=True)
+        for group in ([[i] for i in pending] if solo else [pending]):
+            pool = ProcessPoolExecutor(min(jobs, len(group)), mp_context=ctx)
+            futures: dict[Future[Any], int] = {}
+            try:
+                for i in group:
+                    futures[pool.submit(fn, items[i], *args)] = i
+                for fut in as_completed(futures):
+                    i = futures[fut]
+                    try:
+                        res = fut.result()
+                    except BrokenProcessPool as exc:
+                        if not solo:
+                            again.append(i)
+                            continue
+                        res = exc
+                    except Exception as exc:
+                        res = exc
+                    yield i, res
+            finally:
+                for fut in futures:
+                    fut.cancel()
+                pool.shutdown(wait=True, cancel_futures=True)
         pending = sorted(again)
 
 
