@@ -48,6 +48,27 @@ print(t1 - t0, int("numba" in sys.modules), q.shape[0])
 """
 
 
+#: ``fuse`` per sample on the pure-Python twin: neither the C engine nor numba importable.
+PYTHON_FALLBACK = """
+import sys
+for name in ("numba", "rotorfusion._engine", "rotorfusion._fastupdate"):
+    sys.modules[name] = None
+import time, warnings
+warnings.simplefilter("ignore")
+import numpy as np
+import rotorfusion as rf
+rng = np.random.default_rng(0)
+n = 2000
+g = rng.normal(0.0, 0.3, (n, 3))
+a = rng.normal(0.0, 0.3, (n, 3)) + [0.0, 0.0, 9.81]
+m = rng.normal(0.0, 0.3, (n, 3)) + [20.0, 0.0, -40.0]
+rf.fuse(g[:10], a[:10], m[:10], rate=100.0)
+t0 = time.perf_counter()
+rf.fuse(g, a, m, rate=100.0)
+print((time.perf_counter() - t0) / n)
+"""
+
+
 def _env(src: str | None) -> dict[str, str]:
     env = dict(os.environ)
     if src is not None:
@@ -79,6 +100,14 @@ def _importtime(src: str | None) -> dict[str, int]:
     return cum
 
 
+def python_fallback_us(src: str | None, repeats: int = 3) -> float:
+    """Median µs per sample of ``fuse`` (defaults, 9-axis) on the pure-Python twin."""
+    times = [float(subprocess.run([sys.executable, "-c", PYTHON_FALLBACK], capture_output=True,
+                                  text=True, check=True, env=_env(src), cwd="/").stdout)
+             for _ in range(repeats)]
+    return statistics.median(times) * 1e6
+
+
 def measure(trees: dict[str, str | None], repeats: int) -> dict[str, dict[str, object]]:
     runs: dict[str, list[tuple[float, float, bool]]] = defaultdict(list)
     imports: dict[str, list[dict[str, int]]] = defaultdict(list)
@@ -107,7 +136,7 @@ def _top(imports: dict[str, float], k: int) -> list[tuple[str, float]]:
     return sorted(rows, key=lambda r: -r[1])[:k]
 
 
-def report(res: dict[str, dict[str, object]], repeats: int, cmd: str) -> str:
+def report(res: dict[str, dict[str, object]], repeats: int, cmd: str, fallback_us: float) -> str:
     lines = ["# Start-up: a fresh process to the first `fuse`", "",
              f"`{cmd}` on {platform.node() or 'this machine'} ({os.cpu_count()} CPUs, shared), "
              f"Python {platform.python_version()}; median of {repeats} fresh processes per tree, "
@@ -120,7 +149,10 @@ def report(res: dict[str, dict[str, object]], repeats: int, cmd: str) -> str:
                      f"{'yes' if r['numba'] else 'no'} |")
     lines += ["", "All process wall times, s: " + "; ".join(
         f"{label}: " + ", ".join(f"{x:.2f}" for x in r["wall_all"])  # type: ignore[attr-defined]
-        for label, r in res.items()), ""]
+        for label, r in res.items()), "",
+        "Where neither the C engine nor numba can be imported (both blocked in the process), "
+        f"`fuse` runs the kernel's pure-Python twin: **{fallback_us:.0f} µs per sample** "
+        "(defaults, 9-axis, 2,000 samples, median of 3 processes; this checkout).", ""]
     for label, r in res.items():
         imports = r["imports"]
         lines += [f"## `python -X importtime -c \"import rotorfusion\"`, {label}: largest "
@@ -143,7 +175,7 @@ def main() -> None:
     trees["this checkout"] = str(ROOT / "src")
     res = measure(trees, args.repeats)
     cmd = "python benchmarks/startup.py " + " ".join(sys.argv[1:])
-    text = report(res, args.repeats, cmd.strip())
+    text = report(res, args.repeats, cmd.strip(), python_fallback_us(trees["this checkout"]))
     args.out.write_text(text + "\n")
     print(text)
 

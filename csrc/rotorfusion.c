@@ -578,11 +578,11 @@ static RF_INLINE RF_REAL rf_k_rls6(RF_REAL *RF_RESTRICT st, RF_REAL f0, RF_REAL 
 /* src/rotorfusion/filters/kernel.py:690: Update the hard-iron fit with one field sample; returns the field to use, µT. */
 static RF_INLINE void rf_k_hard_iron(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL mx, RF_REAL my, RF_REAL mz, RF_REAL dt, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
 {
+    RF_REAL s0 = 0;
     RF_REAL sc = 0;
     RF_REAL x = 0;
     RF_REAL y = 0;
     RF_REAL z = 0;
-    RF_REAL s0 = 0;
     RF_REAL dth = 0;
     RF_REAL il = 0;
     RF_REAL gw = 0;
@@ -590,13 +590,13 @@ static RF_INLINE void rf_k_hard_iron(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_
     RF_REAL gy = 0;
     RF_REAL gz = 0;
     RF_REAL r00 = 0;
-    RF_REAL r10 = 0;
-    RF_REAL r20 = 0;
     RF_REAL r01 = 0;
-    RF_REAL r11 = 0;
-    RF_REAL r21 = 0;
     RF_REAL r02 = 0;
+    RF_REAL r10 = 0;
+    RF_REAL r11 = 0;
     RF_REAL r12 = 0;
+    RF_REAL r20 = 0;
+    RF_REAL r21 = 0;
     RF_REAL r22 = 0;
     RF_REAL hx = 0;
     RF_REAL hy = 0;
@@ -635,35 +635,6 @@ static RF_INLINE void rf_k_hard_iron(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_
         }
         return;
     }
-    sc = (RF_ONE / st[RF_S_HS]);
-    x = (mx * sc);
-    y = (my * sc);
-    z = (mz * sc);
-    if (!(isfinite(x) && isfinite(y) && isfinite(z))) {
-        {
-            const RF_REAL rf_t0 = mx;
-            const RF_REAL rf_t1 = my;
-            const RF_REAL rf_t2 = mz;
-            *rf_out0 = rf_t0;
-            *rf_out1 = rf_t1;
-            *rf_out2 = rf_t2;
-        }
-        return;
-    }
-    if ((st[RF_S_HMX] == RF_ZERO) && (st[RF_S_HMY] == RF_ZERO) && (st[RF_S_HMZ] == RF_ZERO)) {
-        {
-            const RF_REAL rf_t0 = (x - st[RF_S_HX]);
-            const RF_REAL rf_t1 = (y - st[RF_S_HY]);
-            const RF_REAL rf_t2 = (z - st[RF_S_HZ]);
-            st[RF_S_HMX] = rf_t0;
-            st[RF_S_HMY] = rf_t1;
-            st[RF_S_HMZ] = rf_t2;
-        }
-        st[RF_S_HGW] = RF_ONE;
-        st[RF_S_HGX] = RF_ZERO;
-        st[RF_S_HGY] = RF_ZERO;
-        st[RF_S_HGZ] = RF_ZERO;
-    }
     st[RF_S_HDT] += dt;
     if (st[RF_S_HDT] < RF_HARD_IRON_PERIOD) {
         if (st[RF_S_HOK] == RF_ZERO) {
@@ -688,8 +659,37 @@ static RF_INLINE void rf_k_hard_iron(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_
         }
         return;
     }
+    sc = (RF_ONE / st[RF_S_HS]);
+    x = (mx * sc);
+    y = (my * sc);
+    z = (mz * sc);
+    if (!(isfinite(x) && isfinite(y) && isfinite(z))) {
+        {
+            const RF_REAL rf_t0 = mx;
+            const RF_REAL rf_t1 = my;
+            const RF_REAL rf_t2 = mz;
+            *rf_out0 = rf_t0;
+            *rf_out1 = rf_t1;
+            *rf_out2 = rf_t2;
+        }
+        return;
+    }
     dth = st[RF_S_HDT];
     st[RF_S_HDT] = RF_ZERO;
+    if ((st[RF_S_HMX] == RF_ZERO) && (st[RF_S_HMY] == RF_ZERO) && (st[RF_S_HMZ] == RF_ZERO)) {
+        {
+            const RF_REAL rf_t0 = (x - st[RF_S_HX]);
+            const RF_REAL rf_t1 = (y - st[RF_S_HY]);
+            const RF_REAL rf_t2 = (z - st[RF_S_HZ]);
+            st[RF_S_HMX] = rf_t0;
+            st[RF_S_HMY] = rf_t1;
+            st[RF_S_HMZ] = rf_t2;
+        }
+        st[RF_S_HGW] = RF_ONE;
+        st[RF_S_HGX] = RF_ZERO;
+        st[RF_S_HGY] = RF_ZERO;
+        st[RF_S_HGZ] = RF_ZERO;
+    }
     if ((st[RF_S_HP] < RF_HARD_IRON_P0) && (st[(RF_S_HP + 6)] < RF_HARD_IRON_P0) && (st[(RF_S_HP + 11)] < RF_HARD_IRON_P0) && (st[(RF_S_HP + 15)] < RF_HARD_IRON_P0) && (st[(RF_S_HP + 18)] < RF_HARD_IRON_P0) && (st[(RF_S_HP + 20)] < RF_HARD_IRON_P0)) {
         il = (RF_ONE / (RF_ONE - (dth * cf[RF_C_HARD])));
         st[RF_S_HP] *= il;
@@ -718,15 +718,9 @@ static RF_INLINE void rf_k_hard_iron(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_
     gx = st[RF_S_HGX];
     gy = st[RF_S_HGY];
     gz = st[RF_S_HGZ];
-    r00 = (RF_ONE - (RF_TWO * ((gy * gy) + (gz * gz))));
-    r10 = (RF_TWO * ((gx * gy) + (gw * gz)));
-    r20 = (RF_TWO * ((gx * gz) - (gw * gy)));
-    r01 = (RF_TWO * ((gx * gy) - (gw * gz)));
-    r11 = (RF_ONE - (RF_TWO * ((gx * gx) + (gz * gz))));
-    r21 = (RF_TWO * ((gy * gz) + (gw * gx)));
-    r02 = (RF_TWO * ((gx * gz) + (gw * gy)));
-    r12 = (RF_TWO * ((gy * gz) - (gw * gx)));
-    r22 = (RF_ONE - (RF_TWO * ((gx * gx) + (gy * gy))));
+    rf_k_north_in_sensor(gw, gx, gy, gz, &r00, &r01, &r02);
+    rf_k_west_in_sensor(gw, gx, gy, gz, &r10, &r11, &r12);
+    rf_k_up_in_sensor(gw, gx, gy, gz, &r20, &r21, &r22);
     rf_k_rls6(st, RF_ONE, RF_ZERO, RF_ZERO, r00, r10, r20, x);
     rf_k_rls6(st, RF_ZERO, RF_ONE, RF_ZERO, r01, r11, r21, y);
     rf_k_rls6(st, RF_ZERO, RF_ZERO, RF_ONE, r02, r12, r22, z);
@@ -886,7 +880,7 @@ static RF_INLINE RF_REAL rf_k_mag_gate(RF_REAL *RF_RESTRICT st, const RF_REAL *R
     return g;
 }
 
-/* src/rotorfusion/filters/kernel.py:819: Separate, gated inclination and heading corrections: a three-way stateful blend. */
+/* src/rotorfusion/filters/kernel.py:813: Separate, gated inclination and heading corrections: a three-way stateful blend. */
 static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL pw, RF_REAL px, RF_REAL py, RF_REAL pz, RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL mx, RF_REAL my, RF_REAL mz, int acc_ok, int acc_feed, int mag_ok, RF_REAL dt, RF_REAL k, RF_REAL kh, int isqrt, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2, RF_REAL *rf_out3)
 {
     RF_REAL an = 0;
@@ -1345,7 +1339,7 @@ static RF_INLINE int rf_k_step(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRI
     return flags;
 }
 
-/* src/rotorfusion/filters/kernel.py:965: out_q[i] = (NWU → frame) ⊗ q, or NaN before initialisation. */
+/* src/rotorfusion/filters/kernel.py:959: out_q[i] = (NWU → frame) ⊗ q, or NaN before initialisation. */
 static RF_INLINE void rf_k_write_output(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, int flags, RF_REAL *RF_RESTRICT out_q, int i)
 {
     RF_REAL qw = 0;

@@ -85,12 +85,22 @@ def test_mid_motion_start_converges() -> None:
     assert np.abs(e.heading_deg[late]).max() < 8.0
 
 
+#: The uncalibrated magnetometer of the hard-iron tests: 1.5 × field + this offset, µT.
+HARD_IRON_UT = np.array([15.0, -10.0, 8.0])
+
+
+def _uncalibrated(q: np.ndarray, seed: int) -> tuple[S.SimulatedRecording, np.ndarray]:
+    """A simulation along ``q`` (MPU-9250 noise, no gyro bias) and its magnetometer scaled by 1.5
+    with the offset ``HARD_IRON_UT``."""
+    sim = S.imu_from_trajectory(q, RATE, noise=S.SensorNoise.mpu9250(RATE, bias_dps=(0, 0, 0)),
+                                seed=seed)
+    return sim, 1.5 * sim.mag + HARD_IRON_UT
+
+
 def test_hard_iron_is_found_and_reported() -> None:
     q = S.random_motion(240.0, RATE, max_rate_dps=90.0, seed=7)
-    sim = S.imu_from_trajectory(q, RATE, noise=S.SensorNoise.mpu9250(RATE, bias_dps=(0, 0, 0)),
-                                seed=3)
-    offset = np.array([15.0, -10.0, 8.0])
-    mag = 1.5 * sim.mag + offset
+    sim, mag = _uncalibrated(q, seed=3)
+    offset = HARD_IRON_UT
     res = rf.fuse(sim.gyr, sim.acc, mag, rate=RATE)
     np.testing.assert_allclose(res.mag_offset, offset, atol=1.0)
     e = _errors(res.quat, sim.quat)
@@ -108,14 +118,11 @@ def test_hard_iron_found_soon_after_a_still_start() -> None:
     # m = Gᵀ M + h (G the gyro-only attitude) learns h from any turn, where the sphere fit it
     # replaced needed turns about several axes for tens of seconds (on this motion: 4.0° mean
     # RMS with the sphere fit, 1.6° now)
-    offset = np.array([15.0, -10.0, 8.0])
     errs = []
     for seed in (1, 2, 3):
-        q = _still_then_moving(10.0, 120.0, seed=seed)
-        sim = S.imu_from_trajectory(q, RATE, seed=seed,
-                                    noise=S.SensorNoise.mpu9250(RATE, bias_dps=(0, 0, 0)))
-        res = rf.fuse(sim.gyr, sim.acc, 1.5 * sim.mag + offset, rate=RATE)
-        np.testing.assert_allclose(res.mag_offset, offset, atol=1.0)
+        sim, mag = _uncalibrated(_still_then_moving(10.0, 120.0, seed=seed), seed=seed)
+        res = rf.fuse(sim.gyr, sim.acc, mag, rate=RATE)
+        np.testing.assert_allclose(res.mag_offset, HARD_IRON_UT, atol=1.0)
         e = _errors(res.quat, sim.quat).total_deg[int(10 * RATE):]
         errs.append(np.sqrt(np.mean(e**2)))
     assert np.mean(errs) < 3.0
@@ -125,15 +132,12 @@ def test_hard_iron_kept_across_a_gap() -> None:
     # after a gap the gyro frame of the fit no longer matches its field M: M is learned again,
     # h is kept, and the estimate stays applied
     q = S.random_motion(150.0, RATE, max_rate_dps=90.0, seed=7)
-    sim = S.imu_from_trajectory(q, RATE, noise=S.SensorNoise.mpu9250(RATE, bias_dps=(0, 0, 0)),
-                                seed=3)
-    offset = np.array([15.0, -10.0, 8.0])
-    mag = 1.5 * sim.mag + offset
+    sim, mag = _uncalibrated(q, seed=3)
     t = np.arange(len(q)) / RATE
     t[len(q) // 2:] += 3.0  # a 3-s dropout (gap_s is 1 s): the filter starts again there
     res = rf.fuse(sim.gyr, sim.acc, mag, timestamps=t)
     assert res.flags[len(q) // 2] & K.FLAG_GAP
-    np.testing.assert_allclose(res.mag_offset, offset, atol=1.0)
+    np.testing.assert_allclose(res.mag_offset, HARD_IRON_UT, atol=1.0)
     e = _errors(res.quat, sim.quat).total_deg[len(q) // 2 + int(10 * RATE):]
     assert np.sqrt(np.mean(e**2)) < 1.5
 

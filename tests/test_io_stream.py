@@ -8,13 +8,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_chunked import simulated  # the chunked tests' simulated recording (time, gyr, acc, mag)
 
 from rotorfusion import cli
 from rotorfusion.chunked import estimated_rows, process_chunked
 from rotorfusion.io.csvtext import format_rows
 from rotorfusion.io.stream import Gather, chunks, npz_members, read_npz_member, read_npz_rows
 from rotorfusion.pipeline import RunOptions, process_file
-from rotorfusion.simulate import SensorNoise, imu_from_trajectory, random_motion
 
 pa = pytest.importorskip("pyarrow")
 pc = pytest.importorskip("pyarrow.csv")
@@ -95,14 +95,6 @@ def test_npz_members_are_read_in_place_like_np_load(tmp_path: Path) -> None:
     assert npz_members(tmp_path / "c.npz") is None  # (deflated: read whole by numpy)
     (tmp_path / "bad.npz").write_bytes(b"PK\x03\x04 not a zip")
     assert npz_members(tmp_path / "bad.npz") is None
-
-
-def simulated(seconds: float, seed: int) -> tuple[np.ndarray, ...]:
-    sim = imu_from_trajectory(random_motion(seconds, RATE, seed=seed), RATE,
-                              noise=SensorNoise.mpu9250(RATE), seed=seed)
-    rng = np.random.default_rng(seed)
-    t = 5.0 + np.cumsum(rng.uniform(0.8, 1.2, len(sim.gyr))) / RATE
-    return t, sim.gyr, sim.acc, sim.mag
 
 
 @pytest.mark.parametrize("case", ["timed_ms", "rate_in_file", "six_axis"])

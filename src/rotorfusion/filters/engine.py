@@ -54,7 +54,7 @@ except ImportError:  # pragma: no cover - exercised only without a compiler
         _jit.warn_python_fallback(
             "neither the C engine (rotorfusion._engine, built at install where a C compiler is "
             "found) nor numba is available: the filter runs as pure Python, the same results "
-            "but a few hundred times slower (some 50 µs per sample); reinstall with a C "
+            "but several hundred times slower (about 0.1 ms per sample); reinstall with a C "
             f"compiler, or {_jit.INSTALL_HINT}",
             stacklevel=2)
 

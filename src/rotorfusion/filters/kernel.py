@@ -714,13 +714,6 @@ def hard_iron(st, cf, mx, my, mz, dt):  # type: ignore[no-untyped-def]
         st[S_HMR] = ONE
         st[S_HGW] = ONE
         return mx, my, mz
-    sc = ONE / st[S_HS]
-    x, y, z = mx * sc, my * sc, mz * sc
-    if not (np.isfinite(x) and np.isfinite(y) and np.isfinite(z)):
-        return mx, my, mz
-    if st[S_HMX] == ZERO and st[S_HMY] == ZERO and st[S_HMZ] == ZERO:  # after a restart
-        st[S_HMX], st[S_HMY], st[S_HMZ] = x - st[S_HX], y - st[S_HY], z - st[S_HZ]
-        st[S_HGW], st[S_HGX], st[S_HGY], st[S_HGZ] = ONE, ZERO, ZERO, ZERO
     # the fit takes a reading every HARD_IRON_PERIOD: the hard iron is constant and the field
     # moves only as fast as the sensor turns, so more readings cost time and add little
     st[S_HDT] += dt
@@ -729,8 +722,15 @@ def hard_iron(st, cf, mx, my, mz, dt):  # type: ignore[no-untyped-def]
             return mx, my, mz
         s0 = st[S_HS]
         return mx - st[S_HX] * s0, my - st[S_HY] * s0, mz - st[S_HZ] * s0
+    sc = ONE / st[S_HS]
+    x, y, z = mx * sc, my * sc, mz * sc
+    if not (np.isfinite(x) and np.isfinite(y) and np.isfinite(z)):
+        return mx, my, mz
     dth = st[S_HDT]
     st[S_HDT] = ZERO
+    if st[S_HMX] == ZERO and st[S_HMY] == ZERO and st[S_HMZ] == ZERO:  # after a restart
+        st[S_HMX], st[S_HMY], st[S_HMZ] = x - st[S_HX], y - st[S_HY], z - st[S_HZ]
+        st[S_HGW], st[S_HGX], st[S_HGY], st[S_HGZ] = ONE, ZERO, ZERO, ZERO
     # forgetting, but no variance past the prior's (directions no motion excites stay bounded)
     if (st[S_HP] < HARD_IRON_P0 and st[S_HP + 6] < HARD_IRON_P0 and st[S_HP + 11] < HARD_IRON_P0
             and st[S_HP + 15] < HARD_IRON_P0 and st[S_HP + 18] < HARD_IRON_P0
@@ -757,17 +757,11 @@ def hard_iron(st, cf, mx, my, mz, dt):  # type: ignore[no-untyped-def]
         st[S_HP + 18] *= il
         st[S_HP + 19] *= il
         st[S_HP + 20] *= il
-    # the sensor axes in the gyro frame: the columns of G's rotation matrix
+    # G's rotation matrix, row by row (its columns are the sensor axes in the gyro frame)
     gw, gx, gy, gz = st[S_HGW], st[S_HGX], st[S_HGY], st[S_HGZ]
-    r00 = ONE - TWO * (gy * gy + gz * gz)
-    r10 = TWO * (gx * gy + gw * gz)
-    r20 = TWO * (gx * gz - gw * gy)
-    r01 = TWO * (gx * gy - gw * gz)
-    r11 = ONE - TWO * (gx * gx + gz * gz)
-    r21 = TWO * (gy * gz + gw * gx)
-    r02 = TWO * (gx * gz + gw * gy)
-    r12 = TWO * (gy * gz - gw * gx)
-    r22 = ONE - TWO * (gx * gx + gy * gy)
+    r00, r01, r02 = north_in_sensor(gw, gx, gy, gz)
+    r10, r11, r12 = west_in_sensor(gw, gx, gy, gz)
+    r20, r21, r22 = up_in_sensor(gw, gx, gy, gz)
     rls6(st, ONE, ZERO, ZERO, r00, r10, r20, x)
     rls6(st, ZERO, ONE, ZERO, r01, r11, r21, y)
     rls6(st, ZERO, ZERO, ONE, r02, r12, r22, z)
