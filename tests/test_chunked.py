@@ -14,6 +14,8 @@ from rotorfusion.filters import FilterParams
 from rotorfusion.filters.coefficients import initial_state as _initial_state
 from rotorfusion.filters.coefficients import time_steps as _time_steps
 from rotorfusion.filters.engine import run_pass
+from rotorfusion.filters.kernel import FLAG_GAP, FLAG_GYR_INVALID
+from rotorfusion.io.recording import FLAG_HELD
 from rotorfusion.pipeline import RunOptions, process_file
 from rotorfusion.simulate import SensorNoise, imu_from_trajectory, random_motion
 
@@ -57,9 +59,10 @@ def write_csv(path: Path, t: np.ndarray, g: np.ndarray, a: np.ndarray, m: np.nda
 @pytest.mark.parametrize("case", ["timed", "held", "rate", "six_axis"])
 def test_chunked_file_equals_whole_file(tmp_path: Path, case: str) -> None:
     t, g, a, m = simulated(20.0, 2)
-    if case == "held":  # repeated and backwards times, some across a chunk edge
+    if case == "held":  # repeated, backwards and non-finite times, some across a chunk edge
         t = t.copy()
         t[[10, 11, 300, 999, 1000]] = t[[9, 9, 200, 998, 500]]
+        t[[20, 333, 1500]] = [np.inf, np.nan, -np.inf]
     src = write_csv(tmp_path / "in.csv", t, g, a, None if case == "six_axis" else m)
     reader = {"rate": RATE} if case == "rate" else {}
     for chunk in (2, 333, 1000):
@@ -70,7 +73,12 @@ def test_chunked_file_equals_whole_file(tmp_path: Path, case: str) -> None:
         assert (tmp_path / "chunked.csv").read_bytes() == whole.read_bytes()
         assert s.rows == len(t)
     if case == "held":
-        assert s.flagged >= 5
+        assert s.flagged >= 8
+        flags = np.loadtxt(whole, delimiter=",", skiprows=1, usecols=-1, dtype=int)
+        # a time that is not finite is held like a repeated one (+inf was once taken as a
+        # gap: re-initialised, and the row after it had a step of -inf)
+        assert (flags[[10, 11, 20, 300, 333, 1500]] & FLAG_HELD).all()
+        assert not (flags[[21, 334, 1501]] & (FLAG_HELD | FLAG_GAP | FLAG_GYR_INVALID)).any()
 
 
 def test_chunked_parquet_in_and_out_equals_whole(tmp_path: Path) -> None:

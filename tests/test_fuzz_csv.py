@@ -190,7 +190,7 @@ def test_read_csv_reads_good_rows_exactly_and_names_a_bad_line(folder: Path, f: 
     if f["rate"] is None:
         t = values[:, 0]
         before = np.concatenate(([-np.inf], np.maximum.accumulate(np.where(np.isfinite(t), t, -np.inf))[:-1]))
-        advancing = t > before
+        advancing = np.isfinite(t) & (t > before)  # (+inf exceeds every time but is held)
         if len(rows) == 1 or advancing.sum() < 2:
             assert isinstance(out, CsvError), out
             assert "single data row" in str(out) or "never advances" in str(out)

@@ -226,6 +226,21 @@ def test_read_csv_repeated_or_backwards_time_is_held_not_refused(tmp_path: Path)
     assert "np." not in note
 
 
+def test_read_csv_infinite_time_is_held_like_nan(tmp_path: Path) -> None:
+    # (+inf exceeds every earlier time, yet is no time: it was passed on, and Recording refused it
+    # without a line)
+    path = tmp_path / "t.csv"
+    path.write_text("t,gx,gy,gz,ax,ay,az\n0,0,0,0,0,0,9.8\n0.01,0,0,0,0,0,9.8\ninf,0,0,0,0,0,9.8\n"
+                    "0.02,0,0,0,0,0,9.8\n-inf,0,0,0,0,0,9.8\n0.03,0,0,0,0,0,9.8\n")
+    rec = read_csv(path)
+    assert rec.held.tolist() == [False, False, True, False, True, False]
+    note = next(n for n in rec.meta["notes"] if "held" in n)
+    assert note.startswith("line 4: the time ('t') is not a finite number")
+    path.write_text("t,gx,gy,gz,ax,ay,az\n0,0,0,0,0,0,9.8\ninf,0,0,0,0,0,9.8\n")
+    with pytest.raises(CsvError, match=r"line 2: the time .* never advances"):
+        read_csv(path)
+
+
 @pytest.mark.parametrize(
     ("content", "match"),
     [(b"", "empty"), (b"\n\n# only a comment\n", "empty"),

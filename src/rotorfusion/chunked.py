@@ -404,7 +404,7 @@ class ChunkFuser:
                 before = np.concatenate(([self.t_max], np.maximum.accumulate(finite)[:-1]))
                 before = np.maximum(before, self.t_max)
                 with np.errstate(invalid="ignore"):
-                    held = ~(t > before)
+                    held = ~(np.isfinite(t) & (t > before))  # (+inf is not a time)
                 self.t_max = max(self.t_max, float(finite.max()))
             keep = ~held
             tk = t[keep] if held.any() else t

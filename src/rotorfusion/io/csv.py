@@ -147,6 +147,8 @@ def held_rows(t: np.ndarray) -> np.ndarray:
 
     >>> held_rows(np.array([0.0, 1.0, 1.0, 0.5, 2.0])).tolist()
     [False, False, True, True, False]
+    >>> held_rows(np.array([0.0, np.inf, 1.0, np.nan, -np.inf, 2.0])).tolist()
+    [False, True, False, True, True, False]
     """
     t = np.asarray(t, dtype=float)
     if len(t) and np.isfinite(t[0]) and np.isfinite(t[-1]) and bool(np.all(t[1:] > t[:-1])):
@@ -154,7 +156,7 @@ def held_rows(t: np.ndarray) -> np.ndarray:
     finite = np.where(np.isfinite(t), t, -np.inf)
     before = np.concatenate(([-np.inf], np.maximum.accumulate(finite)[:-1]))
     with np.errstate(invalid="ignore"):
-        return ~(t > before)
+        return ~(np.isfinite(t) & (t > before))  # (+inf exceeds every time but is not one)
 
 
 def _held_note(t: np.ndarray, held: np.ndarray, lines: np.ndarray, name: str) -> str:
