@@ -794,29 +794,6 @@ static RF_INLINE RF_REAL rf_k_gate(RF_REAL deviation, RF_REAL tolerance)
     return ((g > RF_ZERO) ? g : RF_ZERO);
 }
 
-/* src/rotorfusion/filters/kernel.py:353: The integral gain of the bias estimate in motion, 1/s². */
-static RF_INLINE RF_REAL rf_k_bias_gain(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL dt)
-{
-    RF_REAL n = 0;
-    RF_REAL lp = 0;
-    RF_REAL n0 = 0;
-    n = st[RF_S_BN];
-    lp = cf[RF_C_BIAS_LP];
-    if ((n < RF_ZERO) || (lp == RF_ZERO)) {
-        return cf[RF_C_BIAS_KI];
-    }
-    n0 = ((RF_TWO * RF_TWO) / (lp * lp));
-    if (n < n0) {
-        n = n0;
-    }
-    if ((n * cf[RF_C_BIAS_KI]) >= RF_ONE) {
-        st[RF_S_BN] = (-RF_ONE);
-        return cf[RF_C_BIAS_KI];
-    }
-    st[RF_S_BN] = (n + (dt / lp));
-    return (RF_ONE / n);
-}
-
 /* src/rotorfusion/filters/kernel.py:563: The heading gate from the field's norm ``mn`` and dip sine ``dip``, in [0, 1]. */
 static RF_INLINE RF_REAL rf_k_mag_gate(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL mn, RF_REAL dip, RF_REAL dt)
 {
@@ -880,6 +857,29 @@ static RF_INLINE RF_REAL rf_k_mag_gate(RF_REAL *RF_RESTRICT st, const RF_REAL *R
     return g;
 }
 
+/* src/rotorfusion/filters/kernel.py:353: The integral gain of the bias estimate in motion, 1/s². */
+static RF_INLINE RF_REAL rf_k_bias_gain(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL dt)
+{
+    RF_REAL n = 0;
+    RF_REAL lp = 0;
+    RF_REAL n0 = 0;
+    n = st[RF_S_BN];
+    lp = cf[RF_C_BIAS_LP];
+    if ((n < RF_ZERO) || (lp == RF_ZERO)) {
+        return cf[RF_C_BIAS_KI];
+    }
+    n0 = ((RF_TWO * RF_TWO) / (lp * lp));
+    if (n < n0) {
+        n = n0;
+    }
+    if ((n * cf[RF_C_BIAS_KI]) >= RF_ONE) {
+        st[RF_S_BN] = (-RF_ONE);
+        return cf[RF_C_BIAS_KI];
+    }
+    st[RF_S_BN] = (n + (dt / lp));
+    return (RF_ONE / n);
+}
+
 /* src/rotorfusion/filters/kernel.py:813: Separate, gated inclination and heading corrections: a three-way stateful blend. */
 static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL pw, RF_REAL px, RF_REAL py, RF_REAL pz, RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL mx, RF_REAL my, RF_REAL mz, int acc_ok, int acc_feed, int mag_ok, RF_REAL dt, RF_REAL k, RF_REAL kh, int isqrt, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2, RF_REAL *rf_out3)
 {
@@ -912,6 +912,8 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
     RF_REAL ex = 0;
     RF_REAL ey = 0;
     RF_REAL ez = 0;
+    RF_REAL wi = 0;
+    int starting = 0;
     RF_REAL bx_lp = 0;
     RF_REAL by_lp = 0;
     RF_REAL bz_lp = 0;
@@ -922,6 +924,7 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
     RF_REAL mn = 0;
     RF_REAL dip = 0;
     RF_REAL ga = 0;
+    RF_REAL gm = 0;
     RF_REAL hw = 0;
     RF_REAL hx = 0;
     RF_REAL hy = 0;
@@ -929,6 +932,12 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
     int okh = 0;
     RF_REAL khe = 0;
     RF_REAL gb = 0;
+    RF_REAL n2 = 0;
+    RF_REAL s = 0;
+    RF_REAL nw = 0;
+    RF_REAL nx = 0;
+    RF_REAL ny = 0;
+    RF_REAL nz = 0;
     RF_REAL rw = 0;
     RF_REAL rx = 0;
     RF_REAL ry = 0;
@@ -982,8 +991,13 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
     ex = RF_ZERO;
     ey = RF_ZERO;
     ez = RF_ZERO;
+    wi = (gi * ki);
+    starting = (RF_SWITCH_ACC_LP(cf) && (ki > k));
+    if (starting) {
+        wi = RF_ONE;
+    }
     if (ok && (gi > RF_ZERO)) {
-        rf_k_pull_towards(qw, qx, qy, qz, pw, px, py, pz, sw, sx, sy, sz, gi, (gi * ki), &qw, &qx, &qy, &qz, &ex, &ey, &ez);
+        rf_k_pull_towards(qw, qx, qy, qz, pw, px, py, pz, sw, sx, sy, sz, gi, wi, &qw, &qx, &qy, &qz, &ex, &ey, &ez);
     } else {
         gi = RF_ZERO;
     }
@@ -1005,10 +1019,14 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
             if (ga < RF_HEADING_ACC_FLOOR) {
                 ga = RF_HEADING_ACC_FLOOR;
             }
-            gh = (ga * rf_k_mag_gate(st, cf, mn, dip, dt));
+            gm = rf_k_mag_gate(st, cf, mn, dip, dt);
+            gh = (ga * gm);
             rf_k_triad_rotor(ux, uy, uz, mx, my, mz, 1, isqrt, &hw, &hx, &hy, &hz, &okh);
             if (okh) {
-                khe = ((gh > RF_HALF) ? rf_k_startup_weight(st, RF_S_NH, kh) : kh);
+                khe = kh;
+                if ((gm > RF_HALF) && (st[RF_S_NH] > RF_ZERO)) {
+                    khe = (rf_k_startup_weight(st, RF_S_NH, kh) / ga);
+                }
                 gb = (gh * gh);
                 if ((cf[RF_C_HARD] != RF_ZERO) && (st[RF_S_HOK] == RF_ZERO) && (!((st[RF_S_HSEEN] >= RF_HARD_IRON_MIN_TURN) && (st[RF_S_HVR] < (RF_HARD_IRON_MIN_SPREAD * RF_HARD_IRON_MIN_SPREAD))))) {
                     gb = RF_ZERO;
@@ -1021,6 +1039,22 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
                 gh = (-RF_ONE);
             }
         }
+    }
+    if (starting) {
+        n2 = ((((qw * qw) + (qx * qx)) + (qy * qy)) + (qz * qz));
+        s = (RF_ONE_HALF - (RF_HALF * n2));
+        nw = (qw * s);
+        nx = (qx * s);
+        ny = (qy * s);
+        nz = (qz * s);
+        rf_k_north_in_sensor(nw, nx, ny, nz, &vx, &vy, &vz);
+        rf_k_west_in_sensor(nw, nx, ny, nz, &wx, &wy, &wz);
+        rf_k_up_in_sensor(nw, nx, ny, nz, &ux, &uy, &uz);
+        st[RF_S_AEX] = (((vx * fx_lp) + (vy * fy_lp)) + (vz * fz_lp));
+        st[RF_S_AEY] = (((wx * fx_lp) + (wy * fy_lp)) + (wz * fz_lp));
+        st[RF_S_AEZ] = (((ux * fx_lp) + (uy * fy_lp)) + (uz * fz_lp));
+        rf_k_north_in_sensor(pw, px, py, pz, &vx, &vy, &vz);
+        rf_k_up_in_sensor(pw, px, py, pz, &ux, &uy, &uz);
     }
     if (RF_SWITCH_BIAS_KI(cf)) {
         if (RF_SWITCH_ACC_LP(cf)) {
@@ -1339,7 +1373,7 @@ static RF_INLINE int rf_k_step(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRI
     return flags;
 }
 
-/* src/rotorfusion/filters/kernel.py:959: out_q[i] = (NWU → frame) ⊗ q, or NaN before initialisation. */
+/* src/rotorfusion/filters/kernel.py:984: out_q[i] = (NWU → frame) ⊗ q, or NaN before initialisation. */
 static RF_INLINE void rf_k_write_output(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, int flags, RF_REAL *RF_RESTRICT out_q, int i)
 {
     RF_REAL qw = 0;

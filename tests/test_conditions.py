@@ -85,6 +85,27 @@ def test_mid_motion_start_converges() -> None:
     assert np.abs(e.heading_deg[late]).max() < 8.0
 
 
+def test_mid_motion_start_inclination_and_heading_converge_within_seconds() -> None:
+    # started a second into a 5 g burst: the start-up inclination is the mean of the acc seen in
+    # the frame the gyro follows (as vqf's), and the start-up heading the mean of the fields the
+    # magnetic gates accept, whatever the acc gate says. Before, both started as weighted means
+    # whose corrections the earth-frame low-pass then asked for again (a loop that settles in
+    # ~10 s), and the heading's start-up mean was skipped while |acc| was far from g:
+    # inclination 8.1° and heading 6.6° RMS over seconds 2–5 (now 2.2° and 2.4°)
+    incl, head = [], []
+    for seed in (3, 4, 5, 6):
+        sc = S.translation_bursts(40.0, RATE, peak_g=5.0, rest_s=1.0, burst_s=6.0, seed=seed)
+        sim = sc.simulate(noise=S.SensorNoise.mpu9250(RATE), seed=seed + 2)
+        i0 = int(np.argmax(sc.movement)) + int(1.0 * RATE)
+        res = rf.fuse(sim.gyr[i0:], sim.acc[i0:], sim.mag[i0:], rate=RATE)
+        e = _errors(res.quat, sim.quat[i0:])
+        window = slice(int(2 * RATE), int(5 * RATE))
+        incl.append(np.sqrt(np.mean(e.inclination_deg[window] ** 2)))
+        head.append(np.sqrt(np.mean(e.heading_deg[window] ** 2)))
+    assert np.mean(incl) < 3.5, incl
+    assert np.mean(head) < 4.0, head
+
+
 #: The uncalibrated magnetometer of the hard-iron tests: 1.5 × field + this offset, µT.
 HARD_IRON_UT = np.array([15.0, -10.0, 8.0])
 

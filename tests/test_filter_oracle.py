@@ -41,8 +41,11 @@ def test_fused_noise_free_motion_follows_scipy_truth(frame, name):
     res = rf.fuse(rec.gyr, rec.acc, rec.mag, rate=rec.rate, params=params, frame=frame)
     e = angle_deg(res.quat, rec.quat)
     assert res.valid.all()
-    # a few times what each reaches (1.5e-6°, 0.042° with the first-order rotor, 5e-7°)
-    limit = {"default": 5e-6, "paper": 0.1, "plain": 2e-6}[name]
+    # a few times what each reaches (3.6e-5°, 0.042° with the first-order rotor, 5e-7°; the
+    # defaults' peak is at the end of the start-up, whose inclination is the mean of the acc
+    # seen in the gyro's frame: it follows the third-order rotor's own error without the
+    # integral action the low-pass has afterwards)
+    limit = {"default": 1e-4, "paper": 0.1, "plain": 2e-6}[name]
     assert e.max() < limit, e.max()
 
 

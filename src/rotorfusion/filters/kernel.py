@@ -855,9 +855,19 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
     sw, sx, sy, sz, ok = triad_rotor(fx, fy, fz, vx, vy, vz, False, isqrt)
     qw, qx, qy, qz = pw, px, py, pz
     ex, ey, ez = ZERO, ZERO, ZERO
+    # During start-up (the first tau seconds) the inclination is set to the low-pass's (weight
+    # 1): the mean of the acc seen in the frame the gyro follows, as vqf starts; the low-pass is
+    # turned with each correction below to stay in that frame. Afterwards it stays in the earth
+    # frame of the prediction, so it still holds a tilt the correction removed and asks for it
+    # again: an integral action that cancels the drift of a gyro bias, in a second-order loop
+    # (ζ = √(τ/τ_acc)/2 ≈ 0.4) that made a start in motion take ~10 s to settle
+    wi = gi * ki
+    starting = switch(cf, C_ACC_LP) and ki > k
+    if starting:
+        wi = ONE
     if ok and gi > ZERO:
         qw, qx, qy, qz, ex, ey, ez = pull_towards(qw, qx, qy, qz, pw, px, py, pz,
-                                                  sw, sx, sy, sz, gi, gi * ki)
+                                                  sw, sx, sy, sz, gi, wi)
     else:
         gi = ZERO
     bx_lp, by_lp, bz_lp = ex, ey, ez  # the inclination's part of the residuals
@@ -877,10 +887,13 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
             ga = gate(an - st[S_GNORM], cf[C_ACC_TOL])
             if ga < HEADING_ACC_FLOOR:
                 ga = HEADING_ACC_FLOOR
-            gh = ga * mag_gate(st, cf, mn, dip, dt)
+            gm = mag_gate(st, cf, mn, dip, dt)
+            gh = ga * gm
             hw, hx, hy, hz, okh = triad_rotor(ux, uy, uz, mx, my, mz, True, isqrt)
             if okh:
-                khe = startup_weight(st, S_NH, kh) if gh > HALF else kh
+                khe = kh
+                if gm > HALF and st[S_NH] > ZERO:  # start-up: the mean of the fields gm accepts,
+                    khe = startup_weight(st, S_NH, kh) / ga  # however far |acc| is from g
                 # the bias takes the residual with gh²: a field the gates half trust (a magnet
                 # coming near, a linear acceleration) moves the heading a little, but an error it
                 # left in the bias would turn the heading for as long as the bias takes to recover.
@@ -899,6 +912,18 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
                 ez += fz
             else:
                 gh = -ONE
+    if starting:  # the start-up low-pass turned with the correction: it still reads f from q
+        n2 = qw * qw + qx * qx + qy * qy + qz * qz
+        s = ONE_HALF - HALF * n2
+        nw, nx, ny, nz = qw * s, qx * s, qy * s, qz * s
+        vx, vy, vz = north_in_sensor(nw, nx, ny, nz)
+        wx, wy, wz = west_in_sensor(nw, nx, ny, nz)
+        ux, uy, uz = up_in_sensor(nw, nx, ny, nz)
+        st[S_AEX] = vx * fx_lp + vy * fy_lp + vz * fz_lp
+        st[S_AEY] = wx * fx_lp + wy * fy_lp + wz * fz_lp
+        st[S_AEZ] = ux * fx_lp + uy * fy_lp + uz * fz_lp
+        vx, vy, vz = north_in_sensor(pw, px, py, pz)
+        ux, uy, uz = up_in_sensor(pw, px, py, pz)
     if switch(cf, C_BIAS_KI):
         if switch(cf, C_ACC_LP):
             # the bias integral needs the tilt error of *now* (Mahony's argument: then the drift
