@@ -891,6 +891,7 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
     RF_REAL uy = 0;
     RF_REAL uz = 0;
     RF_REAL ki = 0;
+    int starting = 0;
     RF_REAL wx = 0;
     RF_REAL wy = 0;
     RF_REAL wz = 0;
@@ -913,7 +914,6 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
     RF_REAL ey = 0;
     RF_REAL ez = 0;
     RF_REAL wi = 0;
-    int starting = 0;
     RF_REAL bx_lp = 0;
     RF_REAL by_lp = 0;
     RF_REAL bz_lp = 0;
@@ -957,11 +957,12 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
     rf_k_north_in_sensor(pw, px, py, pz, &vx, &vy, &vz);
     rf_k_up_in_sensor(pw, px, py, pz, &ux, &uy, &uz);
     ki = rf_k_startup_weight(st, RF_S_NI, k);
+    starting = (RF_SWITCH_ACC_LP(cf) && (ki > k));
     if (RF_SWITCH_ACC_LP(cf)) {
         rf_k_west_in_sensor(pw, px, py, pz, &wx, &wy, &wz);
         if (acc_feed) {
             ka = (dt * cf[RF_C_ACC_LP]);
-            if (ki > ka) {
+            if (starting && (ki > ka)) {
                 ka = ki;
             }
             st[RF_S_AEX] += (ka * ((((vx * ax) + (vy * ay)) + (vz * az)) - st[RF_S_AEX]));
@@ -992,7 +993,6 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
     ey = RF_ZERO;
     ez = RF_ZERO;
     wi = (gi * ki);
-    starting = (RF_SWITCH_ACC_LP(cf) && (ki > k));
     if (starting) {
         wi = RF_ONE;
     }

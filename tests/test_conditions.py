@@ -106,6 +106,29 @@ def test_mid_motion_start_inclination_and_heading_converge_within_seconds() -> N
     assert np.mean(head) < 4.0, head
 
 
+@pytest.mark.parametrize("acc_lp_tau", [3.0, 5.0])
+def test_inclination_answers_a_tilted_reading_as_the_two_time_constants_say(acc_lp_tau) -> None:
+    # a still, level sensor whose acc turns by 5° (the gyro sees nothing): the estimate's tilt e
+    # follows the loop of the earth-frame low-pass l (time constant acc_lp_tau, fed with the
+    # reading seen from the estimate) and the correction towards it (tau):
+    # e' = l/tau, l' = (theta − e − l)/acc_lp_tau. (The low-pass once ran at the correction's
+    # weight whenever that was larger, so any acc_lp_tau above tau acted as tau.)
+    from scipy.linalg import expm
+
+    n0, n1, theta = int(5 * RATE), int(10 * RATE), 5.0
+    acc = np.tile([0.0, 0.0, 9.81], (n0 + n1, 1))
+    acc[n0:] = 9.81 * np.array([0.0, np.sin(np.radians(theta)), np.cos(np.radians(theta))])
+    params = rf.FilterParams(acc_lp_tau=acc_lp_tau, rest_bias=False, bias_tau_motion=np.inf)
+    res = rf.fuse(np.zeros_like(acc), acc, rate=RATE, params=params)
+    z = Rotation.from_quat(res.quat, scalar_first=True).apply([0.0, 0.0, 1.0])
+    tilt = np.degrees(np.arccos(np.clip(z[:, 2], -1.0, 1.0)))
+    a = np.array([[0.0, 1.0 / params.tau], [-1.0 / acc_lp_tau, -1.0 / acc_lp_tau]])
+    b = np.array([0.0, theta / acc_lp_tau])
+    for t in (1.0, 2.0, 4.0, 8.0):
+        e = np.linalg.solve(a, (expm(a * t) - np.eye(2)) @ b)[0]
+        assert tilt[n0 + int(t * RATE)] == pytest.approx(e, rel=0.03, abs=0.02), t
+
+
 #: The uncalibrated magnetometer of the hard-iron tests: 1.5 × field + this offset, µT.
 HARD_IRON_UT = np.array([15.0, -10.0, 8.0])
 

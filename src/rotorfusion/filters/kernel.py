@@ -829,6 +829,7 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
     vx, vy, vz = north_in_sensor(pw, px, py, pz)
     ux, uy, uz = up_in_sensor(pw, px, py, pz)
     ki = startup_weight(st, S_NI, k)
+    starting = switch(cf, C_ACC_LP) and ki > k  # the inclination's start-up (see below)
     if switch(cf, C_ACC_LP):
         # low-pass the acc in the earth frame, where linear accelerations average out (every
         # reading an accelerometer can give is averaged, not only the plausible ones: the mean
@@ -837,8 +838,8 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
         wx, wy, wz = west_in_sensor(pw, px, py, pz)
         if acc_feed:
             ka = dt * cf[C_ACC_LP]
-            if ki > ka:
-                ka = ki
+            if starting and ki > ka:  # the mean of the first readings (only then: afterwards
+                ka = ki  # ki is k, which would cap the low-pass's time constant at tau)
             st[S_AEX] += ka * (vx * ax + vy * ay + vz * az - st[S_AEX])
             st[S_AEY] += ka * (wx * ax + wy * ay + wz * az - st[S_AEY])
             st[S_AEZ] += ka * (ux * ax + uy * ay + uz * az - st[S_AEZ])
@@ -862,7 +863,6 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
     # again: an integral action that cancels the drift of a gyro bias, in a second-order loop
     # (ζ = √(τ/τ_acc)/2 ≈ 0.4) that made a start in motion take ~10 s to settle
     wi = gi * ki
-    starting = switch(cf, C_ACC_LP) and ki > k
     if starting:
         wi = ONE
     if ok and gi > ZERO:
