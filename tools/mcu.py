@@ -3,7 +3,7 @@
 Run from the repository root (needs ``arm-none-eabi-gcc``, newlib and ``qemu-system-arm``;
 Debian: ``gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm``)::
 
-    .venv/bin/python tools/mcu.py [--samples N] [--quick] [--no-write]
+    .venv/bin/python tools/mcu.py [--samples N] [--steady-from N] [--quick] [--no-write]
 
 For each filter (rotorfusion's defaults and paper preset from csrc/, Fusion's
 ``FusionAhrsUpdate`` from the imufusion 1.3.3 sdist, vqf's ``VQF::update`` and
@@ -12,12 +12,21 @@ For each filter (rotorfusion's defaults and paper preset from csrc/, Fusion's
 1. extracts the peer's sources into ``build/mcu/`` (nothing of theirs is committed);
 2. builds ``mcu/harness.c`` + the filter's adapter with the same compiler and flags
    (:data:`ARM_FLAGS`) for QEMU's ``mps2-an386`` board, runs it with semihosting on an excerpt
-   of BROAD trial 02 embedded as a C array, and compares every output float with the host
-   build of the same sources (:data:`HOST_FLAGS`) to the bit;
+   of BROAD trial 02 embedded as a C array (by default the traced one, below), and compares
+   every output float with the host build of the same sources (:data:`HOST_FLAGS`) to the bit;
 3. counts the instructions of each update exactly: a second run with ``-singlestep -d
-   exec,nochain`` logs one line per executed instruction, and the lines between the markers
-   ``marker_begin``/``marker_end`` around ``filt_update`` are counted (the update call itself,
-   the adapter's call and return included: a few instructions);
+   exec,nochain`` logs one line per executed instruction into a named pipe, which
+   :class:`TraceCounter` counts as QEMU writes it (nothing is stored: the log of vqf's 1,530
+   updates is ~34 M lines, GBs), the lines between the markers ``marker_begin``/``marker_end``
+   around ``filt_update`` (the update call itself, the adapter's call and return included: a
+   few instructions). The figure reported is the *steady state*: the :data:`COUNTED` updates
+   from update :data:`STEADY_FROM` on (5.25 s after a fresh start, for every filter alike: by
+   then rotorfusion's defaults have ended their inclination and heading start-up means, at 2 s
+   and 4 s, and taken their first magnetic reference, at 5 s; Fusion its 3-s initialisation
+   ramp; vqf the averaged start of its low-pass filters, 3 s, and its first magnetic
+   reference, 5 s). The :data:`COUNTED` start-up updates from :data:`STARTUP_FROM` on are
+   reported apart, and the mean of every second of the run. The traces run two at a time
+   beside the rest (vqf's takes about a minute);
 4. measures flash and RAM with ``arm-none-eabi-size`` against the harness without a filter
    (text+data, data+bss), and the stack depth by painting the stack;
 5. runs the host build over the whole trial and scores it with :mod:`rotorfusion.metrics`.
@@ -28,12 +37,22 @@ It writes ``benchmarks/results/mcu.md`` and ``mcu.json``.
 from __future__ import annotations
 
 import argparse
+import bisect
+import contextlib
+import fcntl
 import json
+import os
 import re
 import shutil
 import subprocess
 import sys
 import tarfile
+import tempfile
+import threading
+import time
+from collections import Counter
+from collections.abc import Iterable
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any
 
@@ -54,10 +73,14 @@ ARM_FLAGS = ["-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=har
 HOST_FLAGS = [*COMMON]
 QEMU = ["qemu-system-arm", "-M", "mps2-an386", "-cpu", "cortex-m4", "-nographic", "-monitor",
         "none", "-serial", "none", "-semihosting-config", "enable=on,target=native"]
-#: the excerpt: from this sample of trial 02 (in motion), and the samples traced
+#: the excerpt: from this sample of trial 02 (in motion)
 START = 20_000
-TRACE_SAMPLES = 40
-TRACE_FROM = 10  # counted from this traced sample on (the first ones initialise)
+#: the updates counted: COUNTED of them from update STEADY_FROM of the excerpt on (285.7 Hz:
+#: 5.25 s after a fresh start, past every filter's start-up code), and, apart, the start-up
+#: ones from STARTUP_FROM on
+STEADY_FROM = 1_500
+STARTUP_FROM = 10
+COUNTED = 30
 
 
 def tools_missing() -> str | None:
@@ -217,39 +240,156 @@ def functions(elf: Path) -> tuple[list[int], list[str]]:
     return [a for a, _ in rows], [n for _, n in rows]
 
 
-def qemu_count(elf: Path, trace: Path, skip: int = 0) -> tuple[list[int], dict[str, float]]:
-    """Instructions between marker_begin and marker_end, per update (exact: -singlestep), and
-    the mean instructions per update in each function (from the ``skip``-th update on)."""
-    import bisect
+class TraceCounter:
+    """Instructions per update in a QEMU ``-singlestep -d exec,nochain`` log, fed in chunks.
 
-    _run([*QEMU, "-kernel", elf, "-singlestep", "-d", "exec,nochain", "-D", trace], timeout=600)
-    begin, end = symbol(elf, "marker_begin"), symbol(elf, "marker_end")
+    Each ``Trace`` line of the log is one executed instruction (``Trace 0: <host> [<cs_base>/
+    <pc>/<flags>/<cflags>] <symbol>``), unless the next line is QEMU's ``Stopped execution of TB
+    chain before ...``: then that instruction was not executed (QEMU was asked to stop before
+    it), and is logged again when it is. The instructions strictly between a ``marker_begin``
+    line (its one instruction, ``bx lr``, excluded) and the next ``marker_end`` line are one
+    update's. :attr:`counts` gets every update's count; the PCs of the updates whose index is
+    in ``attribute`` are tallied in :attr:`pcs` (for the per-function tables). Only those
+    windows are parsed line by line: the others are counted with ``bytes.count``, so that a log
+    of tens of millions of lines is read as fast as QEMU writes it.
+    """
+
+    _BEGIN = b"] marker_begin\n"
+    _END = b"] marker_end\n"
+    _STOPPED = b"Stopped execution of TB chain before "
+    _PC = re.compile(rb"\[[0-9a-f]{8}/([0-9a-f]{8})/")
+    _STOPPED_PC = re.compile(rb"Stopped execution of TB chain before \S+ \[([0-9a-f]{8})\]")
+
+    def __init__(self, begin: int, end: int, attribute: Iterable[int] = ()) -> None:
+        self.begin, self.end = begin, end
+        self.attribute = frozenset(attribute)
+        self.counts: list[int] = []
+        self.pcs: Counter[int] = Counter()
+        self.lines = 0
+        self.stopped = 0
+        self._tail = b""
+        self._open: int | None = None  # instructions of the open window so far; None: none open
+
+    def feed(self, data: bytes) -> None:
+        """Count the complete lines of ``self``'s tail + ``data`` but the last one (kept, so
+        that every marker line counted is seen with the line after it)."""
+        buf = self._tail + data
+        last = buf.rfind(b"\n")
+        cut = buf.rfind(b"\n", 0, last) + 1 if last >= 0 else 0
+        self._tail = buf[cut:]
+        if cut:
+            self._chunk(buf, cut)
+
+    def close(self) -> None:
+        """Count what is left; raise if the log ends inside a line or an update."""
+        buf, self._tail = self._tail, b""
+        if buf and not buf.endswith(b"\n"):
+            raise RuntimeError(f"the trace ends inside a line: {buf[-200:]!r}")
+        self._chunk(buf, len(buf))
+        if self._open is not None:
+            raise RuntimeError("the trace ends inside an update")
+
+    def _chunk(self, buf: bytes, stop: int) -> None:
+        lines, stopped = buf.count(b"\n", 0, stop), buf.count(self._STOPPED, 0, stop)
+        if buf.count(b"Trace ", 0, stop) + stopped != lines:
+            raise RuntimeError("the trace has lines other than QEMU's exec log's")
+        self.lines += lines
+        self.stopped += stopped
+        marks = sorted([(i, True) for i in _find_all(buf, self._BEGIN, stop)]
+                       + [(i, False) for i in _find_all(buf, self._END, stop)])
+        pos = 0  # where the open window's lines start in buf
+        for at, is_begin in marks:
+            nxt = at + len(self._BEGIN if is_begin else self._END)
+            if buf.startswith(self._STOPPED, nxt):
+                continue  # not executed: it comes again
+            line = buf.rfind(b"\n", 0, at) + 1
+            m = self._PC.search(buf, line, at + 1)
+            if m is None or int(m.group(1), 16) != (self.begin if is_begin else self.end):
+                raise RuntimeError(f"unexpected marker line {buf[line:nxt]!r}")
+            if is_begin:
+                if self._open is not None:
+                    raise RuntimeError("marker_begin twice without marker_end")
+                self._open, pos = 0, nxt
+            else:
+                if self._open is None:
+                    raise RuntimeError("marker_end without marker_begin")
+                self._window(buf, pos, line)
+                self.counts.append(self._open)
+                self._open = None
+        if self._open is not None:
+            self._window(buf, pos, stop)
+
+    def _window(self, buf: bytes, lo: int, hi: int) -> None:
+        assert self._open is not None
+        stopped = buf.count(self._STOPPED, lo, hi)
+        self._open += buf.count(b"\n", lo, hi) - 2 * stopped  # a Stopped line and its Trace
+        if len(self.counts) in self.attribute:
+            self.pcs.update(int(pc, 16) for pc in self._PC.findall(buf, lo, hi))
+            if stopped:
+                self.pcs.subtract(int(pc, 16) for pc in self._STOPPED_PC.findall(buf, lo, hi))
+
+
+def _find_all(buf: bytes, sub: bytes, stop: int) -> list[int]:
+    out, i = [], buf.find(sub, 0, stop)
+    while i >= 0:
+        out.append(i)
+        i = buf.find(sub, i + 1, stop)
+    return out
+
+
+def per_function(elf: Path, pcs: Counter[int], updates: int) -> dict[str, float]:
+    """Mean instructions per update in each function of ``elf``, from the tallied PCs."""
     addrs, names = functions(elf)
-    counts, start = [], None
     per: dict[str, int] = {}
-    window: dict[str, int] = {}
-    pat = re.compile(r"Trace \d+: \S+ \[[0-9a-f]+/([0-9a-f]+)/")
-    with open(trace) as fh:
-        for i, line in enumerate(ln for ln in fh if ln.startswith("Trace")):
-            m = pat.match(line)
-            if m is None:
-                continue
-            pc = int(m.group(1), 16)
-            if pc == begin:
-                start = i
-                window = {}
-            elif pc == end and start is not None:
-                counts.append(i - start - 1)  # marker_begin's one instruction (bx lr) excluded
-                start = None
-                if len(counts) > skip:
-                    for k, v in window.items():
-                        per[k] = per.get(k, 0) + v
-            elif start is not None:
-                name = names[bisect.bisect_right(addrs, pc) - 1] if addrs and pc >= addrs[0] else "?"
-                window[name] = window.get(name, 0) + 1
-    trace.unlink()
-    n = max(len(counts) - skip, 1)
-    return counts, {k: v / n for k, v in sorted(per.items(), key=lambda kv: -kv[1])}
+    for pc, n in pcs.items():
+        name = names[bisect.bisect_right(addrs, pc) - 1] if addrs and pc >= addrs[0] else "?"
+        per[name] = per.get(name, 0) + n
+    return {k: v / max(updates, 1) for k, v in sorted(per.items(), key=lambda kv: -kv[1])}
+
+
+def qemu_count(elf: Path, attribute: Iterable[int] = ()) -> tuple[list[int], Counter[int]]:
+    """Instructions between marker_begin and marker_end of every update (exact: -singlestep),
+    and the PCs executed in the updates listed in ``attribute``.
+
+    QEMU writes its log into a named pipe that is counted as it comes (:class:`TraceCounter`).
+    """
+    counter = TraceCounter(symbol(elf, "marker_begin"), symbol(elf, "marker_end"), attribute)
+    with tempfile.TemporaryDirectory(prefix="mcu-trace-") as tmp:
+        fifo, err = Path(tmp) / "trace", Path(tmp) / "stderr"
+        os.mkfifo(fifo)
+        with open(err, "w") as fh:
+            proc = subprocess.Popen([*QEMU, "-kernel", str(elf), "-singlestep", "-d",
+                                     "exec,nochain", "-D", str(fifo)],
+                                    stdout=subprocess.DEVNULL, stderr=fh)
+
+        def release() -> None:  # if QEMU ends (or is killed) before it opens the pipe
+            try:
+                proc.wait(timeout=1800)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+            with contextlib.suppress(OSError):
+                os.close(os.open(fifo, os.O_WRONLY | os.O_NONBLOCK))
+
+        threading.Thread(target=release, daemon=True).start()
+        fd = os.open(fifo, os.O_RDONLY)
+        try:
+            try:  # a larger pipe: fewer, larger reads
+                nap = fcntl.fcntl(fd, fcntl.F_SETPIPE_SZ, 1 << 20) >= 1 << 20
+            except OSError:
+                nap = False
+            while data := os.read(fd, 1 << 20):
+                counter.feed(data)
+                if nap and len(data) < 1 << 19:
+                    # QEMU writes (and flushes) each line on its own: let the pipe fill for
+                    # 2 ms (~100 kB) rather than wake up for every line
+                    time.sleep(0.002)
+        finally:
+            os.close(fd)
+        if proc.wait() != 0:
+            raise RuntimeError(f"QEMU trace of {elf} failed:\n{err.read_text()[-3000:]}")
+    counter.close()
+    return counter.counts, counter.pcs
 
 
 def accuracy(exe: Path, rec: Any, frame: str) -> dict[str, float]:
@@ -269,7 +409,12 @@ def accuracy(exe: Path, rec: Any, frame: str) -> dict[str, float]:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--samples", type=int, default=300, help="samples of the excerpt")
+    ap.add_argument("--samples", type=int, default=None,
+                    help="samples of the excerpt checked bit for bit (default: those traced, "
+                    f"--steady-from + {COUNTED})")
+    ap.add_argument("--steady-from", type=int, default=STEADY_FROM,
+                    help="the steady-state updates counted start at this update of the excerpt "
+                    f"(default {STEADY_FROM}; the trace is this + {COUNTED} updates long)")
     ap.add_argument("--quick", action="store_true", help="rotorfusion and Fusion only")
     ap.add_argument("--no-write", action="store_true", help="print, do not write results")
     args = ap.parse_args(argv)
@@ -277,8 +422,31 @@ def main(argv: list[str] | None = None) -> int:
     if why:
         print(f"skipped: {why}")
         return 2
+    results = measure(args.steady_from, args.samples, quick=args.quick)
+    if not args.no_write:
+        RESULTS.mkdir(parents=True, exist_ok=True)
+        (RESULTS / "mcu.json").write_text(json.dumps(results, indent=1) + "\n")
+        (RESULTS / "mcu.md").write_text(markdown(results))
+    return 0 if all(r["bit_equal"] for n, r in results["filters"].items()
+                    if n.startswith("rotorfusion")) else 1
+
+
+def _stats(counts: list[int]) -> dict[str, Any]:
+    return {"mean": float(np.mean(counts)), "min": int(min(counts)), "max": int(max(counts)),
+            "updates": len(counts)}
+
+
+def measure(steady_from: int = STEADY_FROM, samples: int | None = None, *,
+            quick: bool = False) -> dict[str, Any]:
+    """Build, run, trace and score every filter; the results as ``mcu.json`` holds them."""
     from rotorfusion.io.broad import load_broad
 
+    t0 = time.monotonic()
+    n_trace = steady_from + COUNTED
+    if steady_from < STARTUP_FROM + COUNTED:
+        raise ValueError(f"steady_from must be at least {STARTUP_FROM + COUNTED}")
+    samples = n_trace if samples is None else samples
+    steady = range(steady_from, n_trace)
     rec = load_broad(BROAD)
     trials = [load_broad(p) for p in sorted(BROAD_DIR.glob("*.hdf5"))]
     groups = list(dict.fromkeys(t.meta.get("group", "") for t in trials))
@@ -286,57 +454,74 @@ def main(argv: list[str] | None = None) -> int:
     extract_peers()
     (BUILD / "run").mkdir(exist_ok=True)
     (BUILD / "trace").mkdir(exist_ok=True)
-    write_data(BUILD / "run" / "data.h", rec, START, args.samples)
-    write_data(BUILD / "trace" / "data.h", rec, START, TRACE_SAMPLES)
+    write_data(BUILD / "run" / "data.h", rec, START, samples)
+    write_data(BUILD / "trace" / "data.h", rec, START, n_trace)
     out = BUILD / "obj"
     out.mkdir(exist_ok=True)
     none = dict(src=[MCU / "adapters" / "none.c"], inc=[], defs=[], cxx=False)
     base = size(build_arm("none", none, BUILD / "run", out))
     _, base_stack = qemu_output(build_arm("none", none, BUILD / "run", out))
     results: dict[str, Any] = {"flags": " ".join(ARM_FLAGS), "host_flags": " ".join(HOST_FLAGS),
-                               "excerpt": [START, args.samples], "trials": len(trials),
+                               "excerpt": [START, samples], "rate_hz": float(rec.rate),
+                               "steady": [steady_from, COUNTED],
+                               "startup": [STARTUP_FROM, COUNTED], "trials": len(trials),
                                "group_trials": {g: sum(t.meta.get("group") == g for t in trials)
                                                 for g in groups},
                                "filters": {}}
-    for name, f in filters(args.quick).items():
-        elf = build_arm(name, f, BUILD / "run", out)
-        mcu_lines, stack = qemu_output(elf)
-        host = build_host(name, f, BUILD / "run", out, MCU / "harness.c")
-        host_lines = _run([host]).stdout.splitlines()
-        same = sum(a == b for a, b in zip(mcu_lines, host_lines, strict=False))
-        counts, per_function = qemu_count(build_arm(name + "_trace", f, BUILD / "trace", out),
-                                          BUILD / f"{name}.trace", skip=TRACE_FROM)
-        counts = counts[TRACE_FROM:]
-        # where the instructions go: the same build with the kernel functions not inlined
-        # (each then costs its call and return too), per function and update
-        parts = None
-        if name.startswith("rotorfusion") and not args.quick:
-            g = dict(f, defs=[*f["defs"], "-DRF_INLINE=__attribute__((noinline))"])
-            parts = qemu_count(build_arm(name + "_parts", g, BUILD / "trace", out),
-                               BUILD / f"{name}_parts.trace", skip=TRACE_FROM)[1]
-        sz = size(elf)
-        host_stream = build_host(name, f, BUILD / "run", out, MCU / "host_stream.c")
-        acc = {t.name: accuracy(host_stream, t, f["frame"]) for t in trials}
-        results["filters"][name] = {
-            "what": f["what"], "samples": len(mcu_lines), "bit_equal_samples": same,
-            "bit_equal": same == len(mcu_lines) == len(host_lines) == args.samples,
-            "instructions": {"mean": float(np.mean(counts)), "min": int(min(counts)),
-                             "max": int(max(counts)), "updates": len(counts)},
-            "flash_bytes": sz["text"] + sz["data"] - base["text"] - base["data"],
-            "ram_bytes": sz["data"] + sz["bss"] - base["data"] - base["bss"],
-            "stack_bytes": stack - base_stack, "per_function": per_function,
-            "per_function_noinline": parts, "broad_host": acc,
-            "broad_mean": _mean(acc.values()),
-            "broad_groups": {g: _mean(acc[t.name] for t in trials if t.meta.get("group") == g)
-                             for g in groups},
-        }
-        print(name, json.dumps(results["filters"][name]))
-    if not args.no_write:
-        RESULTS.mkdir(parents=True, exist_ok=True)
-        (RESULTS / "mcu.json").write_text(json.dumps(results, indent=1) + "\n")
-        (RESULTS / "mcu.md").write_text(markdown(results))
-    return 0 if all(r["bit_equal"] for n, r in results["filters"].items()
-                    if n.startswith("rotorfusion")) else 1
+    second = round(float(rec.rate))
+    todo = filters(quick)
+    elfs = {name: build_arm(name, f, BUILD / "run", out) for name, f in todo.items()}
+    # the traced builds: the run's (when it is the traced excerpt), and, for rotorfusion, the
+    # same with the kernel functions not inlined (each then costs its call and return too),
+    # to see where the instructions go, per function and update
+    traced = {name: elfs[name] if samples == n_trace
+              else build_arm(name + "_trace", f, BUILD / "trace", out) for name, f in todo.items()}
+    if not quick:
+        for name, f in todo.items():
+            if name.startswith("rotorfusion"):
+                noinline = dict(f, defs=[*f["defs"], "-DRF_INLINE=__attribute__((noinline))"])
+                traced[name + "_parts"] = build_arm(name + "_parts", noinline, BUILD / "trace",
+                                                    out)
+    # the traces run beside the rest, two at a time, the longest (vqf's, last) first
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        trace = {k: pool.submit(qemu_count, e, steady) for k, e in reversed(traced.items())}
+        for name, f in todo.items():
+            t1 = time.monotonic()
+            elf = elfs[name]
+            mcu_lines, stack = qemu_output(elf)
+            host = build_host(name, f, BUILD / "run", out, MCU / "harness.c")
+            host_lines = _run([host]).stdout.splitlines()
+            same = sum(a == b for a, b in zip(mcu_lines, host_lines, strict=False))
+            sz = size(elf)
+            host_stream = build_host(name, f, BUILD / "run", out, MCU / "host_stream.c")
+            acc = {t.name: accuracy(host_stream, t, f["frame"]) for t in trials}
+            counts, pcs = trace[name].result()
+            if len(counts) != n_trace:
+                raise RuntimeError(f"{name}: {len(counts)} updates traced, not {n_trace}")
+            parts = None
+            if name + "_parts" in trace:
+                parts = per_function(traced[name + "_parts"], trace[name + "_parts"].result()[1],
+                                     len(steady))
+            results["filters"][name] = {
+                "what": f["what"], "samples": len(mcu_lines), "bit_equal_samples": same,
+                "bit_equal": same == len(mcu_lines) == len(host_lines) == samples,
+                "instructions": _stats(counts[steady_from:]),
+                "instructions_startup": _stats(counts[STARTUP_FROM:STARTUP_FROM + COUNTED]),
+                # the mean of each second of the trace: where the start-up code stops
+                "instructions_by_second": [float(np.mean(counts[i:i + second]))
+                                           for i in range(0, n_trace, second)],
+                "flash_bytes": sz["text"] + sz["data"] - base["text"] - base["data"],
+                "ram_bytes": sz["data"] + sz["bss"] - base["data"] - base["bss"],
+                "stack_bytes": stack - base_stack,
+                "per_function": per_function(traced[name], pcs, len(steady)),
+                "per_function_noinline": parts, "broad_host": acc,
+                "broad_mean": _mean(acc.values()),
+                "broad_groups": {g: _mean(acc[t.name] for t in trials if t.meta.get("group") == g)
+                                 for g in groups},
+            }
+            print(name, f"{time.monotonic() - t1:.1f} s", json.dumps(results["filters"][name]))
+    print(f"total {time.monotonic() - t0:.1f} s")
+    return results
 
 
 def _targets(fl: dict[str, Any], fusion: float | None) -> list[str]:
@@ -397,6 +582,8 @@ def _bits(r: dict[str, Any]) -> str:
 def markdown(res: dict[str, Any]) -> str:
     fl = res["filters"]
     fusion = fl.get("fusion", {}).get("instructions", {}).get("mean")
+    start, rate = res["excerpt"][0], res["rate_hz"]
+    (s0, n), (u0, _) = res["steady"], res["startup"]
     lines = [
         "# rotorfusion on a Cortex-M4F (QEMU mps2-an386), beside Fusion and vqf",
         "",
@@ -410,9 +597,22 @@ def markdown(res: dict[str, Any]) -> str:
         "comparison, generic (the switches read from the coefficients: any configuration).",
         "",
         f"Instructions: executed per update (`filt_update`: the filter's update call and the "
-        f"adapter's few instructions around it), counted exactly in QEMU's `-singlestep -d "
-        f"exec,nochain` trace over {TRACE_SAMPLES - TRACE_FROM} updates of BROAD trial 02 from "
-        f"sample {res['excerpt'][0] + TRACE_FROM} (after {TRACE_FROM} start-up updates). Flash: "
+        "adapter's few instructions around it), counted exactly, one by one, in QEMU's "
+        "`-singlestep -d exec,nochain` log of a run over the excerpt of BROAD trial 02 that "
+        f"starts at sample {start:,} with a freshly initialised filter (the log is read from a "
+        "named pipe as QEMU writes it, and not stored). **The figure is the steady state**: "
+        f"the {n} updates {s0:,}–{s0 + n - 1:,} of that run (samples {start + s0:,}–"
+        f"{start + s0 + n - 1:,}, {s0 / rate:.2f}–{(s0 + n) / rate:.2f} s after the start at "
+        f"{rate:.1f} Hz), counted alike for every filter. By then every filter's start-up code "
+        "has run its course: rotorfusion's defaults average the inclination for their first "
+        "2 s and the heading for 4 s, and take their first magnetic reference after 5 s; "
+        "Fusion ramps its gain down over its first 3 s; vqf averages its low-pass filters' "
+        "first 3 s and (`VQF`) takes its first magnetic reference after 5 s. (Still running "
+        "then: vqf's floor of 1/N on its magnetic gain, until 9 s — one comparison and one "
+        "division per update.) The start-up column counts updates "
+        f"{u0}–{u0 + n - 1} (the first {u0} left out: one-off initialisation), where every "
+        "filter is still starting; the table *Instructions per update, second by second*, below, "
+        "shows where each filter's start-up ends. Flash: "
         "text+data of the firmware minus that of the same harness without a filter (libm and "
         "libgcc routines the filter pulls in included). RAM: its data+bss (the filter objects, "
         "static) and the stack depth beyond the harness's own (painted stack). Accuracy: the "
@@ -420,18 +620,20 @@ def markdown(res: dict[str, Any]) -> str:
         f"{res['trials']} BROAD developer trials in `/work/shared/data/broad/`, RMSE in degrees "
         "(`rotorfusion.metrics.rmse`), the plain mean over the trials (BROAD's average). "
         "`bit-equal`: every output float of the "
-        f"{res['excerpt'][1]}-sample excerpt on the emulated chip equals the host build's.",
+        f"{res['excerpt'][1]:,}-sample excerpt on the emulated chip equals the host build's.",
         "",
-        f"| filter | instructions / update (mean, min–max) | vs Fusion | flash, B | RAM static + "
-        f"stack, B | BROAD mean total RMSE ({res['trials']} trials), ° | heading / inclination, ° "
-        "| bit-equal to host |",
-        "|---|---|---:|---|---|---|---|---|",
+        f"| filter | instructions / update, steady state (updates {s0:,}–{s0 + n - 1:,}: mean, "
+        f"min–max) | vs Fusion | start-up (updates {u0}–{u0 + n - 1}: mean, min–max) | flash, B "
+        f"| RAM static + stack, B | BROAD mean total RMSE ({res['trials']} trials), ° | "
+        "heading / inclination, ° | bit-equal to host |",
+        "|---|---|---:|---|---|---|---|---|---|",
     ]
     for r in fl.values():
-        ins, acc = r["instructions"], r["broad_mean"]
+        ins, up, acc = r["instructions"], r["instructions_startup"], r["broad_mean"]
         ratio = f"{ins['mean'] / fusion:.2f}×" if fusion else "–"
         lines.append(
             f"| {r['what']} | {ins['mean']:,.0f} ({ins['min']:,}–{ins['max']:,}) | {ratio} | "
+            f"{up['mean']:,.0f} ({up['min']:,}–{up['max']:,}) | "
             f"{r['flash_bytes']:,} | {r['ram_bytes']:,} + {r['stack_bytes']:,} | "
             f"{acc['total_deg']:.2f} | {acc['heading_deg']:.2f} / {acc['inclination_deg']:.2f} | "
             f"{_bits(r)} |")
@@ -450,8 +652,22 @@ def markdown(res: dict[str, Any]) -> str:
     for t in next(iter(fl.values()))["broad_host"] if fl else []:
         lines.append(f"| {t} | " + " | ".join(f"{fl[n]['broad_host'][t]['total_deg']:.2f}"
                                              for n in names) + " |")
+    by_second = [r["instructions_by_second"] for r in fl.values()]
+    if by_second:
+        secs = max(map(len, by_second))
+        total = s0 + n
+        heads = [f"{i}–{min(i + 1, total / rate):.3g} s" for i in range(secs)]
+        lines += ["", "## Instructions per update, second by second", "",
+                  f"The mean over each second of the traced run ({round(rate)} updates; the "
+                  f"last one ends with the steady-state updates, at update {total:,}): where "
+                  "each filter's start-up code stops.", "",
+                  "| filter | " + " | ".join(heads) + " |", "|---|" + "---:|" * secs]
+        for r in fl.values():
+            lines.append(f"| {r['what']} | " + " | ".join(
+                f"{v:,.0f}" for v in r["instructions_by_second"]) + " |")
     lines += ["", "## Where the instructions go", "",
-              "Mean instructions per update in each function of the traced build (the kernel "
+              f"Mean instructions per steady-state update (updates {s0:,}–{s0 + n - 1:,}) in "
+              "each function of the traced build (the kernel "
               "functions are inlined into `rf_step`; what remains apart are libm/libgcc routines "
               "and the adapter), and, in the second table, of the same build compiled "
               "with `-DRF_INLINE=__attribute__((noinline))` so that each kernel function of "
