@@ -564,7 +564,10 @@ def _targets(fl: dict[str, Any], fusion: float | None) -> list[str]:
                   "hard-iron fit, rest detection and the bias integral) are more than 2× "
                   "Fusion. Reaching the targets needs a cheaper kernel (fewer per-sample "
                   "checks in the paper preset, or a preset without the hard-iron fit), a "
-                  "change of `filters/kernel.py`, not of the generator."]
+                  "change of `filters/kernel.py`, not of the generator. By source line "
+                  "(`python tools/mcu_lines.py NAME`, e.g. `rotorfusion_paper`), about 130 of "
+                  "the paper preset's instructions are the checks that make a bad sample "
+                  "harmless (docs/embedded.md lists them)."]
     return lines
 
 
