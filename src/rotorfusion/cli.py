@@ -1,7 +1,9 @@
 """The ``rotorfusion`` command line.
 
 Each sub-command lives in its own module, which provides ``add_parser(subparsers)``; the parser
-it adds sets ``func``, called with the parsed arguments and returning the exit status. Errors
+it adds sets ``func``, called with the parsed arguments and returning the exit status. Only the
+module of the command that runs is imported (``rotorfusion run`` does not load the evaluation and
+the peer filters); ``--help`` and a mistyped command import them all. Errors
 that the user can fix are :class:`~rotorfusion.errors.CliError` (a leaf module, so the
 sub-commands import it without importing this one): one clear line on stderr and exit status 2.
 """
@@ -9,18 +11,19 @@ sub-commands import it without importing this one): one clear line on stderr and
 from __future__ import annotations
 
 import argparse
+import importlib
 import signal
 import sys
 from collections.abc import Sequence
+from types import ModuleType
 
-from . import batch_cli, evaluation, reproduce, run_cli
 from .errors import CliError
 
 __all__ = ["CliError", "main"]
 
 
-def build_parser() -> argparse.ArgumentParser:
-    """The argument parser with every sub-command."""
+def build_parser(command: str | None = None) -> argparse.ArgumentParser:
+    """The argument parser with every sub-command, or with ``command``'s module's only."""
     from . import __version__
 
     parser = argparse.ArgumentParser(
@@ -30,13 +33,19 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"rotorfusion {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    # One line per sub-command module (keep in this order in --help).
-    for module in _COMMAND_MODULES:
-        module.add_parser(sub)
+    names = dict.fromkeys(_COMMANDS.values()) if command is None else (_COMMANDS[command],)
+    for name in names:
+        _command_module(name).add_parser(sub)
     return parser
 
 
-_COMMAND_MODULES = (evaluation, run_cli, batch_cli, reproduce)  # each: add_parser(subparsers)
+#: sub-command → the module that adds it (``add_parser(subparsers)``), in the order of --help
+_COMMANDS = {"evaluate": "evaluation", "run": "run_cli", "stream": "run_cli", "batch": "batch_cli",
+             "reproduce": "reproduce"}
+
+
+def _command_module(name: str) -> ModuleType:
+    return importlib.import_module(f".{name}", __package__)
 
 
 class _Terminated(KeyboardInterrupt):
@@ -72,7 +81,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     removed (outputs are written to a temporary file and renamed only when complete), one line
     on stderr, exit status 128 + the signal number (130 for Ctrl-C).
     """
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    # (the top-level parser has options only before the command: the first word names it)
+    parser = build_parser(argv[0] if argv and argv[0] in _COMMANDS else None)
     args = parser.parse_args(argv)
     old = _catch_termination()
     try:
