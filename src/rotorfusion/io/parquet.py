@@ -92,9 +92,9 @@ def read_parquet(
     groups = [columns.gyr, columns.acc, *((columns.mag,) if columns.mag is not None else ()),
               *(((columns.time,),) if rate is None else ()),
               *((columns.ref,) if columns.ref is not None else ())]
-    # one quantity at a time, each into its own array: only its columns are ever in pyarrow's
-    # memory, and each number is copied once
-    parts = [_read_group(pf, names, list(g), n, src) for g in groups]
+    # every needed column in one read (pyarrow decodes them in parallel), then each quantity
+    # copied into its own array, each column freed once copied
+    parts = _read_groups(pf, names, [list(g) for g in groups], n, src)
     mov = None
     if columns.movement is not None:
         mov = np.asarray(_read_table(pf, [names[columns.movement]], src).column(0)
@@ -115,24 +115,36 @@ def _read_table(pf: Any, names: list[str], src: str) -> Any:
         raise ValueError(f"{src}: not a readable Parquet file ({exc})") from None
 
 
-def _read_group(pf: Any, names: list[str], idx: list[int], n: int, src: str) -> np.ndarray:
-    """The columns ``idx`` of a Parquet file as one C-contiguous (n, len(idx)) float64 array."""
-    table = _read_table(pf, [names[c] for c in idx], src)
+def _read_groups(pf: Any, names: list[str], groups: list[list[int]], n: int,
+                 src: str) -> list[np.ndarray]:
+    """The column groups ``groups`` of a Parquet file, each as one C-contiguous (n, len(group))
+    float64 array."""
+    wanted = list(dict.fromkeys(names[c] for g in groups for c in g))
+    table = _read_table(pf, wanted, src)
     if table.num_rows != n:
         raise ValueError(f"{src}: not a readable Parquet file (its metadata says {n} rows, its "
                          f"columns hold {table.num_rows})")
-    out = np.empty((n, len(idx)))
-    for j, c in enumerate(idx):
-        col = table.column(j)
-        try:
-            at = 0
-            for chunk in col.chunks:
-                k = len(chunk)
-                out[at:at + k, j] = chunk.to_numpy(zero_copy_only=False)
-                at += k
-        except (TypeError, ValueError, ArithmeticError):
-            raise ValueError(f"{src}: column {names[c]!r} does not hold numbers ({col.type})") from None
-    return out
+    cols = {name: table.column(i) for i, name in enumerate(wanted)}
+    del table
+    left = {name: sum(names[c] == name for g in groups for c in g) for name in wanted}
+    parts = []
+    for idx in groups:
+        out = np.empty((n, len(idx)))
+        for j, c in enumerate(idx):
+            col = cols[names[c]]
+            try:
+                at = 0
+                for chunk in col.chunks:
+                    k = len(chunk)
+                    out[at:at + k, j] = chunk.to_numpy(zero_copy_only=False)
+                    at += k
+            except (TypeError, ValueError, ArithmeticError):
+                raise ValueError(f"{src}: column {names[c]!r} does not hold numbers ({col.type})") from None
+            left[names[c]] -= 1
+            if not left[names[c]]:
+                del cols[names[c]], col  # (its memory back to pyarrow's pool)
+        parts.append(out)
+    return parts
 
 
 def write_parquet(path: str | os.PathLike[str], columns: Mapping[str, Any], *,
