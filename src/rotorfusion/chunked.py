@@ -549,10 +549,13 @@ class OutputWriter:
         import pyarrow as pa
         import pyarrow.parquet as pq
 
+        from .io.parquet import dictionary_columns
+
         whole = pa.concat_tables(self._pending)
         group, rest = whole.slice(0, rows), whole.slice(rows)
         if self._pq is None:
-            self._pq = pq.ParquetWriter(self.f, group.schema)
+            self._pq = pq.ParquetWriter(self.f, group.schema,
+                                        use_dictionary=dictionary_columns(group.schema))
             # (row groups encoded and written by a worker thread while the next rows are fused)
             self._pool = ThreadPoolExecutor(1, thread_name_prefix="rotorfusion-write")
         self._wait()  # one row group in flight, in order

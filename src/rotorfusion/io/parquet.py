@@ -19,7 +19,7 @@ from .columns import find_columns
 from .recording import Recording
 from .stream import release_memory
 
-__all__ = ["read_parquet", "write_parquet"]
+__all__ = ["dictionary_columns", "read_parquet", "write_parquet"]
 
 
 def _pyarrow() -> Any:
@@ -147,6 +147,18 @@ def _read_groups(pf: Any, names: list[str], groups: list[list[int]], n: int,
     return parts
 
 
+def dictionary_columns(schema: Any) -> list[str]:
+    """The columns of a pyarrow ``schema`` worth dictionary encoding: all but the floats.
+
+    Floats (times, quaternions, angles) hardly ever repeat: pyarrow would build a dictionary of
+    each column chunk's first megabyte of values only to fall back to plain encoding, which costs
+    more time than the filter (benchmarks/results/io.md) and makes the file larger.
+    """
+    import pyarrow.types as pt
+
+    return [f.name for f in schema if not pt.is_floating(f.type)]
+
+
 def write_parquet(path: str | os.PathLike[str], columns: Mapping[str, Any], *,
                   row_group_size: int | None = None) -> None:
     """Write equally long 1-D columns to a Parquet file, atomically (as :func:`write_csv`).
@@ -155,7 +167,8 @@ def write_parquet(path: str | os.PathLike[str], columns: Mapping[str, Any], *,
     ----------
     path : str or path-like
     columns : mapping of str to array_like (N,)
-        Floats stay float64, booleans stay booleans, integers int64.
+        Floats stay float64, booleans stay booleans, integers int64. Only the columns that are
+        not floats are dictionary encoded (:func:`dictionary_columns`).
     row_group_size : int, optional
         Rows per row group (pyarrow's default: about a million).
 
@@ -177,4 +190,5 @@ def write_parquet(path: str | os.PathLike[str], columns: Mapping[str, Any], *,
         raise ValueError(f"columns must have equal lengths, got { {k: len(a) for k, a in arrays.items()} }")
     table = pa.table(arrays)
     with atomic_output(path, "wb") as f:
-        pq.write_table(table, f, row_group_size=row_group_size)
+        pq.write_table(table, f, row_group_size=row_group_size,
+                       use_dictionary=dictionary_columns(table.schema))
