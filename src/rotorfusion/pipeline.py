@@ -134,7 +134,8 @@ def process_file(src: Any, out: str | os.PathLike[str], options: RunOptions) -> 
 
     A large input (or ``options.chunk_rows``) is streamed in chunks (:mod:`rotorfusion.chunked`);
     otherwise it is read whole, and a ``.csv`` or ``.parquet`` output is fused and written
-    131,072 rows at a time (:func:`rotorfusion.chunked.fuse_and_write`: the same bytes).
+    131,072 rows at a time (:func:`rotorfusion.chunked.fuse_and_write`: the same bytes), for a
+    Parquet input while the file is still being read (:mod:`rotorfusion.overlap`).
 
     Parameters
     ----------
@@ -153,7 +154,7 @@ def process_file(src: Any, out: str | os.PathLike[str], options: RunOptions) -> 
     ValueError, OSError, ModuleNotFoundError
         What reading, fusing or writing raise (a damaged file, units the data cannot settle).
     """
-    from . import chunked
+    from . import chunked, overlap
     from .io import read_recording
     from .io.recording import fuse_recording
 
@@ -161,6 +162,13 @@ def process_file(src: Any, out: str | os.PathLike[str], options: RunOptions) -> 
         return chunked.process_chunked(src, out, options,
                                        chunk_rows=options.chunk_rows or chunked.CHUNK_ROWS)
     t0 = time.perf_counter()
+    if overlap.can_overlap(src, out, options):  # (a Parquet file: fused while it is read)
+        try:
+            rec, rows, flagged = overlap.fuse_while_reading(src, out, options)
+        except overlap.FuseError as exc:
+            raise exc.error from None
+        return RunSummary(rows=len(rec) if rows is None else rows, flagged=flagged,
+                          notes=tuple(rec.meta.get("notes", ())), seconds=time.perf_counter() - t0)
     rec = read_recording(src, **{k: v for k, v in options.reader.items() if v is not None},
                          frame=options.frame)
     if len(rec) == 0:

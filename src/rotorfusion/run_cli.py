@@ -29,7 +29,7 @@ import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 
@@ -338,22 +338,42 @@ def _run(args: argparse.Namespace) -> int:
 
         if importlib.util.find_spec("matplotlib") is None:
             raise CliError("--plot needs matplotlib: pip install rotorfusion[plot]")
+    from . import chunked, overlap
+    from .pipeline import RunOptions
+
     params = _params(args, offline=args.offline)
     options = _reader_options(args)
     if _chunked(args, src, out, plot, options):
         return 0
+    opts = RunOptions(reader=options, params=params, frame=args.frame, offline=args.offline,
+                      euler=args.euler)
     is_csv = isinstance(src, Path) and src.suffix.lower() in (".csv", ".tsv", ".txt")
     bar_ok = not args.quiet and hasattr(sys.stderr, "isatty") and sys.stderr.isatty()
     lines = _count_lines(src) if bar_ok and is_csv else 0
+    rec = None
     try:
-        with _progress(lines, "reading", bar_ok and lines > PROGRESS_MIN_ROWS) as update:
-            rec = read_recording(src, **options, frame=args.frame, progress=update)
+        if plot is None and overlap.can_overlap(src, out, opts):
+            # (a Parquet file, fused while it is read; with a reference only read)
+            n = chunked.estimated_rows(src)
+            with _progress(n, "writing", bar_ok and n > PROGRESS_MIN_ROWS) as update:
+                rec, written, flagged = overlap.fuse_while_reading(src, out, opts, progress=update,
+                                                                   reference=False)
+            if written is not None:
+                _recording_notes(rec, args)
+                _note(f"wrote {out}: {written} rows, {written - flagged} valid", args.quiet)
+                return 0
+        else:
+            with _progress(lines, "reading", bar_ok and lines > PROGRESS_MIN_ROWS) as update:
+                rec = read_recording(src, **options, frame=args.frame, progress=update)
+    except overlap.FuseError as exc:
+        _fuse_failed(exc.error, rec_source=str(src), out=out)
     except FileNotFoundError:
         raise CliError(f"{src}: no such file") from None
     except (ModuleNotFoundError, ValueError) as exc:
         raise CliError(str(exc)) from None
     except OSError as exc:
         raise CliError(f"cannot read {src}: {exc.strerror or exc}") from None
+    assert rec is not None
     if len(rec) == 0:
         raise CliError(f"{src}: the recording has no samples")
     if plot is None and rec.ref_quat is None and not args.offline and \
@@ -406,13 +426,18 @@ def _fuse_and_write(args: argparse.Namespace, rec: Any, out: Path, params: Any, 
     try:
         with _progress(n, "writing", bar_ok and n > PROGRESS_MIN_ROWS) as update:
             rows, flagged = chunked.fuse_and_write(rec, out, opts, progress=update)
-    except ValueError as exc:
-        raise CliError(f"{rec.meta.get('source', rec.name)}: {exc}") from None
-    except OSError as exc:
-        raise CliError(f"cannot write {out}: {exc.strerror or exc}") from None
+    except (ValueError, OSError) as exc:
+        _fuse_failed(exc, rec_source=str(rec.meta.get("source", rec.name)), out=out)
     _recording_notes(rec, args)
     _note(f"wrote {out}: {rows} rows, {rows - flagged} valid", args.quiet)
     return 0
+
+
+def _fuse_failed(exc: BaseException, *, rec_source: str, out: Path) -> NoReturn:
+    """The error of fusing (a ValueError) or of writing the output (an OSError)."""
+    if isinstance(exc, OSError):
+        raise CliError(f"cannot write {out}: {exc.strerror or exc}") from None
+    raise CliError(f"{rec_source}: {exc}") from None
 
 
 def _chunked(args: argparse.Namespace, src: Any, out: Path, plot: Path | None,

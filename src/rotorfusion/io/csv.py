@@ -441,13 +441,15 @@ def read_csv(
 def build_recording(data: np.ndarray | Sequence[np.ndarray], line_arr: np.ndarray,
                     names: Sequence[str], columns: Columns, mov: np.ndarray | None, *, src: str,
                     rate: float | None, frame: Frame | str, notes: list[str], meta: dict[str, Any],
-                    given: Mapping[str, str | None]) -> Recording:
+                    given: Mapping[str, str | None],
+                    on_units: Callable[[Mapping[str, str | None]], object] | None = None) -> Recording:
     """A Recording from a parsed table: held rows marked, units found, converted to SI.
 
     ``data`` holds, in this order, the gyr, acc, (mag), (time, unless ``rate``), (ref) columns
     of ``columns`` as read: one (N, k) table (left as it is), or one C-contiguous array per
     quantity ((N, 3), (N, 1) for the time, (N, 4)), which are converted in place and become the
     Recording's arrays (no copies). ``line_arr`` is the source line (or row number) of each row.
+    ``on_units``, if given, is called with the units found, before any array is converted.
     The readers of CSV, Parquet and NPZ share it.
     """
     read_time = rate is None
@@ -477,6 +479,8 @@ def build_recording(data: np.ndarray | Sequence[np.ndarray], line_arr: np.ndarra
                           rate=rate, given=dict(given), stated=columns.suffix_units)
     units = report.units
     notes.extend(report.notes)
+    if on_units is not None:
+        on_units(units)
     with np.errstate(over="ignore", invalid="ignore"):  # a finite reading too large becomes inf
         g = _scaled(g_raw, GYR_UNITS[units["gyr"]], owned)  # type: ignore[index]
         a = _scaled(a_raw, ACC_UNITS[units["acc"]], owned)  # type: ignore[index]

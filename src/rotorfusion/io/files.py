@@ -8,8 +8,9 @@ one recording of per-sensor files (:func:`rotorfusion.io.merge.read_sensor_files
 from __future__ import annotations
 
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
+from typing import Any
 
 from ..conventions import Frame
 from .csv import read_csv
@@ -17,7 +18,7 @@ from .npz import read_npz
 from .recording import Recording
 
 __all__ = ["COMPRESSION_SUFFIXES", "CSV_SUFFIXES", "HDF5_SUFFIXES", "NPZ_SUFFIXES", "PARQUET_SUFFIXES",
-           "read_recording"]
+           "parquet_arguments", "read_recording"]
 
 CSV_SUFFIXES = (".csv", ".tsv", ".txt")
 COMPRESSION_SUFFIXES = (".gz", ".bz2", ".xz")
@@ -122,11 +123,7 @@ decimal, progress
     if suffix in PARQUET_SUFFIXES:
         from .parquet import read_parquet
 
-        refuse(("gyr", "acc", "mag", "time", "ref", "gyr_unit", "acc_unit", "mag_unit", "time_unit",
-                "rate"), "Parquet")
-        return read_parquet(p, no_mag=no_mag, frame=Frame.ENU if frame is None else frame,
-                            **{k: v for k, v in csv_options.items()
-                               if k not in ("delimiter", "decimal")})  # type: ignore[arg-type]
+        return read_parquet(p, **parquet_arguments(p, given, no_mag=no_mag, frame=frame))
     if suffix in NPZ_SUFFIXES:
         refuse(("gyr_unit", "acc_unit", "time_unit", "rate"), "NPZ")
         return read_npz(p, gyr_unit=gyr_unit, acc_unit=acc_unit, time_unit=time_unit, rate=rate,
@@ -143,3 +140,19 @@ decimal, progress
         return rec
     known = ", ".join((*CSV_SUFFIXES, *NPZ_SUFFIXES, *PARQUET_SUFFIXES, *HDF5_SUFFIXES, ".zip"))
     raise ValueError(f"{p.name}: unknown file type {suffix or '(no suffix)'!r}; expected one of {known}")
+
+
+def parquet_arguments(p: Path, given: Mapping[str, Any], *, no_mag: bool = False,
+                      frame: Frame | str | None = None) -> dict[str, Any]:
+    """The keyword arguments of :func:`~rotorfusion.io.parquet.read_parquet` (and
+    ``open_parquet``) for :func:`read_recording`'s options ``given`` (None: not given);
+    ValueError naming the options that do not apply to a Parquet file."""
+    bad = [k for k, v in given.items() if v is not None and k not in _PARQUET_OPTIONS]
+    if bad:
+        raise ValueError(f"{p.name}: the option(s) {', '.join(bad)} do not apply to Parquet files")
+    return {**{k: given.get(k) for k in _PARQUET_OPTIONS}, "no_mag": no_mag,
+            "frame": Frame.ENU if frame is None else frame}
+
+
+_PARQUET_OPTIONS = ("gyr", "acc", "mag", "time", "ref", "gyr_unit", "acc_unit", "mag_unit", "time_unit",
+                    "rate")

@@ -7,19 +7,24 @@ Parquet keeps float64 bit for bit and reads a large recording many times faster 
 
 from __future__ import annotations
 
+import dataclasses
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from typing import Any
 
 import numpy as np
 
 from ..conventions import Frame
 from ._atomic import atomic_output
-from .columns import find_columns
+from .columns import Columns, find_columns
 from .recording import Recording
 from .stream import release_memory
 
-__all__ = ["dictionary_columns", "read_parquet", "write_parquet"]
+__all__ = ["BATCH_ROWS", "ParquetInput", "dictionary_columns", "open_parquet", "read_parquet",
+           "write_parquet"]
+
+#: Rows decoded at a time by :func:`read_parquet`.
+BATCH_ROWS = 1 << 16
 
 
 def _pyarrow() -> Any:
@@ -71,41 +76,130 @@ def read_parquet(
     ValueError
         An unreadable file, missing or non-numeric columns, units the data cannot settle.
     """
-    from .csv import CsvError, build_recording
+    return open_parquet(path, gyr=gyr, acc=acc, mag=mag, time=time, ref=ref, no_mag=no_mag,
+                        gyr_unit=gyr_unit, acc_unit=acc_unit, mag_unit=mag_unit,
+                        time_unit=time_unit, rate=rate, frame=frame).read(progress=progress)
+
+
+@dataclasses.dataclass
+class ParquetInput:
+    """A Parquet recording opened and its columns found, not yet read (:func:`open_parquet`).
+
+    ``groups`` are the column indices of each array :meth:`read` fills, in the order of
+    :func:`rotorfusion.io.csv.build_recording`: gyr, acc, (mag), (time, unless ``rate``), (ref).
+    """
+
+    pf: Any
+    src: str
+    names: list[str]
+    columns: Columns
+    groups: list[list[int]]
+    rows: int
+    rate: float | None
+    frame: Frame | str
+    given: dict[str, str | None]
+
+    def read(self, *, progress: Any = None,
+             on_rows: Callable[[list[np.ndarray], int], object] | None = None,
+             on_units: Callable[[Mapping[str, str | None]], object] | None = None) -> Recording:
+        """Read every row: the Recording of :func:`read_parquet`.
+
+        Parameters
+        ----------
+        progress : callable, optional
+            Called once with the number of rows read.
+        on_rows : callable, optional
+            Called as ``on_rows(parts, rows)`` each time more rows are in: ``parts`` are the
+            arrays being filled as read (one per group, unconverted), of which the first
+            ``rows`` rows are complete and do not change until ``on_units`` is called; for work
+            that overlaps the read (:mod:`rotorfusion.overlap`).
+        on_units : callable, optional
+            Called with the units found from the whole recording, before ``parts`` are
+            converted to SI units in place (they become the Recording's arrays).
+        """
+        from .csv import build_recording
+
+        n, src = self.rows, self.src
+        parts = [np.empty((n, len(g))) for g in self.groups]
+        mov = None
+        try:
+            for done in _fill(self.pf, self.names, self.groups, parts, src):
+                if on_rows is not None:
+                    on_rows(parts, done)
+            if self.columns.movement is not None:
+                mov = np.asarray(_read_table(self.pf, [self.names[self.columns.movement]], src)
+                                 .column(0).to_numpy(zero_copy_only=False)).astype(bool)
+        finally:
+            self.pf.close()
+        if progress is not None:
+            progress(n)
+        release_memory()
+        return build_recording(parts, np.arange(1, n + 1), self.names, self.columns, mov, src=src,
+                               rate=self.rate, frame=self.frame, notes=[],
+                               meta={"source": src, "format": "parquet"}, given=self.given,
+                               on_units=on_units)
+
+    def units_of(self, parts: Sequence[np.ndarray], rows: int) -> dict[str, str | None]:
+        """The units :meth:`read` would find (and give ``on_units``) for a recording of only
+        the first ``rows`` rows of ``parts`` (left as they are); ValueError where it fails."""
+        from .csv import build_recording
+
+        found: dict[str, str | None] = {}
+        build_recording([p[:rows].copy() for p in parts], np.arange(1, rows + 1), self.names,
+                        self.columns, None, src=self.src, rate=self.rate, frame=self.frame,
+                        notes=[], meta={"source": self.src, "format": "parquet"},
+                        given=self.given, on_units=found.update)
+        return found
+
+
+def open_parquet(
+    path: str | os.PathLike[str],
+    *,
+    gyr: str | Sequence[str] | None = None,
+    acc: str | Sequence[str] | None = None,
+    mag: str | Sequence[str] | None = None,
+    time: str | None = None,
+    ref: str | Sequence[str] | None = None,
+    no_mag: bool = False,
+    gyr_unit: str | None = None,
+    acc_unit: str | None = None,
+    mag_unit: str | None = None,
+    time_unit: str | None = None,
+    rate: float | None = None,
+    frame: Frame | str = Frame.ENU,
+) -> ParquetInput:
+    """Open a Parquet recording and find its columns (:func:`read_parquet` in two steps: this,
+    then :meth:`ParquetInput.read`). The arguments and errors are those of :func:`read_parquet`.
+    """
+    from .csv import CsvError
 
     _, pq = _pyarrow()
     src = str(path)
     if time is not None and rate is not None:
         raise ValueError("give either a time column or a rate, not both")
     try:
-        pf = pq.ParquetFile(path)
+        # (read through a 1 MB buffer, not pre-buffered: pre-buffering holds the bytes of a whole
+        # row group, as large as the arrays, beside them)
+        pf = pq.ParquetFile(path, pre_buffer=False, buffer_size=1 << 20)
         names = [str(n) for n in pf.schema_arrow.names]
     except Exception as exc:  # pyarrow raises its own ArrowInvalid, OSError …
         raise ValueError(f"{src}: not a readable Parquet file ({exc})") from None
-    columns = find_columns(names, gyr=gyr, acc=acc, mag=mag, time=time, ref=ref, no_mag=no_mag)
-    if columns.time is None and rate is None:
-        raise ValueError(f"{src}: no time column and no rate; name the time column (time=..., --time) "
-                         "or give the rate (rate=..., --rate)")
-    n = pf.metadata.num_rows
-    if n == 0:
-        raise CsvError(src, None, "no data rows")
+    try:
+        columns = find_columns(names, gyr=gyr, acc=acc, mag=mag, time=time, ref=ref, no_mag=no_mag)
+        if columns.time is None and rate is None:
+            raise ValueError(f"{src}: no time column and no rate; name the time column (time=..., "
+                             "--time) or give the rate (rate=..., --rate)")
+        n = pf.metadata.num_rows
+        if n == 0:
+            raise CsvError(src, None, "no data rows")
+    except BaseException:
+        pf.close()
+        raise
     groups = [columns.gyr, columns.acc, *((columns.mag,) if columns.mag is not None else ()),
               *(((columns.time,),) if rate is None else ()),
               *((columns.ref,) if columns.ref is not None else ())]
-    # every needed column in one read (pyarrow decodes them in parallel), then each quantity
-    # copied into its own array, each column freed once copied
-    parts = _read_groups(pf, names, [list(g) for g in groups], n, src)
-    mov = None
-    if columns.movement is not None:
-        mov = np.asarray(_read_table(pf, [names[columns.movement]], src).column(0)
-                         .to_numpy(zero_copy_only=False)).astype(bool)
-    if progress is not None:
-        progress(n)
-    release_memory()
-    return build_recording(parts, np.arange(1, n + 1), names, columns, mov, src=src, rate=rate,
-                           frame=frame, notes=[], meta={"source": src, "format": "parquet"},
-                           given={"gyr": gyr_unit, "acc": acc_unit, "mag": mag_unit,
-                                  "time": time_unit})
+    return ParquetInput(pf, src, names, columns, [list(g) for g in groups], n, rate, frame,
+                        {"gyr": gyr_unit, "acc": acc_unit, "mag": mag_unit, "time": time_unit})
 
 
 def _read_table(pf: Any, names: list[str], src: str) -> Any:
@@ -115,36 +209,42 @@ def _read_table(pf: Any, names: list[str], src: str) -> Any:
         raise ValueError(f"{src}: not a readable Parquet file ({exc})") from None
 
 
-def _read_groups(pf: Any, names: list[str], groups: list[list[int]], n: int,
-                 src: str) -> list[np.ndarray]:
-    """The column groups ``groups`` of a Parquet file, each as one C-contiguous (n, len(group))
-    float64 array."""
+def _fill(pf: Any, names: list[str], groups: list[list[int]], parts: list[np.ndarray],
+          src: str) -> Iterator[int]:
+    """Fill ``parts`` (one (N, len(group)) float64 array per group of column indices) batch by
+    batch, every needed column decoded at once (in parallel by pyarrow); yields the rows done."""
+    n = len(parts[0])
     wanted = list(dict.fromkeys(names[c] for g in groups for c in g))
-    table = _read_table(pf, wanted, src)
-    if table.num_rows != n:
+    at = {name: i for i, name in enumerate(wanted)}
+    rows = 0
+    try:
+        for batch in pf.iter_batches(batch_size=BATCH_ROWS, columns=wanted, use_threads=True):
+            k = batch.num_rows
+            if rows + k > n:
+                raise _Refused(f"{src}: not a readable Parquet file (its metadata says {n} rows, "
+                               "its columns hold more)")
+            for out, idx in zip(parts, groups, strict=True):
+                for j, c in enumerate(idx):
+                    col = batch.column(at[names[c]])
+                    try:
+                        out[rows:rows + k, j] = col.to_numpy(zero_copy_only=False)
+                    except (TypeError, ValueError, ArithmeticError):
+                        raise _Refused(f"{src}: column {names[c]!r} does not hold numbers "
+                                       f"({col.type})") from None
+            rows += k
+            yield rows
+    except _Refused as exc:
+        raise ValueError(str(exc)) from None
+    except Exception as exc:  # pyarrow's own errors: a damaged file
+        raise ValueError(f"{src}: not a readable Parquet file ({exc})") from None
+    if rows != n:
         raise ValueError(f"{src}: not a readable Parquet file (its metadata says {n} rows, its "
-                         f"columns hold {table.num_rows})")
-    cols = {name: table.column(i) for i, name in enumerate(wanted)}
-    del table
-    left = {name: sum(names[c] == name for g in groups for c in g) for name in wanted}
-    parts = []
-    for idx in groups:
-        out = np.empty((n, len(idx)))
-        for j, c in enumerate(idx):
-            col = cols[names[c]]
-            try:
-                at = 0
-                for chunk in col.chunks:
-                    k = len(chunk)
-                    out[at:at + k, j] = chunk.to_numpy(zero_copy_only=False)
-                    at += k
-            except (TypeError, ValueError, ArithmeticError):
-                raise ValueError(f"{src}: column {names[c]!r} does not hold numbers ({col.type})") from None
-            left[names[c]] -= 1
-            if not left[names[c]]:
-                del cols[names[c]], col  # (its memory back to pyarrow's pool)
-        parts.append(out)
-    return parts
+                         f"columns hold {rows})")
+
+
+class _Refused(Exception):
+    """What the batch loop finds wrong itself (raised out of it as a ValueError, its message
+    as it is)."""
 
 
 def dictionary_columns(schema: Any) -> list[str]:
