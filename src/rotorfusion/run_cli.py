@@ -83,6 +83,8 @@ def looks_like_deg_s(gyr: Any) -> bool:
     bool
     """
     g = np.asarray(gyr, dtype=float)
+    if g.size and max(float(g.max()), -float(g.min())) <= DEG_S_SUSPECT_RAD_S / 1.8:
+        return False  # (|g|² ≤ 3 (35 / 1.8)² < 35²: no row is over; NaN fails the test above)
     with np.errstate(invalid="ignore", over="ignore"):  # NaN rows; huge readings give inf
         # (|g|² against the square: one pass, no temporaries; a square that overflows is inf, over)
         over = np.einsum("...i,...i->...", g, g) > DEG_S_SUSPECT_RAD_S ** 2
