@@ -559,10 +559,16 @@ class OutputWriter:
             # (row groups encoded and written by a worker thread while the next rows are fused)
             self._pool = ThreadPoolExecutor(1, thread_name_prefix="rotorfusion-write")
         self._wait()  # one row group in flight, in order
-        self._texts.append(self._pool.submit(self._pq.write_table, group.combine_chunks(),  # type: ignore[union-attr]
-                                             row_group_size=rows))
+        self._texts.append(self._pool.submit(self._write_group, group.combine_chunks(), rows))  # type: ignore[union-attr]
         self._pending = [rest] if rest.num_rows else []
         self._have -= rows
+
+    def _write_group(self, group: Any, rows: int) -> None:
+        """One row group encoded and written (on the writer's thread), and sent on to the disk
+        at once: the fsync before the rename then waits for the last one only."""
+        self._pq.write_table(group, row_group_size=rows)
+        self.f.flush()
+        getattr(os, "fdatasync", os.fsync)(self.f.fileno())  # (no fdatasync on macOS, Windows)
 
     def __exit__(self, *exc: Any) -> None:
         import sys
