@@ -31,10 +31,12 @@ def motion() -> tuple[np.ndarray, ...]:
 
 def write(path: Path, t: np.ndarray | None, g: np.ndarray, a: np.ndarray, m: np.ndarray | None,
           suffix: str = "") -> Path:
+    """A Parquet recording; ``suffix`` ends the gyroscope's column names (a unit)."""
     cols = {} if t is None else {"time": t}
     for name, v in (("gyr", g), ("acc", a), ("mag", m)):
         if v is not None:
-            cols.update({f"{name}_{x}{suffix}": v[:, i] for i, x in enumerate("xyz")})
+            end = suffix if name == "gyr" else ""
+            cols.update({f"{name}_{x}{end}": v[:, i] for i, x in enumerate("xyz")})
     pq.write_table(pa.table(cols), path, row_group_size=100_000)
     return path
 
@@ -66,21 +68,29 @@ def whole_run(src: Path, out: Path, options: RunOptions) -> tuple[bytes, int]:
     return out.read_bytes(), flagged
 
 
-@pytest.mark.parametrize("case", ["timed", "held", "rate", "six_axis", "deg_s", "euler_csv"])
+@pytest.mark.parametrize("case", ["timed", "held", "rate", "six_axis", "euler_csv", "deg_s_given",
+                                  "deg_s_named", "deg_s_found", "g_found"])
 def test_fused_while_read_equals_whole_file_bytes(tmp_path: Path, motion: tuple[np.ndarray, ...],
                                                   case: str, kept: list[bool]) -> None:
     t, g, a, m = (x.copy() for x in motion)
     options = RunOptions(euler=case == "euler_csv")
+    suffix = ""
     if case == "held":  # repeated, backwards and non-finite times, some across chunk edges
         k = chunked.WRITE_ROWS
         t[[10, 11, k - 1, k, 2 * k + 5]] = t[[9, 9, k - 50, k - 2, 7]]
         t[[20, k + 1, 3 * k]] = [np.inf, np.nan, -np.inf]
     if case == "rate":
         options = RunOptions(reader={"rate": RATE})
-    if case == "deg_s":  # found from the data: converted (factors that are not 1)
+    if case.startswith("deg_s"):  # converted (a factor that is not 1)
         g = np.degrees(g)
+        if case == "deg_s_given":
+            options = RunOptions(reader={"gyr_unit": "deg/s"})
+        if case == "deg_s_named":
+            suffix = "_dps"  # (gyr_x_dps …)
+    if case == "g_found":
+        a = a / 9.80665
     src = write(tmp_path / "in.parquet", None if case == "rate" else t, g, a,
-                None if case == "six_axis" else m)
+                None if case == "six_axis" else m, suffix=suffix)
     out = tmp_path / ("o.csv" if case == "euler_csv" else "o.parquet")
     rec, rows, flagged = overlap.fuse_while_reading(src, out, options)
     assert rows == ROWS
@@ -88,55 +98,25 @@ def test_fused_while_read_equals_whole_file_bytes(tmp_path: Path, motion: tuple[
     assert out.read_bytes() == expected
     assert flagged == expected_flagged
     assert (flagged >= 8) if case == "held" else flagged == 0
-    assert kept == [True]
-    if case == "deg_s":
+    # (units found from the data, not SI: the thread's output dropped, fused after the read)
+    assert kept == [not case.endswith("_found")]
+    if case.startswith("deg_s"):
         assert rec.meta["units"]["gyr"] == "deg/s"
-        assert any("deg/s" in note for note in rec.meta["notes"])
+    if case.endswith("_found"):
+        assert any(" looks like " in note for note in rec.meta["notes"])
     assert not [p.name for p in tmp_path.iterdir() if p.name.startswith(".")]  # no temporary file
 
 
-def test_units_of_the_first_rows_that_are_not_the_whole_recordings(
-        tmp_path: Path, motion: tuple[np.ndarray, ...], monkeypatch: pytest.MonkeyPatch,
-        kept: list[bool]) -> None:
-    # the first chunk in g, the rest in m/s²: the whole recording's median says m/s², so what
-    # the thread fused in g is dropped and the recording fused again
-    t, g, a, m = (x.copy() for x in motion)
-    a[:chunked.WRITE_ROWS] /= 9.80665
-    src = write(tmp_path / "in.parquet", t, g, a, m)
-    started = []
-    orig = overlap._Ahead._fuse
-
-    def spy(self: overlap._Ahead, parts: list[np.ndarray], units: dict[str, str | None]) -> None:
-        started.append(units)
-        orig(self, parts, units)
-
-    monkeypatch.setattr(overlap._Ahead, "_fuse", spy)
-    rec, rows, _ = overlap.fuse_while_reading(src, tmp_path / "o.parquet", RunOptions())
-    assert [u["acc"] for u in started] == ["g"]
-    assert rec.meta["units"]["acc"] == "m/s2"
-    assert kept == [False]
-    assert rows == ROWS
-    assert (tmp_path / "o.parquet").read_bytes() == whole(src, tmp_path / "w.parquet", RunOptions())
-
-
-def test_units_the_first_rows_cannot_tell_are_found_from_the_whole_file(
-        tmp_path: Path, motion: tuple[np.ndarray, ...], kept: list[bool]) -> None:
-    # a still first chunk with steps of 0.5 (2 Hz in s, 2 kHz in ms: the gyro cannot tell, an
-    # error for those rows alone), then steps of 0.01: s for the whole recording
-    t, g, a, m = (x.copy() for x in motion)
-    k = chunked.WRITE_ROWS
-    t = np.concatenate([np.arange(k + 10) * 0.5, (k + 10) * 0.5 + np.arange(1, ROWS - k - 9) * 0.01])
-    g[:k + 10] = 0.0
-    a[:k + 10] = a[0]
-    m[:k + 10] = m[0]
-    src = write(tmp_path / "in.parquet", t, g, a, m)
-    first = write(tmp_path / "first.parquet", t[:k], g[:k], a[:k], m[:k])
-    with pytest.raises(ValueError, match="the median step fits s, ms"):
-        read_recording(first)
-    _, rows, _ = overlap.fuse_while_reading(src, tmp_path / "o.parquet", RunOptions())
-    assert kept == [False]  # (no thread was started)
-    assert rows == ROWS
-    assert (tmp_path / "o.parquet").read_bytes() == whole(src, tmp_path / "w.parquet", RunOptions())
+def test_units_the_column_names_state_that_the_data_contradict(
+        tmp_path: Path, motion: tuple[np.ndarray, ...]) -> None:
+    # gyr_x_dps … of a gyroscope in rad/s: the reader refuses (the thread fused in deg/s)
+    t, g, a, m = motion
+    src = write(tmp_path / "in.parquet", t, g, a, m, suffix="_dps")
+    out = tmp_path / "out" / "o.parquet"
+    out.parent.mkdir()
+    with pytest.raises(ValueError, match="the column names say deg/s"):
+        overlap.fuse_while_reading(src, out, RunOptions())
+    assert list(out.parent.iterdir()) == []
 
 
 def test_a_read_error_leaves_no_output(tmp_path: Path, motion: tuple[np.ndarray, ...],
@@ -149,7 +129,7 @@ def test_a_read_error_leaves_no_output(tmp_path: Path, motion: tuple[np.ndarray,
 
     def failing(*args: object, **kwargs: object):  # type: ignore[no-untyped-def]
         for rows in orig(*args, **kwargs):  # type: ignore[arg-type]
-            if rows > 2 * chunked.WRITE_ROWS:  # (the thread has started)
+            if rows > 2 * chunked.WRITE_ROWS:  # (the thread has fused a chunk or two)
                 raise ValueError(f"{src}: not a readable Parquet file (damaged)")
             yield rows
 

@@ -2,14 +2,15 @@
 
 Read whole, a recording is read to its last row and its units are found from all of it before
 the filter, the slowest step, starts (:func:`rotorfusion.pipeline.process_file`). Here the filter
-starts once the first :data:`~rotorfusion.chunked.WRITE_ROWS` rows are in, in the units those
-rows show, on a thread of its own (the C engine lets go of the GIL), while the main thread reads
-the rest and finds the units of the whole recording as the reader always does. When those are
-the units the filter started with (nearly always), its output is kept: the output of
+runs on a thread of its own (the C engine lets go of the GIL) from the first rows on, in the
+units the options or the column names give, else SI (rad/s, m/s², µT, s), while the main thread
+reads the rest and finds the units of the whole recording as the reader always does. When those
+convert the readings as the filter did (nearly always), its output is kept: the output of
 :func:`rotorfusion.chunked.fuse_and_write` on the recording read whole, byte for byte, since it is
-made by the same :class:`~rotorfusion.chunked.ChunkFuser` over the same chunks. When they are
-not, it is dropped unseen (the output is written to a temporary file) and the recording is fused
-again in the right units. The notes, the held rows and the errors are the whole-file reader's.
+made by the same :class:`~rotorfusion.chunked.ChunkFuser` over the same chunks of the same
+numbers. When they do not (a gyroscope found to be in deg/s, say), it is dropped unseen (the
+output is written to a temporary file) and the recording is fused after the read, as without
+this module. The notes, the held rows and the errors are the whole-file reader's.
 """
 
 from __future__ import annotations
@@ -111,64 +112,57 @@ class _Dropped(Exception):
 
 
 class _Ahead:
-    """The filter's thread, which fuses and writes the rows read so far in the units of the
-    first rows, and what the main thread tells it.
+    """The filter's thread, which fuses and writes the rows read so far in the units the
+    options or the column names give (else SI), and what the main thread tells it.
 
-    The thread starts once :data:`~rotorfusion.chunked.WRITE_ROWS` rows are read (if more are
-    to come); it reads ``parts`` up to the rows read and never writes them. Before the arrays
-    are converted in place, ``units_found`` tells it whether it fuses in the right units (else
-    it stops); its output is renamed into place only once the whole file is read (``outcome``),
-    and removed after a read error (``drop``).
+    The thread starts with the first rows read (if more are to come); it reads ``parts`` up to
+    the rows read and never writes them. Before the arrays are converted in place,
+    ``units_found`` tells it whether it fuses the numbers the reader gives (else it stops); its
+    output is renamed into place only once the whole file is read (``outcome``), and removed
+    after a read error (``drop``).
     """
 
     def __init__(self, pq_input: Any, out: str | os.PathLike[str], options: RunOptions,
                  progress: Callable[[int], object] | None) -> None:
         self.input, self.out, self.options, self.progress = pq_input, out, options, progress
+        stated = pq_input.columns.suffix_units
+        #: the conversion factors the thread fuses with: gyr, acc, mag, time
+        self.factors = _factors({q: pq_input.given.get(q) or stated.get(q)
+                                 for q in ("gyr", "acc", "mag", "time")}, pq_input.rate)
         self.cond = threading.Condition()
         # told by the main thread
         self.read = 0  # rows read
-        self.right: bool | None = None  # whether the thread's units are the recording's
-        self.commit: bool | None = None  # whether its output is kept (None: not known yet)
+        self.right: bool | None = None  # whether those factors are the reader's
+        self.commit: bool | None = None  # whether the thread's output is kept (None: not known yet)
         # told by the thread
-        self.units: dict[str, str | None] | None = None  # those it fuses in
         self.fused = False  # every row fused
         self.ended = False
         self.flagged = 0
         self.error: BaseException | None = None
         self.thread: threading.Thread | None = None
-        self.tried = False  # whether the units of the first rows were looked for
 
     # --- the main thread ----------------------------------------------------------------------
 
     def rows_read(self, parts: list[np.ndarray], rows: int) -> None:
-        """The reader's ``on_rows``: rows in; the thread started after the first chunk."""
-        from .chunked import WRITE_ROWS
-
+        """The reader's ``on_rows``: more rows in; the thread started with the first."""
         with self.cond:
             self.read = rows
             self.cond.notify_all()
-        if self.thread is None and not self.tried and WRITE_ROWS <= rows < len(parts[0]):
-            # (here, not on the thread: these numpy steps want the GIL, which the reading
-            # loop holds most of the time)
-            self.tried = True
-            try:
-                units = self.input.units_of(parts, WRITE_ROWS)
-            except ValueError:  # (not found from the first rows: fused once all is read)
-                return
-            self.thread = threading.Thread(target=self._run, args=(parts, units), daemon=True,
+        if self.thread is None and rows < len(parts[0]):
+            self.thread = threading.Thread(target=self._run, args=(parts,), daemon=True,
                                            name="rotorfusion-fuse")
             self.thread.start()
 
     def units_found(self, units: Mapping[str, str | None]) -> None:
         """The reader's ``on_units``: the whole recording's units, before its arrays are
         converted in place. After this the thread reads them no more: it has stopped (other
-        units), or it reads arrays that stay as they are (factors of 1), or it has read them."""
-        if self.thread is None:
+        factors), or it reads arrays that stay as they are (factors of 1), or it has read them."""
+        thread = self.thread
+        if thread is None:
             return
+        right = _factors(units, self.input.rate) == self.factors
         with self.cond:
-            self.cond.wait_for(lambda: self.units is not None or self.ended)
-            right = self.units == dict(units)
-            if right and any(_factor(q, u) != 1.0 for q, u in units.items()):
+            if right and any(f != 1.0 for f in self.factors):
                 self.cond.wait_for(lambda: self.fused or self.ended)
             self.right = right
             self.cond.notify_all()
@@ -200,9 +194,9 @@ class _Ahead:
 
     # --- the filter's thread -----------------------------------------------------------------
 
-    def _run(self, parts: list[np.ndarray], units: dict[str, str | None]) -> None:
+    def _run(self, parts: list[np.ndarray]) -> None:
         try:
-            self._fuse(parts, units)
+            self._fuse(parts)
         except _Dropped:
             pass
         except BaseException as exc:  # (reported by outcome, once the whole file is read)
@@ -215,19 +209,15 @@ class _Ahead:
     def _stopped(self) -> bool:
         return self.commit is False or self.right is False
 
-    def _fuse(self, parts: list[np.ndarray], units: dict[str, str | None]) -> None:
+    def _fuse(self, parts: list[np.ndarray]) -> None:
         from .chunked import WRITE_ROWS, ChunkFuser, OutputWriter, _invalid_bits
 
-        pq_input, options = self.input, self.options
+        pq_input, options, factors = self.input, self.options, self.factors
         n = len(parts[0])
-        factors = [_factor(q, units[q]) for q in ("gyr", "acc", "mag", "time")]
         has_mag = pq_input.columns.mag is not None
         time_at = (2 + has_mag) if pq_input.rate is None else None
         fuser = ChunkFuser(options.params, options.frame, pq_input.rate, pq_input.src)
         with OutputWriter(self.out, euler=options.euler) as writer:
-            with self.cond:
-                self.units = units
-                self.cond.notify_all()
             for lo in range(0, n, WRITE_ROWS):
                 hi = min(n, lo + WRITE_ROWS)
                 with self.cond:
@@ -252,13 +242,16 @@ class _Ahead:
                     raise _Dropped
 
 
-def _factor(quantity: str, unit: str | None) -> float:
-    """The reader's conversion factor of ``unit`` (1 for None: used as read)."""
+def _factors(units: Mapping[str, str | None], rate: float | None) -> tuple[float, ...]:
+    """The reader's conversion factors of ``units``: gyr, acc, mag, time (1 for None: used as
+    read, or an SI unit not given; the time's 1 when the rows are not timed)."""
     from .io.columns import ACC_UNITS, GYR_UNITS, MAG_UNITS, TIME_UNITS
 
-    table: Mapping[str, float] = {"gyr": GYR_UNITS, "acc": ACC_UNITS, "mag": MAG_UNITS,
-                                  "time": TIME_UNITS}[quantity]
-    return 1.0 if unit is None else float(table[unit])
+    def f(table: Mapping[str, float], unit: str | None) -> float:
+        return 1.0 if unit is None else float(table[unit])
+
+    return (f(GYR_UNITS, units.get("gyr")), f(ACC_UNITS, units.get("acc")),
+            f(MAG_UNITS, units.get("mag")), 1.0 if rate is not None else f(TIME_UNITS, units.get("time")))
 
 
 def _scaled(x: np.ndarray, factor: float) -> np.ndarray:

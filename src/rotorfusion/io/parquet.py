@@ -139,18 +139,6 @@ class ParquetInput:
                                meta={"source": src, "format": "parquet"}, given=self.given,
                                on_units=on_units)
 
-    def units_of(self, parts: Sequence[np.ndarray], rows: int) -> dict[str, str | None]:
-        """The units :meth:`read` would find (and give ``on_units``) for a recording of only
-        the first ``rows`` rows of ``parts`` (left as they are); ValueError where it fails."""
-        from .csv import build_recording
-
-        found: dict[str, str | None] = {}
-        build_recording([p[:rows].copy() for p in parts], np.arange(1, rows + 1), self.names,
-                        self.columns, None, src=self.src, rate=self.rate, frame=self.frame,
-                        notes=[], meta={"source": self.src, "format": "parquet"},
-                        given=self.given, on_units=found.update)
-        return found
-
 
 def open_parquet(
     path: str | os.PathLike[str],
