@@ -11,7 +11,9 @@ sub-commands import it without importing this one): one clear line on stderr and
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
+import os
 import signal
 import sys
 from collections.abc import Sequence
@@ -19,7 +21,7 @@ from types import ModuleType
 
 from .errors import CliError
 
-__all__ = ["CliError", "main"]
+__all__ = ["CliError", "main", "script"]
 
 
 def build_parser(command: str | None = None) -> argparse.ArgumentParser:
@@ -81,10 +83,33 @@ def main(argv: Sequence[str] | None = None) -> int:
     removed (outputs are written to a temporary file and renamed only when complete), one line
     on stderr, exit status 128 + the signal number (130 for Ctrl-C).
     """
+    return _call(_parse(argv))
+
+
+def script() -> int:
+    """The ``rotorfusion`` console script and ``python -m rotorfusion``: :func:`main` on the
+    process's arguments, and for a command that leaves nothing behind (``run``: its output is
+    complete and renamed, no worker runs) the process then ends at once, the standard streams
+    flushed, without tearing the interpreter down: that took 30–50 ms here (pyarrow's and
+    numpy's libraries), a tenth of a run of a 1 M-row Parquet file."""
+    args = _parse(None)
+    status = _call(args)
+    if getattr(args, "exit_at_once", False):
+        for stream in (sys.stdout, sys.stderr):
+            with contextlib.suppress(Exception):  # (a closed or broken stream: nothing to lose)
+                stream.flush()
+        os._exit(status)
+    return status
+
+
+def _parse(argv: Sequence[str] | None) -> argparse.Namespace:
     argv = sys.argv[1:] if argv is None else list(argv)
     # (the top-level parser has options only before the command: the first word names it)
     parser = build_parser(argv[0] if argv and argv[0] in _COMMANDS else None)
-    args = parser.parse_args(argv)
+    return parser.parse_args(argv)
+
+
+def _call(args: argparse.Namespace) -> int:
     old = _catch_termination()
     try:
         return int(args.func(args) or 0)
@@ -103,4 +128,4 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 if __name__ == "__main__":  # pragma: no cover
-    sys.exit(main())
+    sys.exit(script())

@@ -180,7 +180,7 @@ def add_parser(subparsers: Any) -> None:
                           "(the default for files of more than 20 million rows; units from the "
                           "first chunk)")
     run.add_argument("-q", "--quiet", action="store_true", help="no progress bar and no notes")
-    run.set_defaults(func=_run)
+    run.set_defaults(func=_run, exit_at_once=True)  # (see cli.script)
     stream = subparsers.add_parser(
         "stream", help="orientation of CSV rows from stdin, one row out per row in",
         description="Read CSV rows (header first) from stdin and write one orientation row per "
