@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import secrets
 from collections.abc import Iterator
 from contextlib import contextmanager, suppress
 from pathlib import Path
@@ -51,7 +50,7 @@ def atomic_output(path: str | os.PathLike[str], mode: str = "w", **open_kwargs: 
     # the name is chosen before the file exists and the file is created inside the try, so a
     # signal (SIGTERM → an exception) arriving right after the creation still removes it; with
     # tempfile.mkstemp the file existed a few bytecodes before its name was known here
-    name = str(target.parent / f".{target.name}.{secrets.token_hex(6)}.tmp")
+    name = str(target.parent / f".{target.name}.{os.urandom(6).hex()}.tmp")
     tmp: str | None = name
     try:
         try:
