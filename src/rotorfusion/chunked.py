@@ -549,17 +549,26 @@ class OutputWriter:
         import pyarrow as pa
         import pyarrow.parquet as pq
 
+        from .io.parquet import dictionary_columns
+
         whole = pa.concat_tables(self._pending)
         group, rest = whole.slice(0, rows), whole.slice(rows)
         if self._pq is None:
-            self._pq = pq.ParquetWriter(self.f, group.schema)
+            self._pq = pq.ParquetWriter(self.f, group.schema,
+                                        use_dictionary=dictionary_columns(group.schema))
             # (row groups encoded and written by a worker thread while the next rows are fused)
             self._pool = ThreadPoolExecutor(1, thread_name_prefix="rotorfusion-write")
         self._wait()  # one row group in flight, in order
-        self._texts.append(self._pool.submit(self._pq.write_table, group.combine_chunks(),  # type: ignore[union-attr]
-                                             row_group_size=rows))
+        self._texts.append(self._pool.submit(self._write_group, group.combine_chunks(), rows))  # type: ignore[union-attr]
         self._pending = [rest] if rest.num_rows else []
         self._have -= rows
+
+    def _write_group(self, group: Any, rows: int) -> None:
+        """One row group encoded and written (on the writer's thread), and sent on to the disk
+        at once: the fsync before the rename then waits for the last one only."""
+        self._pq.write_table(group, row_group_size=rows)
+        self.f.flush()
+        getattr(os, "fdatasync", os.fsync)(self.f.fileno())  # (no fdatasync on macOS, Windows)
 
     def __exit__(self, *exc: Any) -> None:
         import sys
