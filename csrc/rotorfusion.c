@@ -930,7 +930,7 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
     RF_REAL hy = 0;
     RF_REAL hz = 0;
     int okh = 0;
-    RF_REAL khe = 0;
+    RF_REAL wh = 0;
     RF_REAL gb = 0;
     RF_REAL n2 = 0;
     RF_REAL s = 0;
@@ -1023,15 +1023,15 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
             gh = (ga * gm);
             rf_k_triad_rotor(ux, uy, uz, mx, my, mz, 1, isqrt, &hw, &hx, &hy, &hz, &okh);
             if (okh) {
-                khe = kh;
+                wh = (gh * kh);
                 if ((gm > RF_HALF) && (st[RF_S_NH] > RF_ZERO)) {
-                    khe = (rf_k_startup_weight(st, RF_S_NH, kh) / ga);
+                    wh = (gm * rf_k_startup_weight(st, RF_S_NH, kh));
                 }
                 gb = (gh * gh);
                 if ((cf[RF_C_HARD] != RF_ZERO) && (st[RF_S_HOK] == RF_ZERO) && (!((st[RF_S_HSEEN] >= RF_HARD_IRON_MIN_TURN) && (st[RF_S_HVR] < (RF_HARD_IRON_MIN_SPREAD * RF_HARD_IRON_MIN_SPREAD))))) {
                     gb = RF_ZERO;
                 }
-                rf_k_pull_towards(qw, qx, qy, qz, pw, px, py, pz, hw, hx, hy, hz, gb, (gh * khe), &qw, &qx, &qy, &qz, &fx, &fy, &fz);
+                rf_k_pull_towards(qw, qx, qy, qz, pw, px, py, pz, hw, hx, hy, hz, gb, wh, &qw, &qx, &qy, &qz, &fx, &fy, &fz);
                 ex += fx;
                 ey += fy;
                 ez += fz;

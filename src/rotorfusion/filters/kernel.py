@@ -891,9 +891,9 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
             gh = ga * gm
             hw, hx, hy, hz, okh = triad_rotor(ux, uy, uz, mx, my, mz, True, isqrt)
             if okh:
-                khe = kh
+                wh = gh * kh
                 if gm > HALF and st[S_NH] > ZERO:  # start-up: the mean of the fields gm accepts,
-                    khe = startup_weight(st, S_NH, kh) / ga  # however far |acc| is from g
+                    wh = gm * startup_weight(st, S_NH, kh)  # however far |acc| is from g
                 # the bias takes the residual with gh²: a field the gates half trust (a magnet
                 # coming near, a linear acceleration) moves the heading a little, but an error it
                 # left in the bias would turn the heading for as long as the bias takes to recover.
@@ -906,7 +906,7 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
                         and st[S_HVR] < HARD_IRON_MIN_SPREAD * HARD_IRON_MIN_SPREAD):
                     gb = ZERO
                 qw, qx, qy, qz, fx, fy, fz = pull_towards(qw, qx, qy, qz, pw, px, py, pz,
-                                                          hw, hx, hy, hz, gb, gh * khe)
+                                                          hw, hx, hy, hz, gb, wh)
                 ex += fx
                 ey += fy
                 ez += fz
