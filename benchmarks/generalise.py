@@ -127,6 +127,14 @@ def _sim_bursts() -> Iterator[Case]:
         yield Case("10 g bursts", f"seed {seed}", "sim", s.to_recording(name=f"bursts_{seed}"))
 
 
+def _sim_long_bursts() -> Iterator[Case]:
+    for seed in SIM_SEEDS:
+        sc = sim.translation_bursts(90.0, SIM_RATE, peak_g=10.0, burst_s=8.0, rest_s=3.0,
+                                    freq_hz=1.5, max_rate_dps=60.0, seed=seed)
+        s = sc.simulate(noise=sim.SensorNoise.mpu9250(SIM_RATE), seed=seed)
+        yield Case("8-s 10 g bursts", f"seed {seed}", "sim", s.to_recording(name=f"long_bursts_{seed}"))
+
+
 def _sim_magnet() -> Iterator[Case]:
     for seed in SIM_SEEDS:
         sc = sim.magnet_pass(60.0, SIM_RATE, peak_ut=50.0, pass_s=10.0, max_rate_dps=90.0,
@@ -183,6 +191,11 @@ SIM_CONDITIONS: tuple[Condition, ...] = (
               "of 3 s at 3 Hz along random directions, 3-s rests, rotation ≤ 60 °/s during "
               f"bursts), MPU-9250 noise and bias (0.5, −0.3, 0.4) °/s; seeds {SIM_SEEDS}; all "
               "samples scored", broad=False, make=_sim_bursts),
+    Condition("8-s 10 g bursts", f"simulate.translation_bursts(90 s, {SIM_RATE:g} Hz, peak 10 g, "
+              "bursts of 8 s at 1.5 Hz along random directions, 3-s rests, rotation ≤ 60 °/s "
+              f"during bursts), MPU-9250 noise and bias (0.5, −0.3, 0.4) °/s; seeds {SIM_SEEDS}; "
+              "all samples scored (longer, slower swings than the 3-s bursts: more of the linear "
+              "acceleration passes the low-pass)", broad=False, make=_sim_long_bursts),
     Condition("magnet pass", f"simulate.magnet_pass(60 s, {SIM_RATE:g} Hz, a dipole passing in "
               "10 s, peak 50 µT at 30 s, ~earth field), random rotation ≤ 90 °/s throughout, "
               f"MPU-9250 noise; seeds {SIM_SEEDS}; scored from the start of the pass (25 s) to "
