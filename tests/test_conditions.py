@@ -129,6 +129,24 @@ def test_inclination_answers_a_tilted_reading_as_the_two_time_constants_say(acc_
         assert tilt[n0 + int(t * RATE)] == pytest.approx(e, rel=0.03, abs=0.02), t
 
 
+def test_inclination_corrections_do_not_turn_the_heading() -> None:
+    # noise-free 6-axis, 8-s bursts of 10 g at 1.5 Hz: only the inclination corrections act, and
+    # a correction about an earth-horizontal axis must leave the heading alone. The low-pass
+    # swings by ±20° in such bursts; the TRIAD rotor towards it (p's north as second vector)
+    # twisted by the square of that tilt, and the fraction pulled each sample summed to ±1.4° of
+    # heading in 90 s. The shortest-arc rotor (swing_rotor) has no twist: ±0.01°
+    sc = S.translation_bursts(90.0, RATE, peak_g=10.0, burst_s=8.0, rest_s=3.0, freq_hz=1.5,
+                              max_rate_dps=60.0, seed=0)
+    sim = sc.simulate(noise=None, seed=0)
+    params = rf.FilterParams(rest_bias=False, bias_tau_motion=np.inf)
+    res = rf.fuse(sim.gyr, sim.acc, rate=RATE, params=params)
+    e = metrics.error_quaternion(res.quat, sim.quat)
+    e *= np.sign(e[:, :1])
+    heading = np.degrees(2.0 * np.arctan2(e[:, 3], e[:, 0]))  # signed, about the vertical
+    after_start = heading[int(3 * RATE):] - heading[int(3 * RATE)]
+    assert np.abs(after_start).max() < 0.05, np.abs(after_start).max()
+
+
 #: The uncalibrated magnetometer of the hard-iron tests: 1.5 × field + this offset, µT.
 HARD_IRON_UT = np.array([15.0, -10.0, 8.0])
 

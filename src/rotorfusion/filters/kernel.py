@@ -108,6 +108,8 @@ MAG_CANDIDATE_LP = 1.0
 
 #: The heading gate on the acceleration (``acc_tol``) never falls below this.
 HEADING_ACC_FLOOR = 0.25
+#: A measured up of :func:`swing_rotor` within about 0.08° of pointing down has no shortest arc.
+SWING_EPS = 1e-6
 
 #: The hard-iron fit takes one field reading per this interval, s (50 Hz).
 HARD_IRON_PERIOD = 0.02
@@ -304,6 +306,29 @@ def error_vector(pw, px, py, pz, sw, sx, sy, sz):  # type: ignore[no-untyped-def
     """Vector part of p* ⊗ s: half the small rotation from p to s, in sensor coordinates."""
     _, ex, ey, ez = _scalar.qmul(pw, -px, -py, -pz, sw, sx, sy, sz)
     return ex, ey, ez
+
+
+@kernel
+def swing_rotor(pw, px, py, pz, en, ew, eu, fn, isqrt):  # type: ignore[no-untyped-def]
+    """The prediction p turned about an earth-horizontal axis until a measured up points up.
+
+    ``(en, ew, eu)`` is the measured up (the acc, or its low-pass) seen from p in NWU, of norm
+    ``fn``; the result is ``c ⊗ p`` with ``c`` the shortest arc from it to NWU up,
+    ``(fn + eu, ew, −en, 0) / √(2 fn (fn + eu))``, and whether it exists (a vector, not pointing
+    down). It differs from p only in inclination: no twist about the vertical. (The TRIAD rotor of
+    the vector with p's north as second vector twists by the square of the tilt it corrects; a
+    pull of a fraction of it each sample towards a low-pass swinging by ±20° under seconds of
+    10 g accumulated that twist into the heading.)
+    """
+    cw = fn + eu
+    n2 = TWO * fn * cw
+    if not (fn > ZERO and cw > SWING_EPS * fn and np.isfinite(n2)):
+        return ONE + ZERO * fn, ZERO * fn, ZERO * fn, ZERO * fn, False
+    if isqrt != _scalar.ISQRT_EXACT and not (_scalar.F32_MIN < n2 < _scalar.F32_MAX):
+        return ONE + ZERO * fn, ZERO * fn, ZERO * fn, ZERO * fn, False  # the bit trick's range
+    n = _scalar.inv_sqrt(n2, isqrt)
+    sw, sx, sy, sz = _scalar.qmul(cw * n, ew * n, -en * n, ZERO, pw, px, py, pz)
+    return sw, sx, sy, sz, True
 
 
 @kernel
@@ -814,8 +839,9 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
                      acc_feed, mag_ok, dt, k, kh, isqrt):  # type: ignore[no-untyped-def]
     """Separate, gated inclination and heading corrections: a three-way stateful blend.
 
-    ``s_i = dcm(acc, north of p)`` differs from the prediction ``p`` only in inclination and
-    ``s_h = dcm(up of p, mag)`` only in heading (both by :func:`triad_rotor`); both are made
+    ``s_i`` (:func:`swing_rotor` of the acc seen from ``p``) differs from the prediction ``p``
+    only in inclination and ``s_h = dcm(up of p, mag)`` (:func:`triad_rotor`) only in heading;
+    both are made
     stateful against ``p`` and ``q = p + g_i k (s_i − p) + g_h kh (s_h − p)`` (eq. (16) with two
     measured rotors). With the earth-frame low-pass ``s_i`` comes from the low-passed acc and
     ``g_i`` is 1 (without it, ``g_i`` falls with ``| |acc| − g |``); ``g_h`` falls with the
@@ -850,10 +876,15 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
         if st[S_NI] > ZERO:  # start-up: gravity is the norm of the mean, not of one sample
             st[S_GNORM] = fn
         gi = ONE
+        en, ew, eu = st[S_AEX], st[S_AEY], st[S_AEZ]  # (f seen from p: the low-pass itself)
     else:
         fx, fy, fz, fn = ax, ay, az, an
         gi = gate(an - st[S_GNORM], cf[C_ACC_TOL]) if acc_ok else ZERO
-    sw, sx, sy, sz, ok = triad_rotor(fx, fy, fz, vx, vy, vz, False, isqrt)
+        wx, wy, wz = west_in_sensor(pw, px, py, pz)
+        en = vx * ax + vy * ay + vz * az
+        ew = wx * ax + wy * ay + wz * az
+        eu = ux * ax + uy * ay + uz * az
+    sw, sx, sy, sz, ok = swing_rotor(pw, px, py, pz, en, ew, eu, fn, isqrt)
     qw, qx, qy, qz = pw, px, py, pz
     ex, ey, ez = ZERO, ZERO, ZERO
     # During start-up (the first tau seconds) the inclination is set to the low-pass's (weight
@@ -934,7 +965,10 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
             # (elsewhere a linear acceleration, even one that hardly changes |acc|)
             ex, ey, ez = ex - bx_lp, ey - by_lp, ez - bz_lp
             if acc_ok:
-                rw, rx, ry, rz, okr = triad_rotor(ax, ay, az, vx, vy, vz, False, isqrt)
+                wx, wy, wz = west_in_sensor(pw, px, py, pz)
+                rw, rx, ry, rz, okr = swing_rotor(pw, px, py, pz, vx * ax + vy * ay + vz * az,
+                                                  wx * ax + wy * ay + wz * az,
+                                                  ux * ax + uy * ay + uz * az, an, isqrt)
                 if okr:
                     dx, dy, dz = ax - fx_lp, ay - fy_lp, az - fz_lp
                     ga = gate(np.sqrt(dx * dx + dy * dy + dz * dz), cf[C_ACC_TOL])
