@@ -68,7 +68,8 @@ class FilterParams:
     tau_heading : float or None, default 4.0
         Time constant of the heading correction, s. ``None``: one blend of the full
         accelerometer/magnetometer rotor (eq. 16). A number: separate corrections, the
-        inclination rotor ``dcm(acc, north of the prediction)`` with ``tau`` and the heading
+        inclination rotor (the prediction turned about a horizontal axis, the shortest arc
+        that makes the acc point up) with ``tau`` and the heading
         rotor ``dcm(up of the prediction, mag)`` with ``tau_heading``, both stateful against the
         prediction. Needed for the gates below to act on heading and inclination separately.
     rest_bias : bool, default True
