@@ -119,20 +119,18 @@ def _mask(n: int, start: int = 0, stop: int | None = None) -> np.ndarray:
     return m
 
 
-def _sim_bursts() -> Iterator[Case]:
+def _sim_bursts(condition: str = "10 g bursts", duration: float = 60.0, burst_s: float = 3.0,
+                freq_hz: float = 3.0, tag: str = "bursts") -> Iterator[Case]:
+    """Translation bursts of 10 g (3-s rests, rotation ≤ 60 °/s), one case per seed."""
     for seed in SIM_SEEDS:
-        sc = sim.translation_bursts(60.0, SIM_RATE, peak_g=10.0, burst_s=3.0, rest_s=3.0,
-                                    freq_hz=3.0, max_rate_dps=60.0, seed=seed)
+        sc = sim.translation_bursts(duration, SIM_RATE, peak_g=10.0, burst_s=burst_s, rest_s=3.0,
+                                    freq_hz=freq_hz, max_rate_dps=60.0, seed=seed)
         s = sc.simulate(noise=sim.SensorNoise.mpu9250(SIM_RATE), seed=seed)
-        yield Case("10 g bursts", f"seed {seed}", "sim", s.to_recording(name=f"bursts_{seed}"))
+        yield Case(condition, f"seed {seed}", "sim", s.to_recording(name=f"{tag}_{seed}"))
 
 
 def _sim_long_bursts() -> Iterator[Case]:
-    for seed in SIM_SEEDS:
-        sc = sim.translation_bursts(90.0, SIM_RATE, peak_g=10.0, burst_s=8.0, rest_s=3.0,
-                                    freq_hz=1.5, max_rate_dps=60.0, seed=seed)
-        s = sc.simulate(noise=sim.SensorNoise.mpu9250(SIM_RATE), seed=seed)
-        yield Case("8-s 10 g bursts", f"seed {seed}", "sim", s.to_recording(name=f"long_bursts_{seed}"))
+    return _sim_bursts("8-s 10 g bursts", 90.0, burst_s=8.0, freq_hz=1.5, tag="long_bursts")
 
 
 def _sim_magnet() -> Iterator[Case]:

@@ -980,6 +980,9 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
     RF_REAL nx = 0;
     RF_REAL ny = 0;
     RF_REAL nz = 0;
+    RF_REAL cx = 0;
+    RF_REAL cy = 0;
+    RF_REAL cz = 0;
     RF_REAL rw = 0;
     RF_REAL rx = 0;
     RF_REAL ry = 0;
@@ -1093,14 +1096,12 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
         nx = (qx * s);
         ny = (qy * s);
         nz = (qz * s);
-        rf_k_north_in_sensor(nw, nx, ny, nz, &vx, &vy, &vz);
-        rf_k_west_in_sensor(nw, nx, ny, nz, &wx, &wy, &wz);
-        rf_k_up_in_sensor(nw, nx, ny, nz, &ux, &uy, &uz);
-        st[RF_S_AEX] = (((vx * fx_lp) + (vy * fy_lp)) + (vz * fz_lp));
-        st[RF_S_AEY] = (((wx * fx_lp) + (wy * fy_lp)) + (wz * fz_lp));
-        st[RF_S_AEZ] = (((ux * fx_lp) + (uy * fy_lp)) + (uz * fz_lp));
-        rf_k_north_in_sensor(pw, px, py, pz, &vx, &vy, &vz);
-        rf_k_up_in_sensor(pw, px, py, pz, &ux, &uy, &uz);
+        rf_k_north_in_sensor(nw, nx, ny, nz, &cx, &cy, &cz);
+        st[RF_S_AEX] = (((cx * fx_lp) + (cy * fy_lp)) + (cz * fz_lp));
+        rf_k_west_in_sensor(nw, nx, ny, nz, &cx, &cy, &cz);
+        st[RF_S_AEY] = (((cx * fx_lp) + (cy * fy_lp)) + (cz * fz_lp));
+        rf_k_up_in_sensor(nw, nx, ny, nz, &cx, &cy, &cz);
+        st[RF_S_AEZ] = (((cx * fx_lp) + (cy * fy_lp)) + (cz * fz_lp));
     }
     if (RF_SWITCH_BIAS_KI(cf)) {
         if (RF_SWITCH_ACC_LP(cf)) {
@@ -1108,7 +1109,6 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
             ey = (ey - by_lp);
             ez = (ez - bz_lp);
             if (acc_ok) {
-                rf_k_west_in_sensor(pw, px, py, pz, &wx, &wy, &wz);
                 rf_k_swing_rotor(pw, px, py, pz, (((vx * ax) + (vy * ay)) + (vz * az)), (((wx * ax) + (wy * ay)) + (wz * az)), (((ux * ax) + (uy * ay)) + (uz * az)), an, isqrt, &rw, &rx, &ry, &rz, &okr);
                 if (okr) {
                     dx = (ax - fx_lp);
@@ -1122,7 +1122,6 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
                 }
             }
         }
-        rf_k_west_in_sensor(pw, px, py, pz, &wx, &wy, &wz);
         if (st[RF_S_BN] == RF_ZERO) {
             st[(RF_S_BF + 0)] = vx;
             st[(RF_S_BF + 1)] = vy;
@@ -1420,7 +1419,7 @@ static RF_INLINE int rf_k_step(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRI
     return flags;
 }
 
-/* src/rotorfusion/filters/kernel.py:1018: out_q[i] = (NWU → frame) ⊗ q, or NaN before initialisation. */
+/* src/rotorfusion/filters/kernel.py:1014: out_q[i] = (NWU → frame) ⊗ q, or NaN before initialisation. */
 static RF_INLINE void rf_k_write_output(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, int flags, RF_REAL *RF_RESTRICT out_q, int i)
 {
     RF_REAL qw = 0;

@@ -5,8 +5,8 @@ Usage (after `make mcu` has the toolchain and peers in place)::
     .venv/bin/python tools/mcu_lines.py [rotorfusion_paper | rotorfusion_default | fusion | ...]
 
 Builds the named filter of :func:`mcu.filters` with the same flags plus ``-g``, runs the
-steady-state trace of `make mcu` (QEMU ``-singlestep -d exec,nochain``, updates
-``STEADY_FROM`` … ``STEADY_FROM + 29``), counts every executed instruction by its address and
+steady-state trace of `make mcu` (:func:`mcu.qemu_count`: QEMU ``-singlestep -d exec,nochain``,
+updates ``STEADY_FROM`` … ``STEADY_FROM + COUNTED − 1``), counts every executed instruction by its address and
 maps the addresses to source lines with ``arm-none-eabi-addr2line``. Prints the mean
 instructions per update of each line, most first. With ``-O2`` inlining an instruction is
 attributed to the line GCC's debug information gives it, so the split between lines of one
@@ -16,7 +16,6 @@ expression is approximate; the total is exact.
 from __future__ import annotations
 
 import collections
-import re
 import subprocess
 import sys
 from pathlib import Path
@@ -32,9 +31,8 @@ def main(argv: list[str]) -> int:
     M.extract_peers()
     from rotorfusion.io.broad import load_broad
 
-    steady = M.STEADY_FROM
-    window = 30
-    M.write_data(out / "data.h", load_broad(M.BROAD), M.START, steady + window)
+    steady = range(M.STEADY_FROM, M.STEADY_FROM + M.COUNTED)
+    M.write_data(out / "data.h", load_broad(M.BROAD), M.START, steady.stop)
     filt = M.filters(False)[name]
     flags = list(M.ARM_FLAGS)
     M.ARM_FLAGS[:] = [*flags, "-g"]
@@ -42,34 +40,16 @@ def main(argv: list[str]) -> int:
         elf = M.build_arm(name + "_lines", filt, out, out)
     finally:
         M.ARM_FLAGS[:] = flags
-    begin, end = M.symbol(elf, "marker_begin"), M.symbol(elf, "marker_end")
-    trace = out / "trace.log"
-    subprocess.run([*M.QEMU, "-kernel", str(elf), "-singlestep", "-d", "exec,nochain", "-D",
-                    str(trace)], capture_output=True, timeout=1200, check=True)
-    pat = re.compile(r"Trace \d+: \S+ \[[0-9a-f]+/([0-9a-f]+)/")
-    pcs: collections.Counter[int] = collections.Counter()
-    inside, updates = False, 0
-    with open(trace) as fh:
-        for line in fh:
-            m = pat.match(line)
-            if m is None:
-                continue
-            pc = int(m.group(1), 16)
-            if pc == begin:
-                inside, updates = True, updates + 1
-            elif pc == end:
-                inside = False
-            elif inside and steady < updates <= steady + window:
-                pcs[pc] += 1
-    trace.unlink()
+    _, pcs = M.qemu_count(elf, steady)  # (the trace and its update windows as `make mcu` counts)
     addrs = sorted(pcs)
     locs = subprocess.run(["arm-none-eabi-addr2line", "-e", str(elf), *map(hex, addrs)],
                           capture_output=True, text=True, check=True).stdout.splitlines()
     per: collections.Counter[str] = collections.Counter()
     for a, loc in zip(addrs, locs, strict=True):
         per[loc.split(" ")[0]] += pcs[a]
+    window = len(steady)
     print(f"{name}: {sum(per.values()) / window:.1f} instructions per update "
-          f"(updates {steady}–{steady + window - 1})")
+          f"(updates {steady.start}–{steady.stop - 1})")
     sources: dict[str, list[str]] = {}
     for loc, count in per.most_common():
         path, _, line_no = loc.rpartition(":")

@@ -947,14 +947,12 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
         n2 = qw * qw + qx * qx + qy * qy + qz * qz
         s = ONE_HALF - HALF * n2
         nw, nx, ny, nz = qw * s, qx * s, qy * s, qz * s
-        vx, vy, vz = north_in_sensor(nw, nx, ny, nz)
-        wx, wy, wz = west_in_sensor(nw, nx, ny, nz)
-        ux, uy, uz = up_in_sensor(nw, nx, ny, nz)
-        st[S_AEX] = vx * fx_lp + vy * fy_lp + vz * fz_lp
-        st[S_AEY] = wx * fx_lp + wy * fy_lp + wz * fz_lp
-        st[S_AEZ] = ux * fx_lp + uy * fy_lp + uz * fz_lp
-        vx, vy, vz = north_in_sensor(pw, px, py, pz)
-        ux, uy, uz = up_in_sensor(pw, px, py, pz)
+        cx, cy, cz = north_in_sensor(nw, nx, ny, nz)  # (the rows of the corrected attitude)
+        st[S_AEX] = cx * fx_lp + cy * fy_lp + cz * fz_lp
+        cx, cy, cz = west_in_sensor(nw, nx, ny, nz)
+        st[S_AEY] = cx * fx_lp + cy * fy_lp + cz * fz_lp
+        cx, cy, cz = up_in_sensor(nw, nx, ny, nz)
+        st[S_AEZ] = cx * fx_lp + cy * fy_lp + cz * fz_lp
     if switch(cf, C_BIAS_KI):
         if switch(cf, C_ACC_LP):
             # the bias integral needs the tilt error of *now* (Mahony's argument: then the drift
@@ -965,7 +963,6 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
             # (elsewhere a linear acceleration, even one that hardly changes |acc|)
             ex, ey, ez = ex - bx_lp, ey - by_lp, ez - bz_lp
             if acc_ok:
-                wx, wy, wz = west_in_sensor(pw, px, py, pz)
                 rw, rx, ry, rz, okr = swing_rotor(pw, px, py, pz, vx * ax + vy * ay + vz * az,
                                                   wx * ax + wy * ay + wz * az,
                                                   ux * ax + uy * ay + uz * az, an, isqrt)
@@ -982,8 +979,7 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
         # of δb on θ, whose gradient Φᵀ θ is in phase with δb whatever the rotation. The part of
         # δb across a fast rotation averages out of Φ, so its late answer is not fed back (fed
         # back as it is, it made the estimate circle away under a steady rotation); in slow
-        # motion Φ ≈ R and Φᵀ θ is the residual itself
-        wx, wy, wz = west_in_sensor(pw, px, py, pz)
+        # motion Φ ≈ R and Φᵀ θ is the residual itself (v, w, u: the rows of p, as above)
         if st[S_BN] == ZERO:  # the first use: Φ starts at the attitude
             st[S_BF + 0], st[S_BF + 1], st[S_BF + 2] = vx, vy, vz
             st[S_BF + 3], st[S_BF + 4], st[S_BF + 5] = wx, wy, wz
