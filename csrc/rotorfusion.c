@@ -103,6 +103,8 @@
 #define RF_SWITCH_REST(cf) (((RF_SPEC) & RF_SPEC_REST) != 0)
 #define RF_SWITCH_BIAS_KI(cf) (((RF_SPEC) & RF_SPEC_BIAS_KI) != 0)
 #define RF_SWITCH_ACC_LP(cf) (((RF_SPEC) & RF_SPEC_ACC_LP) != 0)
+#define RF_SWITCH_HARD(cf) (((RF_SPEC) & RF_SPEC_HARD) != 0)
+#define RF_SWITCH_SCALED(cf) (((RF_SPEC) & RF_SPEC_SCALED) != 0)
 #else
 #define RF_ISQRT_OF(cf) ((int)(cf)[RF_C_ISQRT])
 #define RF_ROTOR_OF(cf) ((int)(cf)[RF_C_ROTOR])
@@ -111,6 +113,8 @@
 #define RF_SWITCH_REST(cf) ((cf)[RF_C_REST] != 0)
 #define RF_SWITCH_BIAS_KI(cf) ((cf)[RF_C_BIAS_KI] != 0)
 #define RF_SWITCH_ACC_LP(cf) ((cf)[RF_C_ACC_LP] != 0)
+#define RF_SWITCH_HARD(cf) ((cf)[RF_C_HARD] != 0)
+#define RF_SWITCH_SCALED(cf) ((cf)[RF_C_SCALED] != 0)
 #endif
 
 /* The bits of a float32 and back (the fast inverse square roots): memcpy, which compilers
@@ -132,7 +136,7 @@ static RF_INLINE float rf_bits_f32(int32_t i)
 //------------------------------------------------------------------------------
 // The kernel functions (generated; callees first)
 
-/* src/rotorfusion/filters/kernel.py:242: The rotor of a body rotation by ``2h`` rad (``h = ω dt / 2``), eqs. (11)–(12). */
+/* src/rotorfusion/filters/kernel.py:263: The rotor of a body rotation by ``2h`` rad (``h = ω dt / 2``), eqs. (11)–(12). */
 static RF_INLINE void rf_k_gyro_rotor(RF_REAL hx, RF_REAL hy, RF_REAL hz, int order, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2, RF_REAL *rf_out3)
 {
     RF_REAL h2 = 0;
@@ -181,7 +185,7 @@ static RF_INLINE void rf_k_qmul(RF_REAL aw, RF_REAL ax, RF_REAL ay, RF_REAL az, 
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:335: Update the rest detector; True when the sensor has been still for long enough. */
+/* src/rotorfusion/filters/kernel.py:356: Update the rest detector; True when the sensor has been still for long enough. */
 static RF_INLINE int rf_k_detect_rest(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL gx, RF_REAL gy, RF_REAL gz, RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL dt)
 {
     RF_REAL k = 0;
@@ -220,7 +224,7 @@ static RF_INLINE int rf_k_detect_rest(RF_REAL *RF_RESTRICT st, const RF_REAL *RF
     return (st[RF_S_REST_T] >= cf[RF_C_REST_MIN_T]);
 }
 
-/* src/rotorfusion/filters/kernel.py:629: Turn the hard-iron fit's gyro frame by this step's gyro rotor: ``G ← G ⊗ r`` (renormalised). */
+/* src/rotorfusion/filters/kernel.py:675: Turn the hard-iron fit's gyro frame by this step's gyro rotor: ``G ← G ⊗ r`` (renormalised). */
 static RF_INLINE void rf_k_hard_iron_frame(RF_REAL *RF_RESTRICT st, RF_REAL rw, RF_REAL rx, RF_REAL ry, RF_REAL rz)
 {
     RF_REAL gw = 0;
@@ -237,7 +241,13 @@ static RF_INLINE void rf_k_hard_iron_frame(RF_REAL *RF_RESTRICT st, RF_REAL rw, 
     st[RF_S_HTURN] += (RF_TWO * RF_SQRT((((rx * rx) + (ry * ry)) + (rz * rz))));
 }
 
-/* src/rotorfusion/filters/kernel.py:366: Scale the bias estimate back to the largest magnitude allowed. */
+/* src/rotorfusion/filters/kernel.py:250: Whether ``|x|, |y|, |z|`` are all below ``full_scale``, in one test that is sufficient. */
+static RF_INLINE int rf_k_below_scale(RF_REAL x, RF_REAL y, RF_REAL z, RF_REAL full_scale)
+{
+    return ((((x * x) + (y * y)) + (z * z)) < (full_scale * full_scale));
+}
+
+/* src/rotorfusion/filters/kernel.py:387: Scale the bias estimate back to the largest magnitude allowed. */
 static RF_INLINE void rf_k_clip_bias(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf)
 {
     RF_REAL b2 = 0;
@@ -285,19 +295,16 @@ static RF_INLINE RF_REAL rf_k_inv_sqrt(RF_REAL x, int method)
     return (RF_ONE / RF_SQRT(x));
 }
 
-/* src/rotorfusion/vectors/dcm.py:93: Eqs. (6)–(10): the rotor of ``R = [m' c a]`` from the column of M with the largest D. */
+/* src/rotorfusion/vectors/dcm.py:95: Eqs. (6)–(10): the rotor of ``R = [m' c a]`` from the column of M with the largest D. */
 static RF_INLINE void rf_k_dcm_rotor(RF_REAL nx, RF_REAL ny, RF_REAL nz, RF_REAL cx, RF_REAL cy, RF_REAL cz, RF_REAL ax, RF_REAL ay, RF_REAL az, int isqrt, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2, RF_REAL *rf_out3)
 {
     RF_REAL d0 = 0;
+    RF_REAL k = 0;
     RF_REAL d1 = 0;
     RF_REAL d2 = 0;
     RF_REAL d3 = 0;
-    RF_REAL k = 0;
-    d0 = (((RF_ONE + nx) + cy) + az);
-    d1 = (((RF_ONE + nx) - cy) - az);
-    d2 = (((RF_ONE - nx) + cy) - az);
-    d3 = (((RF_ONE - nx) - cy) + az);
-    if ((d0 >= d1) && (d0 >= d2) && (d0 >= d3)) {
+    if (((cy + az) >= RF_ZERO) && ((nx + az) >= RF_ZERO) && ((nx + cy) >= RF_ZERO)) {
+        d0 = (((RF_ONE + nx) + cy) + az);
         k = (RF_HALF * rf_k_inv_sqrt(d0, isqrt));
         *rf_out0 = (d0 * k);
         *rf_out1 = ((ay - cz) * k);
@@ -305,7 +312,8 @@ static RF_INLINE void rf_k_dcm_rotor(RF_REAL nx, RF_REAL ny, RF_REAL nz, RF_REAL
         *rf_out3 = ((cx - ny) * k);
         return;
     }
-    if ((d1 >= d2) && (d1 >= d3)) {
+    if ((nx >= cy) && (nx >= az)) {
+        d1 = (((RF_ONE + nx) - cy) - az);
         k = (RF_HALF * rf_k_inv_sqrt(d1, isqrt));
         *rf_out0 = ((ay - cz) * k);
         *rf_out1 = (d1 * k);
@@ -313,7 +321,8 @@ static RF_INLINE void rf_k_dcm_rotor(RF_REAL nx, RF_REAL ny, RF_REAL nz, RF_REAL
         *rf_out3 = ((ax + nz) * k);
         return;
     }
-    if (d2 >= d3) {
+    if (cy >= az) {
+        d2 = (((RF_ONE - nx) + cy) - az);
         k = (RF_HALF * rf_k_inv_sqrt(d2, isqrt));
         *rf_out0 = ((nz - ax) * k);
         *rf_out1 = ((cx + ny) * k);
@@ -321,6 +330,7 @@ static RF_INLINE void rf_k_dcm_rotor(RF_REAL nx, RF_REAL ny, RF_REAL nz, RF_REAL
         *rf_out3 = ((ay + cz) * k);
         return;
     }
+    d3 = (((RF_ONE - nx) - cy) + az);
     k = (RF_HALF * rf_k_inv_sqrt(d3, isqrt));
     *rf_out0 = ((cx - ny) * k);
     *rf_out1 = ((ax + nz) * k);
@@ -338,6 +348,7 @@ static RF_INLINE void rf_k_triad_rotor(RF_REAL ax, RF_REAL ay, RF_REAL az, RF_RE
     RF_REAL cy = 0;
     RF_REAL cz = 0;
     RF_REAL nc = 0;
+    int usable = 0;
     RF_REAL ka = 0;
     RF_REAL kc = 0;
     RF_REAL nx = 0;
@@ -353,15 +364,12 @@ static RF_INLINE void rf_k_triad_rotor(RF_REAL ax, RF_REAL ay, RF_REAL az, RF_RE
     cy = ((az * vx) - (ax * vz));
     cz = ((ax * vy) - (ay * vx));
     nc = (((cx * cx) + (cy * cy)) + (cz * cz));
-    if (!((na > RF_ZERO) && (nc > ((RF_PARALLEL_EPS * na) * nv)) && isfinite(nc))) {
-        *rf_out0 = RF_ONE;
-        *rf_out1 = (RF_ZERO * ax);
-        *rf_out2 = (RF_ZERO * ax);
-        *rf_out3 = (RF_ZERO * ax);
-        *rf_out4 = 0;
-        return;
+    if (isqrt == RF_ISQRT_EXACT) {
+        usable = ((na > RF_ZERO) && (nc > ((RF_PARALLEL_EPS * na) * nv)) && isfinite(nc));
+    } else {
+        usable = ((RF_F32_MIN < na && na < RF_F32_MAX) && (RF_F32_MIN < nc && nc < RF_F32_MAX) && (nc > ((RF_PARALLEL_EPS * na) * nv)));
     }
-    if ((isqrt != RF_ISQRT_EXACT) && (!((RF_F32_MIN < na && na < RF_F32_MAX) && (RF_F32_MIN < nc && nc < RF_F32_MAX)))) {
+    if (!usable) {
         *rf_out0 = RF_ONE;
         *rf_out1 = (RF_ZERO * ax);
         *rf_out2 = (RF_ZERO * ax);
@@ -398,7 +406,7 @@ static RF_INLINE void rf_k_dcm_nwu(RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL m
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:638: Forget the field M of the hard-iron fit (keep h): after a gap G no longer matches it. */
+/* src/rotorfusion/filters/kernel.py:684: Forget the field M of the hard-iron fit (keep h): after a gap G no longer matches it. */
 static RF_INLINE void rf_k_hard_iron_restart(RF_REAL *RF_RESTRICT st)
 {
     st[(RF_S_HP + 3)] = st[(RF_S_HP + 4)] = st[(RF_S_HP + 5)] = RF_ZERO;
@@ -416,7 +424,7 @@ static RF_INLINE void rf_k_hard_iron_restart(RF_REAL *RF_RESTRICT st)
     st[RF_S_HMZ] = RF_ZERO;
 }
 
-/* src/rotorfusion/filters/kernel.py:266: NWU north (x axis) in sensor coordinates: the first row of the rotation matrix of q. */
+/* src/rotorfusion/filters/kernel.py:287: NWU north (x axis) in sensor coordinates: the first row of the rotation matrix of q. */
 static RF_INLINE void rf_k_north_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_REAL qz, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
 {
     *rf_out0 = (RF_ONE - (((qy * qy) + (qz * qz)) * RF_TWO));
@@ -425,7 +433,7 @@ static RF_INLINE void rf_k_north_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, R
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:286: NWU up (z axis) in sensor coordinates: the last row of the rotation matrix of q. */
+/* src/rotorfusion/filters/kernel.py:307: NWU up (z axis) in sensor coordinates: the last row of the rotation matrix of q. */
 static RF_INLINE void rf_k_up_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_REAL qz, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
 {
     *rf_out0 = (((qx * qz) - (qw * qy)) * RF_TWO);
@@ -434,7 +442,7 @@ static RF_INLINE void rf_k_up_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_R
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:576: The weight of a correction during start-up: ``max(k, 1/n)`` at its n-th use, so that the first estimate is the mean of the first measurements; then ``k`` for ever. */
+/* src/rotorfusion/filters/kernel.py:622: The weight of a correction during start-up: ``max(k, 1/n)`` at its n-th use, so that the first estimate is the mean of the first measurements; then ``k`` for ever. */
 static RF_INLINE RF_REAL rf_k_startup_weight(RF_REAL *RF_RESTRICT st, int index, RF_REAL k)
 {
     RF_REAL n = 0;
@@ -448,7 +456,7 @@ static RF_INLINE RF_REAL rf_k_startup_weight(RF_REAL *RF_RESTRICT st, int index,
     return ((n > k) ? n : k);
 }
 
-/* src/rotorfusion/filters/kernel.py:312: The prediction p turned about an earth-horizontal axis until a measured up points up. */
+/* src/rotorfusion/filters/kernel.py:333: The prediction p turned about an earth-horizontal axis until a measured up points up. */
 static RF_INLINE void rf_k_swing_rotor(RF_REAL pw, RF_REAL px, RF_REAL py, RF_REAL pz, RF_REAL en, RF_REAL ew, RF_REAL eu, RF_REAL fn, int isqrt, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2, RF_REAL *rf_out3, int *rf_out4)
 {
     RF_REAL cw = 0;
@@ -486,7 +494,7 @@ static RF_INLINE void rf_k_swing_rotor(RF_REAL pw, RF_REAL px, RF_REAL py, RF_RE
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:276: NWU west (y axis) in sensor coordinates: the second row of the rotation matrix of q. */
+/* src/rotorfusion/filters/kernel.py:297: NWU west (y axis) in sensor coordinates: the second row of the rotation matrix of q. */
 static RF_INLINE void rf_k_west_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_REAL qz, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
 {
     *rf_out0 = (((qx * qy) + (qw * qz)) * RF_TWO);
@@ -518,7 +526,7 @@ static RF_INLINE void rf_k_stateful_scalar(RF_REAL w, RF_REAL x, RF_REAL y, RF_R
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:305: Vector part of p* ⊗ s: half the small rotation from p to s, in sensor coordinates. */
+/* src/rotorfusion/filters/kernel.py:326: Vector part of p* ⊗ s: half the small rotation from p to s, in sensor coordinates. */
 static RF_INLINE void rf_k_error_vector(RF_REAL pw, RF_REAL px, RF_REAL py, RF_REAL pz, RF_REAL sw, RF_REAL sx, RF_REAL sy, RF_REAL sz, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
 {
     RF_REAL ex = 0;
@@ -533,7 +541,7 @@ static RF_INLINE void rf_k_error_vector(RF_REAL pw, RF_REAL px, RF_REAL py, RF_R
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:565: One term of the three-way blend: ``q + w (ŝ − p)`` with ``ŝ`` the rotor ``s`` made stateful against the prediction ``p`` (eqs. 3–4, 16), and the gated residual ``g · vec(p* ⊗ ŝ)`` that feeds the bias estimate. */
+/* src/rotorfusion/filters/kernel.py:611: One term of the three-way blend: ``q + w (ŝ − p)`` with ``ŝ`` the rotor ``s`` made stateful against the prediction ``p`` (eqs. 3–4, 16), and the gated residual ``g · vec(p* ⊗ ŝ)`` that feeds the bias estimate. */
 static RF_INLINE void rf_k_pull_towards(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_REAL qz, RF_REAL pw, RF_REAL px, RF_REAL py, RF_REAL pz, RF_REAL sw, RF_REAL sx, RF_REAL sy, RF_REAL sz, RF_REAL g, RF_REAL w, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2, RF_REAL *rf_out3, RF_REAL *rf_out4, RF_REAL *rf_out5, RF_REAL *rf_out6)
 {
     RF_REAL ex = 0;
@@ -551,7 +559,7 @@ static RF_INLINE void rf_k_pull_towards(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_R
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:653: One scalar reading ``y = φ·θ`` into the hard-iron fit (unit weight); returns its residual. */
+/* src/rotorfusion/filters/kernel.py:699: One scalar reading ``y = φ·θ`` into the hard-iron fit (unit weight); returns its residual. */
 static RF_INLINE RF_REAL rf_k_rls6(RF_REAL *RF_RESTRICT st, RF_REAL f0, RF_REAL f1, RF_REAL f2, RF_REAL f3, RF_REAL f4, RF_REAL f5, RF_REAL y)
 {
     RF_REAL k0 = 0;
@@ -614,7 +622,7 @@ static RF_INLINE RF_REAL rf_k_rls6(RF_REAL *RF_RESTRICT st, RF_REAL f0, RF_REAL 
     return err;
 }
 
-/* src/rotorfusion/filters/kernel.py:715: Update the hard-iron fit with one field sample; returns the field to use, µT. */
+/* src/rotorfusion/filters/kernel.py:761: Update the hard-iron fit with one field sample; returns the field to use, µT. */
 static RF_INLINE void rf_k_hard_iron(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL mx, RF_REAL my, RF_REAL mz, RF_REAL dt, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
 {
     RF_REAL s0 = 0;
@@ -822,7 +830,7 @@ static RF_INLINE void rf_k_hard_iron(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:296: 1 − |deviation|/tolerance clipped to [0, 1]; always 1 when tolerance is 0 (no gate). */
+/* src/rotorfusion/filters/kernel.py:317: 1 − |deviation|/tolerance clipped to [0, 1]; always 1 when tolerance is 0 (no gate). */
 static RF_INLINE RF_REAL rf_k_gate(RF_REAL deviation, RF_REAL tolerance)
 {
     RF_REAL g = 0;
@@ -833,7 +841,7 @@ static RF_INLINE RF_REAL rf_k_gate(RF_REAL deviation, RF_REAL tolerance)
     return ((g > RF_ZERO) ? g : RF_ZERO);
 }
 
-/* src/rotorfusion/filters/kernel.py:588: The heading gate from the field's norm ``mn`` and dip sine ``dip``, in [0, 1]. */
+/* src/rotorfusion/filters/kernel.py:634: The heading gate from the field's norm ``mn`` and dip sine ``dip``, in [0, 1]. */
 static RF_INLINE RF_REAL rf_k_mag_gate(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL mn, RF_REAL dip, RF_REAL dt)
 {
     RF_REAL tol_n = 0;
@@ -896,7 +904,7 @@ static RF_INLINE RF_REAL rf_k_mag_gate(RF_REAL *RF_RESTRICT st, const RF_REAL *R
     return g;
 }
 
-/* src/rotorfusion/filters/kernel.py:378: The integral gain of the bias estimate in motion, 1/s². */
+/* src/rotorfusion/filters/kernel.py:399: The integral gain of the bias estimate in motion, 1/s². */
 static RF_INLINE RF_REAL rf_k_bias_gain(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL dt)
 {
     RF_REAL n = 0;
@@ -919,7 +927,7 @@ static RF_INLINE RF_REAL rf_k_bias_gain(RF_REAL *RF_RESTRICT st, const RF_REAL *
     return (RF_ONE / n);
 }
 
-/* src/rotorfusion/filters/kernel.py:838: Separate, gated inclination and heading corrections: a three-way stateful blend. */
+/* src/rotorfusion/filters/kernel.py:884: Separate, gated inclination and heading corrections: a three-way stateful blend. */
 static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL pw, RF_REAL px, RF_REAL py, RF_REAL pz, RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL mx, RF_REAL my, RF_REAL mz, int acc_ok, int acc_feed, int mag_ok, RF_REAL dt, RF_REAL k, RF_REAL kh, int isqrt, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2, RF_REAL *rf_out3)
 {
     RF_REAL an = 0;
@@ -1057,7 +1065,7 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
     fy_lp = fy;
     fz_lp = fz;
     gh = (-RF_ONE);
-    if (mag_ok && (cf[RF_C_HARD] != RF_ZERO)) {
+    if (mag_ok && RF_SWITCH_HARD(cf)) {
         rf_k_hard_iron(st, cf, mx, my, mz, dt, &mx, &my, &mz);
     }
     if (mag_ok && acc_ok) {
@@ -1077,7 +1085,7 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
                     wh = (gm * rf_k_startup_weight(st, RF_S_NH, kh));
                 }
                 gb = (gh * gh);
-                if ((cf[RF_C_HARD] != RF_ZERO) && (st[RF_S_HOK] == RF_ZERO) && (!((st[RF_S_HSEEN] >= RF_HARD_IRON_MIN_TURN) && (st[RF_S_HVR] < (RF_HARD_IRON_MIN_SPREAD * RF_HARD_IRON_MIN_SPREAD))))) {
+                if (RF_SWITCH_HARD(cf) && (st[RF_S_HOK] == RF_ZERO) && (!((st[RF_S_HSEEN] >= RF_HARD_IRON_MIN_TURN) && (st[RF_S_HVR] < (RF_HARD_IRON_MIN_SPREAD * RF_HARD_IRON_MIN_SPREAD))))) {
                     gb = RF_ZERO;
                 }
                 rf_k_pull_towards(qw, qx, qy, qz, pw, px, py, pz, hw, hx, hy, hz, gb, wh, &qw, &qx, &qy, &qz, &fx, &fy, &fz);
@@ -1170,7 +1178,7 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:404: Advance the state ``st`` (in place) by one sample; returns the sample's flags. */
+/* src/rotorfusion/filters/kernel.py:425: Advance the state ``st`` (in place) by one sample; returns the sample's flags. */
 static RF_INLINE int rf_k_step(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL gx, RF_REAL gy, RF_REAL gz, RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL mx, RF_REAL my, RF_REAL mz, RF_REAL dt, RF_REAL k, RF_REAL kh)
 {
     int flags = 0;
@@ -1181,18 +1189,20 @@ static RF_INLINE int rf_k_step(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRI
     int init = 0;
     int isqrt = 0;
     int split = 0;
+    RF_REAL hdt = 0;
     RF_REAL hx = 0;
     RF_REAL hy = 0;
     RF_REAL hz = 0;
+    RF_REAL h2 = 0;
     RF_REAL rw = 0;
     RF_REAL rx = 0;
     RF_REAL ry = 0;
     RF_REAL rz = 0;
     RF_REAL na = 0;
+    RF_REAL g2 = 0;
     int acc_ok = 0;
     int acc_finite = 0;
     int acc_feed = 0;
-    RF_REAL g2 = 0;
     RF_REAL nm = 0;
     int mag_ok = 0;
     RF_REAL m2 = 0;
@@ -1225,72 +1235,92 @@ static RF_INLINE int rf_k_step(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRI
         st[RF_S_INIT] = RF_ZERO;
         flags |= RF_FLAG_GAP;
     }
-    if (!(isfinite(gx) && isfinite(gy) && isfinite(gz))) {
-        return ((flags | RF_FLAG_GYR_INVALID) | (init ? 0 : RF_FLAG_UNINITIALIZED));
-    }
-    if ((RF_FABS(gx) >= cf[RF_C_GYR_RANGE]) || (RF_FABS(gy) >= cf[RF_C_GYR_RANGE]) || (RF_FABS(gz) >= cf[RF_C_GYR_RANGE])) {
-        flags |= RF_FLAG_SATURATED;
-    }
-    if (init) {
-        hx = (((gx - st[RF_S_BX]) * dt) * RF_HALF);
-        hy = (((gy - st[RF_S_BY]) * dt) * RF_HALF);
-        hz = (((gz - st[RF_S_BZ]) * dt) * RF_HALF);
-        if (!((((hx * hx) + (hy * hy)) + (hz * hz)) < RF_ONE)) {
+    hdt = (RF_HALF * dt);
+    hx = ((gx - st[RF_S_BX]) * hdt);
+    hy = ((gy - st[RF_S_BY]) * hdt);
+    hz = ((gz - st[RF_S_BZ]) * hdt);
+    h2 = (((hx * hx) + (hy * hy)) + (hz * hz));
+    if (!(init && (h2 < RF_ONE) && ((!RF_SWITCH_SCALED(cf)) || rf_k_below_scale(gx, gy, gz, cf[RF_C_GYR_RANGE])))) {
+        if (!(isfinite(gx) && isfinite(gy) && isfinite(gz))) {
+            return ((flags | RF_FLAG_GYR_INVALID) | (init ? 0 : RF_FLAG_UNINITIALIZED));
+        }
+        if ((RF_FABS(gx) >= cf[RF_C_GYR_RANGE]) || (RF_FABS(gy) >= cf[RF_C_GYR_RANGE]) || (RF_FABS(gz) >= cf[RF_C_GYR_RANGE])) {
+            flags |= RF_FLAG_SATURATED;
+        }
+        if (init && (!(h2 < RF_ONE))) {
             return (flags | RF_FLAG_GYR_INVALID);
         }
+    }
+    if (init) {
         rf_k_gyro_rotor(hx, hy, hz, RF_ROTOR_OF(cf), &rw, &rx, &ry, &rz);
         rf_k_qmul(qw, qx, qy, qz, rw, rx, ry, rz, &qw, &qx, &qy, &qz);
-        if ((cf[RF_C_HARD] != RF_ZERO) && (st[RF_S_HS] != RF_ZERO)) {
+        if (RF_SWITCH_HARD(cf) && (st[RF_S_HS] != RF_ZERO)) {
             rf_k_hard_iron_frame(st, rw, rx, ry, rz);
         }
     }
     na = (((ax * ax) + (ay * ay)) + (az * az));
-    acc_ok = (isfinite(na) && (na > RF_ZERO));
-    acc_finite = acc_ok;
-    if (acc_ok && (st[RF_S_GNORM] == RF_ZERO)) {
-        st[RF_S_GNORM] = RF_SQRT(na);
-        {
-            const RF_REAL rf_t0 = RF_ZERO;
-            const RF_REAL rf_t1 = RF_ZERO;
-            const RF_REAL rf_t2 = st[RF_S_GNORM];
-            st[RF_S_AEX] = rf_t0;
-            st[RF_S_AEY] = rf_t1;
-            st[RF_S_AEZ] = rf_t2;
-        }
-    }
-    acc_feed = (acc_ok && (na < (((RF_FEED_PLAUSIBLE * RF_FEED_PLAUSIBLE) * st[RF_S_GNORM]) * st[RF_S_GNORM])));
-    if (acc_ok) {
-        g2 = (st[RF_S_GNORM] * st[RF_S_GNORM]);
-        acc_ok = ((g2 < ((RF_PLAUSIBLE * RF_PLAUSIBLE) * na)) && (na < ((RF_PLAUSIBLE * RF_PLAUSIBLE) * g2)));
-        if (acc_ok) {
-            st[RF_S_AREJ_T] = RF_ZERO;
-        } else {
-            st[RF_S_AREJ_T] += dt;
-            if ((st[RF_S_AREJ_T] > RF_REFERENCE_RESET_S) && (st[RF_S_REST_SEEN] == RF_ZERO)) {
-                st[RF_S_GNORM] = RF_SQRT(na);
-                st[RF_S_AREJ_T] = RF_ZERO;
+    g2 = (st[RF_S_GNORM] * st[RF_S_GNORM]);
+    if ((g2 < ((RF_PLAUSIBLE * RF_PLAUSIBLE) * na)) && (na < ((RF_PLAUSIBLE * RF_PLAUSIBLE) * g2)) && ((!RF_SWITCH_SCALED(cf)) || rf_k_below_scale(ax, ay, az, cf[RF_C_ACC_RANGE]))) {
+        acc_ok = 1;
+        acc_finite = 1;
+        acc_feed = 1;
+        st[RF_S_AREJ_T] = RF_ZERO;
+    } else {
+        acc_ok = (isfinite(na) && (na > RF_ZERO));
+        acc_finite = acc_ok;
+        if (acc_ok && (st[RF_S_GNORM] == RF_ZERO)) {
+            st[RF_S_GNORM] = RF_SQRT(na);
+            {
+                const RF_REAL rf_t0 = RF_ZERO;
+                const RF_REAL rf_t1 = RF_ZERO;
+                const RF_REAL rf_t2 = st[RF_S_GNORM];
+                st[RF_S_AEX] = rf_t0;
+                st[RF_S_AEY] = rf_t1;
+                st[RF_S_AEZ] = rf_t2;
             }
         }
-    }
-    if ((RF_FABS(ax) >= cf[RF_C_ACC_RANGE]) || (RF_FABS(ay) >= cf[RF_C_ACC_RANGE]) || (RF_FABS(az) >= cf[RF_C_ACC_RANGE])) {
-        flags |= RF_FLAG_SATURATED;
-        acc_ok = 0;
-        acc_feed = 0;
+        acc_feed = (acc_ok && (na < (((RF_FEED_PLAUSIBLE * RF_FEED_PLAUSIBLE) * st[RF_S_GNORM]) * st[RF_S_GNORM])));
+        if (acc_ok) {
+            g2 = (st[RF_S_GNORM] * st[RF_S_GNORM]);
+            acc_ok = ((g2 < ((RF_PLAUSIBLE * RF_PLAUSIBLE) * na)) && (na < ((RF_PLAUSIBLE * RF_PLAUSIBLE) * g2)));
+            if (acc_ok) {
+                st[RF_S_AREJ_T] = RF_ZERO;
+            } else {
+                st[RF_S_AREJ_T] += dt;
+                if ((st[RF_S_AREJ_T] > RF_REFERENCE_RESET_S) && (st[RF_S_REST_SEEN] == RF_ZERO)) {
+                    st[RF_S_GNORM] = RF_SQRT(na);
+                    st[RF_S_AREJ_T] = RF_ZERO;
+                }
+            }
+        }
+        if ((RF_FABS(ax) >= cf[RF_C_ACC_RANGE]) || (RF_FABS(ay) >= cf[RF_C_ACC_RANGE]) || (RF_FABS(az) >= cf[RF_C_ACC_RANGE])) {
+            flags |= RF_FLAG_SATURATED;
+            acc_ok = 0;
+            acc_feed = 0;
+        }
     }
     nm = (((mx * mx) + (my * my)) + (mz * mz));
-    mag_ok = ((cf[RF_C_HAS_MAG] != RF_ZERO) && isfinite(nm) && (nm > RF_ZERO));
-    if (mag_ok && (st[RF_S_MNORM] == RF_ZERO) && acc_ok) {
-        st[RF_S_MNORM] = RF_SQRT(nm);
-        st[RF_S_MDIP] = ((((ax * mx) + (ay * my)) + (az * mz)) / (st[RF_S_GNORM] * st[RF_S_MNORM]));
-    }
-    if (mag_ok) {
+    mag_ok = 0;
+    if (cf[RF_C_HAS_MAG] != RF_ZERO) {
         m2 = (st[RF_S_MNORM] * st[RF_S_MNORM]);
-        mag_ok = ((m2 < ((RF_PLAUSIBLE * RF_PLAUSIBLE) * nm)) && (nm < ((RF_PLAUSIBLE * RF_PLAUSIBLE) * m2)));
-        if (!mag_ok) {
-            st[RF_S_MREJ_T] += dt;
-            if (st[RF_S_MREJ_T] > RF_REFERENCE_RESET_S) {
+        if ((m2 < ((RF_PLAUSIBLE * RF_PLAUSIBLE) * nm)) && (nm < ((RF_PLAUSIBLE * RF_PLAUSIBLE) * m2))) {
+            mag_ok = 1;
+        } else {
+            mag_ok = (isfinite(nm) && (nm > RF_ZERO));
+            if (mag_ok && (st[RF_S_MNORM] == RF_ZERO) && acc_ok) {
                 st[RF_S_MNORM] = RF_SQRT(nm);
-                st[RF_S_MREJ_T] = RF_ZERO;
+                st[RF_S_MDIP] = ((((ax * mx) + (ay * my)) + (az * mz)) / (st[RF_S_GNORM] * st[RF_S_MNORM]));
+            }
+            if (mag_ok) {
+                m2 = (st[RF_S_MNORM] * st[RF_S_MNORM]);
+                mag_ok = ((m2 < ((RF_PLAUSIBLE * RF_PLAUSIBLE) * nm)) && (nm < ((RF_PLAUSIBLE * RF_PLAUSIBLE) * m2)));
+                if (!mag_ok) {
+                    st[RF_S_MREJ_T] += dt;
+                    if (st[RF_S_MREJ_T] > RF_REFERENCE_RESET_S) {
+                        st[RF_S_MNORM] = RF_SQRT(nm);
+                        st[RF_S_MREJ_T] = RF_ZERO;
+                    }
+                }
             }
         }
     }
@@ -1355,7 +1385,7 @@ static RF_INLINE int rf_k_step(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRI
         qy = sy;
         qz = sz;
         flags |= RF_FLAG_INITIALIZED;
-        if ((cf[RF_C_HARD] != RF_ZERO) && (st[RF_S_HS] != RF_ZERO)) {
+        if (RF_SWITCH_HARD(cf) && (st[RF_S_HS] != RF_ZERO)) {
             rf_k_hard_iron_restart(st);
         }
         st[RF_S_GNORM] = RF_SQRT((((ax * ax) + (ay * ay)) + (az * az)));
@@ -1419,7 +1449,7 @@ static RF_INLINE int rf_k_step(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRI
     return flags;
 }
 
-/* src/rotorfusion/filters/kernel.py:1014: out_q[i] = (NWU → frame) ⊗ q, or NaN before initialisation. */
+/* src/rotorfusion/filters/kernel.py:1060: out_q[i] = (NWU → frame) ⊗ q, or NaN before initialisation. */
 static RF_INLINE void rf_k_write_output(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, int flags, RF_REAL *RF_RESTRICT out_q, int i)
 {
     RF_REAL qw = 0;
@@ -1603,6 +1633,7 @@ RF_API void rf_coefficients(const rf_params *params, rf_frame frame, int has_mag
     c[RF_C_GAP] = p->gap_s;
     c[RF_C_GYR_RANGE] = p->gyr_range_dps * RF_DEG;
     c[RF_C_ACC_RANGE] = p->acc_range;
+    c[RF_C_SCALED] = (isfinite(p->gyr_range_dps) || isfinite(p->acc_range)) ? 1.0 : 0.0;
     c[RF_C_FRAME] = fr[6];
     c[RF_C_YAW_W] = fr[4];
     c[RF_C_YAW_Z] = fr[5];
@@ -1654,6 +1685,8 @@ RF_API int rf_spec(const rf_coef *coef)
     spec |= coef->c[RF_C_REST] != RF_R(0.0) ? RF_SPEC_REST : 0;
     spec |= coef->c[RF_C_BIAS_KI] != RF_R(0.0) ? RF_SPEC_BIAS_KI : 0;
     spec |= coef->c[RF_C_ACC_LP] != RF_R(0.0) ? RF_SPEC_ACC_LP : 0;
+    spec |= coef->c[RF_C_HARD] != RF_R(0.0) ? RF_SPEC_HARD : 0;
+    spec |= coef->c[RF_C_SCALED] != RF_R(0.0) ? RF_SPEC_SCALED : 0;
     return spec;
 }
 

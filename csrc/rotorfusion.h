@@ -12,8 +12,8 @@
  * the bit between two machines, compile with -ffp-contract=off (GCC's default with -std=c99).
  *
  * Sizes: sizeof(rf_state) = RF_NSTATE * sizeof(RF_REAL), sizeof(rf_coef) = RF_NCOEF *
- * sizeof(RF_REAL); see RF_STATE_BYTES / RF_COEF_BYTES below (float: 324 B and 124 B;
- * double: 648 B and 248 B). rf_step uses no memory besides these and its stack.
+ * sizeof(RF_REAL); see RF_STATE_BYTES / RF_COEF_BYTES below (float: 324 B and 128 B;
+ * double: 648 B and 256 B). rf_step uses no memory besides these and its stack.
  *
  * Units: gyro rad/s, acc any unit (m/s^2 in the defaults' thresholds), mag any unit (uT),
  * time s; sensor frame in, orientation sensor-to-earth out, scalar first.
@@ -44,7 +44,7 @@ typedef float RF_REAL;
 #endif
 
 #define RF_NSTATE 81 /* entries of the state */
-#define RF_NCOEF 31 /* entries of the coefficients */
+#define RF_NCOEF 32 /* entries of the coefficients */
 
 /* state entries (rf_state.s[RF_S_*]), as filters/kernel.py S_* */
 enum {
@@ -136,6 +136,7 @@ enum {
     RF_C_YAW_Z = 28,
     RF_C_HARD = 29,
     RF_C_BIAS_LP = 30,
+    RF_C_SCALED = 31,
 };
 
 /* per-sample flags returned by rf_step, as kernel.py */
@@ -161,13 +162,13 @@ enum {
 /* layout of the Python streaming filter's buffer (rotorfusion.RotorFilter), kernel.py B_* */
 #define RF_B_STATE 0
 #define RF_B_CF_MAG 81
-#define RF_B_CF_NOMAG 112
-#define RF_B_DT 143
-#define RF_B_K 144
-#define RF_B_NOMAG 146
-#define RF_B_FLAGS 149
-#define RF_B_ROW 150
-#define RF_NBUF 151
+#define RF_B_CF_NOMAG 113
+#define RF_B_DT 145
+#define RF_B_K 146
+#define RF_B_NOMAG 148
+#define RF_B_FLAGS 151
+#define RF_B_ROW 152
+#define RF_NBUF 153
 #define RF_BLOCK 256
 #define RF_UPDATE_FULL -4
 
@@ -183,9 +184,11 @@ enum {
 #define RF_SPEC_REST 64 /* RF_C_REST not 0 */
 #define RF_SPEC_BIAS_KI 128 /* RF_C_BIAS_KI not 0 */
 #define RF_SPEC_ACC_LP 256 /* RF_C_ACC_LP not 0 */
-#define RF_SPEC_DEFAULT 508 /* the switches of FilterParams() */
+#define RF_SPEC_HARD 512 /* RF_C_HARD not 0 */
+#define RF_SPEC_SCALED 1024 /* RF_C_SCALED not 0 */
+#define RF_SPEC_DEFAULT 1020 /* the switches of FilterParams() */
 #define RF_SPEC_PAPER 21 /* the switches of FilterParams.paper() */
-#define RF_SPEC_OFFLINE 508 /* the switches of FilterParams.offline_default() */
+#define RF_SPEC_OFFLINE 1020 /* the switches of FilterParams.offline_default() */
 
 #define RF_STATE_BYTES (RF_NSTATE * sizeof(RF_REAL))
 #define RF_COEF_BYTES (RF_NCOEF * sizeof(RF_REAL))

@@ -57,10 +57,60 @@ def test_gyr_range_component_at_full_scale_is_saturated_just_below_is_not(axis, 
     assert res.flags[1] & K.FLAG_SATURATED
     assert not res.flags[2] & K.FLAG_SATURATED
     assert not res.flags[3] & K.FLAG_SATURATED
-    # integrated as read: the same orientation as without a full scale
-    free = rf.fuse(g, a, m, rate=100.0, params=params.replace(gyr_range_dps=math.inf))
+    # integrated as read: the same orientation as with a full scale no reading reaches (a
+    # finite one, so that the same build runs: without any, the presets' own build does, whose
+    # compiled arithmetic may round differently in the last bit)
+    free = rf.fuse(g, a, m, rate=100.0, params=params.replace(gyr_range_dps=1e30))
+    assert not (free.flags & K.FLAG_SATURATED).any()
     np.testing.assert_array_equal(res.quat, free.quat)
     assert res.valid.tolist() == [True, False, True, True]
+
+
+def test_readings_whose_norm_but_no_component_reaches_the_full_scale_are_not_saturated():
+    """The filter first tests |v|² < full scale² (one test for the usual sample); a reading
+    whose norm is beyond the full scale while every component is below it must then pass the
+    component-wise check: not flagged, integrated and corrected as usual."""
+    g, a, m, _ = still(6)
+    full_g, full_a = np.radians(250.0), 16.0
+    g[2:4] = 0.9 * full_g * np.array([1.0, -1.0, 1.0])  # |g| = 1.56 full scale
+    a[2:4] = 0.9 * full_a * np.array([-1.0, 1.0, 1.0])  # |a| = 24.9 m/s²: plausible, 1.56 full scale
+    params = rf.FilterParams(gyr_range_dps=250.0, acc_range=full_a)
+    res = rf.fuse(g, a, m, rate=100.0, params=params)
+    assert not (res.flags & (K.FLAG_SATURATED | K.FLAG_ACC_INVALID | K.FLAG_GYR_INVALID)).any()
+    free = rf.fuse(g, a, m, rate=100.0, params=params.replace(gyr_range_dps=1e30, acc_range=1e30))
+    np.testing.assert_array_equal(res.quat, free.quat)
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_below_scale_never_passes_a_component_at_or_beyond_the_full_scale(dtype):
+    """The one-test check is sufficient in the float and the double build: whenever it passes,
+    every component is below the full scale — also for components one ulp either side of it,
+    where the rounded squares decide."""
+    rng = np.random.default_rng(3)
+    below = K.below_scale.py_func
+    passed = 0
+    for _ in range(4000):
+        s = dtype(10.0 ** rng.uniform(-3, 4))
+        near = [np.nextafter(s, dtype(0)), s, np.nextafter(s, dtype(np.inf))]
+        x = near[rng.integers(3)] * dtype(rng.choice([-1.0, 1.0]))
+        y, z = (dtype(v) for v in s * rng.uniform(-1, 1, 2) * rng.choice([0.0, 1e-4, 0.5], 2))
+        comps = [x, y, z]
+        rng.shuffle(comps)
+        ok = below(comps[0], comps[1], comps[2], s)
+        assert not ok or max(abs(c) for c in comps) < s, (comps, s)
+        passed += bool(ok)
+    assert passed > 100  # the nextafter-below cases with small others do pass
+
+
+def test_a_non_finite_gyro_component_beside_a_saturated_one_is_invalid_not_saturated():
+    """The one-test path must keep the order of the checks: a non-finite gyro holds the state
+    and is flagged invalid, whatever its other components read."""
+    g, a, m, _ = still(4)
+    g[2] = [np.nan, np.radians(300.0), 0.0]
+    res = rf.fuse(g, a, m, rate=100.0, params=rf.FilterParams(gyr_range_dps=250.0))
+    assert res.flags[2] & K.FLAG_GYR_INVALID
+    assert not res.flags[2] & K.FLAG_SATURATED
+    np.testing.assert_array_equal(res.quat[2], res.quat[1])  # held
 
 
 @pytest.mark.parametrize("axis", [0, 1, 2])

@@ -549,25 +549,28 @@ def _targets(fl: dict[str, Any], fusion: float | None) -> list[str]:
         lines.append(f"The builds for the presets' switches execute {gp - paper:,.0f} (paper) and "
                      f"{gd - default:,.0f} (defaults) instructions per update fewer than the generic "
                      f"build ({gp:,.0f} and {gd:,.0f}), and need about half its flash.")
-    if paper >= fusion or default > 2 * fusion:
+    if paper < fusion:
         lines += ["",
-                  "Not met: what is left is the kernel's arithmetic, not switch reads. By function "
-                  "(not-inlined build, below; each figure includes its call overhead): paper "
-                  f"preset {top('rotorfusion_paper', 5)}; defaults {top('rotorfusion_default', 6)}. "
-                  "In the paper preset the step itself (validity checks of every sample — gap, "
-                  "finite and in-range gyro and acc, acc and mag norms against their references "
-                  "— the gyro rotor, the prediction, the blend and the renormalisation) and the "
-                  "measured rotor (`triad_rotor`/`dcm_rotor`: two cross products and two "
-                  "normalisations with the fast inverse square root) together exceed Fusion's "
-                  "whole update; in the defaults the extensions alone (the split inclination/"
-                  "heading corrections with their gates and start-up weights, the online "
-                  "hard-iron fit, rest detection and the bias integral) are more than 2× "
-                  "Fusion. Reaching the targets needs a cheaper kernel (fewer per-sample "
-                  "checks in the paper preset, or a preset without the hard-iron fit), a "
-                  "change of `filters/kernel.py`, not of the generator. By source line "
-                  "(`python tools/mcu_lines.py NAME`, e.g. `rotorfusion_paper`), about 130 of "
-                  "the paper preset's instructions are the checks that make a bad sample "
-                  "harmless (docs/embedded.md lists them)."]
+                  f"The paper preset's update is {fusion - paper:,.0f} instructions under Fusion's "
+                  "in the steady state, with every bad-sample check kept: the usual sample passes "
+                  "each sensor's checks in one test (a turn under 2 rad in the step implies a "
+                  "finite gyro; |acc|, |mag| within 8× of their references imply finite, non-zero "
+                  "readings; with a finite full scale |v|² below its square implies every "
+                  "component below it), and only a sample that fails goes through them one by "
+                  "one, with the same outcome. Fusion's own start-up (its first 3 s) is cheaper "
+                  "than its steady state; see the start-up column."]
+    if default > 2 * fusion:
+        lines += ["",
+                  "Not met (defaults): what is left is the kernel's arithmetic, not switch reads "
+                  "or checks. By function (not-inlined build, below; each figure includes its "
+                  f"call overhead): defaults {top('rotorfusion_default', 6)}; paper preset "
+                  f"{top('rotorfusion_paper', 5)}. In the defaults the extensions alone (the "
+                  "split inclination/heading corrections with their gates and start-up weights, "
+                  "the online hard-iron fit, rest detection and the bias regression) are more "
+                  "than 2× Fusion. Reaching that target needs a cheaper default filter (e.g. a "
+                  "preset without the hard-iron fit), a change of `filters/kernel.py`, not of "
+                  "the generator. `python tools/mcu_lines.py NAME` (e.g. `rotorfusion_default`) "
+                  "gives a build's instructions by source line."]
     return lines
 
 

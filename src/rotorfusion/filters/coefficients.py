@@ -87,6 +87,7 @@ def _coefficients_cached(params: FilterParams, frame: Frame, has_mag: bool) -> n
     cf[K.C_GAP] = params.gap_s
     cf[K.C_GYR_RANGE] = np.radians(params.gyr_range_dps)
     cf[K.C_ACC_RANGE] = params.acc_range
+    cf[K.C_SCALED] = float(math.isfinite(params.gyr_range_dps) or math.isfinite(params.acc_range))
     cf[K.C_FRAME] = K.frame_code(cf[K.C_FW:K.C_FZ + 1])
     # yaw 0 of the output frame before any heading is known (6-axis start): the DCM rotor with
     # sensor x as north, turned about the vertical to where the output frame's yaw 0 points

@@ -87,7 +87,8 @@ C_FRAME = 26  # which components of the output rotor C_F* are not 0: FRAME_*
 C_YAW_W, C_YAW_Z = 27, 28  # rotor (w, 0, 0, z) about NWU up from x-north to yaw 0 of the output
 C_HARD = 29  # forgetting rate of the hard-iron fit, 1/s (0: no estimate)
 C_BIAS_LP = 30  # 1 / time constant of the corrections the bias in motion is learned through, 1/s
-NCOEF = 31
+C_SCALED = 31  # 1 when a full scale (C_GYR_RANGE, C_ACC_RANGE) is finite: saturation can happen
+NCOEF = 32
 
 #: |acc| and |mag| outside [1/PLAUSIBLE, PLAUSIBLE] times their reference are not measurements
 #: of gravity or of the earth field (free fall, a shock, a magnet on the sensor, a glitch).
@@ -167,9 +168,12 @@ SPEC_SPLIT = 32
 SPEC_REST = 64
 SPEC_BIAS_KI = 128
 SPEC_ACC_LP = 256
+SPEC_HARD = 512
+SPEC_SCALED = 1024
 #: coefficient → bit of the on/off switches (on when the coefficient is not 0)
 SPEC_SWITCHES = {C_STATEFUL: SPEC_STATEFUL, C_SPLIT: SPEC_SPLIT, C_REST: SPEC_REST,
-                 C_BIAS_KI: SPEC_BIAS_KI, C_ACC_LP: SPEC_ACC_LP}
+                 C_BIAS_KI: SPEC_BIAS_KI, C_ACC_LP: SPEC_ACC_LP, C_HARD: SPEC_HARD,
+                 C_SCALED: SPEC_SCALED}
 
 # the output rotor's non-zero components (cf[C_FRAME]): w (NWU), w and z (ENU), x (NED), any
 FRAME_ANY, FRAME_W, FRAME_WZ, FRAME_X = 0, 1, 2, 3
@@ -235,7 +239,24 @@ def switch(cf, index):  # type: ignore[no-untyped-def]
         return (SPEC & SPEC_REST) != 0
     if index == C_BIAS_KI:
         return (SPEC & SPEC_BIAS_KI) != 0
+    if index == C_HARD:
+        return (SPEC & SPEC_HARD) != 0
+    if index == C_SCALED:
+        return (SPEC & SPEC_SCALED) != 0
     return (SPEC & SPEC_ACC_LP) != 0
+
+
+@kernel
+def below_scale(x, y, z, full_scale):  # type: ignore[no-untyped-def]
+    """Whether ``|x|, |y|, |z|`` are all below ``full_scale``, in one test that is sufficient.
+
+    ``x² + y² + z² < full_scale²`` implies it component by component, also after rounding:
+    ``|x| >= s`` gives ``fl(x·x) >= fl(s·s)`` (rounding is monotone) and adding squares never
+    lowers a rounded sum; a non-finite component fails. A False answer proves nothing, so the
+    caller then checks one by one. Without a finite full scale (``cf[C_SCALED]`` 0, as in the
+    presets) the callers skip it: a finite reading is below an infinite scale.
+    """
+    return x * x + y * y + z * z < full_scale * full_scale
 
 
 @kernel
@@ -416,57 +437,82 @@ def step(st, cf, gx, gy, gz, ax, ay, az, mx, my, mz, dt, k, kh):  # type: ignore
         init = False
         st[S_INIT] = ZERO  # also when this sample is unusable: the next valid one starts again
         flags |= FLAG_GAP
-    if not (np.isfinite(gx) and np.isfinite(gy) and np.isfinite(gz)):
-        return flags | FLAG_GYR_INVALID | (0 if init else FLAG_UNINITIALIZED)  # hold the state
-    if abs(gx) >= cf[C_GYR_RANGE] or abs(gy) >= cf[C_GYR_RANGE] or abs(gz) >= cf[C_GYR_RANGE]:
-        flags |= FLAG_SATURATED  # integrated as read: the best there is, but flagged
-    if init:
-        # 1. gyro rotor from the bias-corrected rate, eqs. (11)–(12)
-        hx = (gx - st[S_BX]) * dt * HALF
-        hy = (gy - st[S_BY]) * dt * HALF
-        hz = (gz - st[S_BZ]) * dt * HALF
-        if not hx * hx + hy * hy + hz * hz < ONE:  # over 2 rad in one step: not a rotation rate
+    # 1. gyro rotor from the bias-corrected rate, eqs. (11)–(12)
+    hdt = HALF * dt
+    hx = (gx - st[S_BX]) * hdt
+    hy = (gy - st[S_BY]) * hdt
+    hz = (gz - st[S_BZ]) * hdt
+    h2 = hx * hx + hy * hy + hz * hz
+    # The usual sample passes one test: a turn under 2 rad in the step implies a finite gyro
+    # (and below_scale the full scale). Any other sample takes the checks one by one, with the
+    # same outcome.
+    if not (init and h2 < ONE and (not switch(cf, C_SCALED)
+                                   or below_scale(gx, gy, gz, cf[C_GYR_RANGE]))):
+        if not (np.isfinite(gx) and np.isfinite(gy) and np.isfinite(gz)):
+            return flags | FLAG_GYR_INVALID | (0 if init else FLAG_UNINITIALIZED)  # hold
+        if abs(gx) >= cf[C_GYR_RANGE] or abs(gy) >= cf[C_GYR_RANGE] or abs(gz) >= cf[C_GYR_RANGE]:
+            flags |= FLAG_SATURATED  # integrated as read: the best there is, but flagged
+        if init and not h2 < ONE:  # over 2 rad in one step: not a rotation rate
             return flags | FLAG_GYR_INVALID  # hold the state
+    if init:
         rw, rx, ry, rz = gyro_rotor(hx, hy, hz, rotor_of(cf))
         # 2. prediction p = q ⊗ q_ω: body-frame rates act on the right (eq. (14) corrected)
         qw, qx, qy, qz = _scalar.qmul(qw, qx, qy, qz, rw, rx, ry, rz)
-        if cf[C_HARD] != ZERO and st[S_HS] != ZERO:
+        if switch(cf, C_HARD) and st[S_HS] != ZERO:
             hard_iron_frame(st, rw, rx, ry, rz)
     na = ax * ax + ay * ay + az * az
-    acc_ok = np.isfinite(na) and na > ZERO
-    acc_finite = acc_ok
-    if acc_ok and st[S_GNORM] == ZERO:  # no reference yet (e.g. started from q0): this one
-        st[S_GNORM] = np.sqrt(na)
-        st[S_AEX], st[S_AEY], st[S_AEZ] = ZERO, ZERO, st[S_GNORM]
-    # plausible for the earth-frame low-pass: anything an accelerometer can really read
-    acc_feed = acc_ok and na < FEED_PLAUSIBLE * FEED_PLAUSIBLE * st[S_GNORM] * st[S_GNORM]
-    if acc_ok:  # plausible against the reference norm
-        g2 = st[S_GNORM] * st[S_GNORM]
-        acc_ok = g2 < PLAUSIBLE * PLAUSIBLE * na and na < PLAUSIBLE * PLAUSIBLE * g2
-        if acc_ok:
-            st[S_AREJ_T] = ZERO
-        else:
-            st[S_AREJ_T] += dt
-            if st[S_AREJ_T] > REFERENCE_RESET_S and st[S_REST_SEEN] == ZERO:
-                st[S_GNORM] = np.sqrt(na)
+    g2 = st[S_GNORM] * st[S_GNORM]
+    # plausible against the reference norm (below) implies finite, not zero and plausible for
+    # the low-pass too (PLAUSIBLE < FEED_PLAUSIBLE); with below_scale, the usual sample passes
+    # in one test
+    if (g2 < PLAUSIBLE * PLAUSIBLE * na and na < PLAUSIBLE * PLAUSIBLE * g2
+            and (not switch(cf, C_SCALED) or below_scale(ax, ay, az, cf[C_ACC_RANGE]))):
+        acc_ok = True
+        acc_finite = True
+        acc_feed = True
+        st[S_AREJ_T] = ZERO
+    else:
+        acc_ok = np.isfinite(na) and na > ZERO
+        acc_finite = acc_ok
+        if acc_ok and st[S_GNORM] == ZERO:  # no reference yet (e.g. started from q0): this one
+            st[S_GNORM] = np.sqrt(na)
+            st[S_AEX], st[S_AEY], st[S_AEZ] = ZERO, ZERO, st[S_GNORM]
+        # plausible for the earth-frame low-pass: anything an accelerometer can really read
+        acc_feed = acc_ok and na < FEED_PLAUSIBLE * FEED_PLAUSIBLE * st[S_GNORM] * st[S_GNORM]
+        if acc_ok:  # plausible against the reference norm
+            g2 = st[S_GNORM] * st[S_GNORM]
+            acc_ok = g2 < PLAUSIBLE * PLAUSIBLE * na and na < PLAUSIBLE * PLAUSIBLE * g2
+            if acc_ok:
                 st[S_AREJ_T] = ZERO
-    if abs(ax) >= cf[C_ACC_RANGE] or abs(ay) >= cf[C_ACC_RANGE] or abs(az) >= cf[C_ACC_RANGE]:
-        flags |= FLAG_SATURATED
-        acc_ok = False
-        acc_feed = False
+            else:
+                st[S_AREJ_T] += dt
+                if st[S_AREJ_T] > REFERENCE_RESET_S and st[S_REST_SEEN] == ZERO:
+                    st[S_GNORM] = np.sqrt(na)
+                    st[S_AREJ_T] = ZERO
+        if (abs(ax) >= cf[C_ACC_RANGE] or abs(ay) >= cf[C_ACC_RANGE]
+                or abs(az) >= cf[C_ACC_RANGE]):
+            flags |= FLAG_SATURATED
+            acc_ok = False
+            acc_feed = False
     nm = mx * mx + my * my + mz * mz
-    mag_ok = cf[C_HAS_MAG] != ZERO and np.isfinite(nm) and nm > ZERO
-    if mag_ok and st[S_MNORM] == ZERO and acc_ok:
-        st[S_MNORM] = np.sqrt(nm)
-        st[S_MDIP] = (ax * mx + ay * my + az * mz) / (st[S_GNORM] * st[S_MNORM])
-    if mag_ok:
+    mag_ok = False
+    if cf[C_HAS_MAG] != ZERO:
         m2 = st[S_MNORM] * st[S_MNORM]
-        mag_ok = m2 < PLAUSIBLE * PLAUSIBLE * nm and nm < PLAUSIBLE * PLAUSIBLE * m2
-        if not mag_ok:
-            st[S_MREJ_T] += dt
-            if st[S_MREJ_T] > REFERENCE_RESET_S:
+        if m2 < PLAUSIBLE * PLAUSIBLE * nm and nm < PLAUSIBLE * PLAUSIBLE * m2:
+            mag_ok = True  # plausible against the reference: also finite and not zero
+        else:
+            mag_ok = np.isfinite(nm) and nm > ZERO
+            if mag_ok and st[S_MNORM] == ZERO and acc_ok:
                 st[S_MNORM] = np.sqrt(nm)
-                st[S_MREJ_T] = ZERO
+                st[S_MDIP] = (ax * mx + ay * my + az * mz) / (st[S_GNORM] * st[S_MNORM])
+            if mag_ok:
+                m2 = st[S_MNORM] * st[S_MNORM]
+                mag_ok = m2 < PLAUSIBLE * PLAUSIBLE * nm and nm < PLAUSIBLE * PLAUSIBLE * m2
+                if not mag_ok:
+                    st[S_MREJ_T] += dt
+                    if st[S_MREJ_T] > REFERENCE_RESET_S:
+                        st[S_MNORM] = np.sqrt(nm)
+                        st[S_MREJ_T] = ZERO
     if not acc_ok:
         flags |= FLAG_ACC_INVALID
     if acc_ok and switch(cf, C_REST):
@@ -511,7 +557,7 @@ def step(st, cf, gx, gy, gz, ax, ay, az, mx, my, mz, dt, k, kh):  # type: ignore
             sw, sx, sy, sz = -sw, -sx, -sy, -sz
         qw, qx, qy, qz = sw, sx, sy, sz
         flags |= FLAG_INITIALIZED
-        if cf[C_HARD] != ZERO and st[S_HS] != ZERO:  # G lost track across the gap
+        if switch(cf, C_HARD) and st[S_HS] != ZERO:  # G lost track across the gap
             hard_iron_restart(st)
         st[S_GNORM] = np.sqrt(ax * ax + ay * ay + az * az)
         st[S_AEX], st[S_AEY], st[S_AEZ] = ZERO, ZERO, st[S_GNORM]
@@ -904,7 +950,7 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
     bx_lp, by_lp, bz_lp = ex, ey, ez  # the inclination's part of the residuals
     fx_lp, fy_lp, fz_lp = fx, fy, fz  # the low-passed acc in the sensor frame
     gh = -ONE  # "no heading rotor"
-    if mag_ok and cf[C_HARD] != ZERO:
+    if mag_ok and switch(cf, C_HARD):
         mx, my, mz = hard_iron(st, cf, mx, my, mz, dt)
     if mag_ok and acc_ok:
         mn = np.sqrt(mx * mx + my * my + mz * mz)
@@ -932,7 +978,7 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
                 # not applied one, and the raw norm has not been seen steady through a turn): a
                 # bent field turns the heading with the sensor's attitude, not with a bias
                 gb = gh * gh
-                if cf[C_HARD] != ZERO and st[S_HOK] == ZERO and not (
+                if switch(cf, C_HARD) and st[S_HOK] == ZERO and not (
                         st[S_HSEEN] >= HARD_IRON_MIN_TURN
                         and st[S_HVR] < HARD_IRON_MIN_SPREAD * HARD_IRON_MIN_SPREAD):
                     gb = ZERO

@@ -72,11 +72,13 @@ def triad_rotor(ax, ay, az, vx, vy, vz, unit, isqrt):  # type: ignore[no-untyped
     cy = az * vx - ax * vz
     cz = ax * vy - ay * vx
     nc = cx * cx + cy * cy + cz * cz
-    if not (na > ZERO and nc > PARALLEL_EPS * na * nv and np.isfinite(nc)):
+    if isqrt == _scalar.ISQRT_EXACT:
+        usable = na > ZERO and nc > PARALLEL_EPS * na * nv and np.isfinite(nc)
+    else:  # also inside the bit trick's range, which implies na > 0 and a finite nc
+        usable = (_scalar.F32_MIN < na < _scalar.F32_MAX and _scalar.F32_MIN < nc < _scalar.F32_MAX
+                  and nc > PARALLEL_EPS * na * nv)
+    if not usable:
         return ONE, ZERO * ax, ZERO * ax, ZERO * ax, False
-    if isqrt != _scalar.ISQRT_EXACT and not (
-            _scalar.F32_MIN < na < _scalar.F32_MAX and _scalar.F32_MIN < nc < _scalar.F32_MAX):
-        return ONE, ZERO * ax, ZERO * ax, ZERO * ax, False  # outside the bit trick's range
     if not unit:
         ka = _scalar.inv_sqrt(na, isqrt)
         ax, ay, az = ax * ka, ay * ka, az * ka
@@ -91,20 +93,27 @@ def triad_rotor(ax, ay, az, vx, vy, vz, unit, isqrt):  # type: ignore[no-untyped
 
 @kernel
 def dcm_rotor(nx, ny, nz, cx, cy, cz, ax, ay, az, isqrt):  # type: ignore[no-untyped-def]
-    """Eqs. (6)–(10): the rotor of ``R = [m' c a]`` from the column of M with the largest D."""
-    d0 = ONE + nx + cy + az  # eq. (7)
-    d1 = ONE + nx - cy - az
-    d2 = ONE - nx + cy - az
-    d3 = ONE - nx - cy + az
-    if d0 >= d1 and d0 >= d2 and d0 >= d3:  # k = argmax D_k, eq. (9)
+    """Eqs. (6)–(10): the rotor of ``R = [m' c a]`` from the column of M with the largest D.
+
+    ``k = argmax D_k`` (eq. 9) is found from the halved differences of the diagonals (eq. 7),
+    ``D_0 − D_1 = 2(c_y + a_z)``, ``D_0 − D_2 = 2(m'_x + a_z)``, ``D_0 − D_3 = 2(m'_x + c_y)``,
+    ``D_1 − D_2 = 2(m'_x − c_y)``, ``D_1 − D_3 = 2(m'_x − a_z)``, ``D_2 − D_3 = 2(c_y − a_z)``:
+    two terms each instead of the four of the D themselves, and only the chosen D is formed.
+    Where two D agree to rounding either column gives the rotor to rounding.
+    """
+    if cy + az >= ZERO and nx + az >= ZERO and nx + cy >= ZERO:
+        d0 = ONE + nx + cy + az  # eq. (7)
         k = HALF * _scalar.inv_sqrt(d0, isqrt)
         return d0 * k, (ay - cz) * k, (nz - ax) * k, (cx - ny) * k
-    if d1 >= d2 and d1 >= d3:
+    if nx >= cy and nx >= az:
+        d1 = ONE + nx - cy - az
         k = HALF * _scalar.inv_sqrt(d1, isqrt)
         return (ay - cz) * k, d1 * k, (cx + ny) * k, (ax + nz) * k
-    if d2 >= d3:
+    if cy >= az:
+        d2 = ONE - nx + cy - az
         k = HALF * _scalar.inv_sqrt(d2, isqrt)
         return (nz - ax) * k, (cx + ny) * k, d2 * k, (ay + cz) * k
+    d3 = ONE - nx - cy + az
     k = HALF * _scalar.inv_sqrt(d3, isqrt)
     return (cx - ny) * k, (ax + nz) * k, (ay + cz) * k, d3 * k
 
