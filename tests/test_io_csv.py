@@ -381,3 +381,17 @@ def test_atomic_output_gives_default_permissions(tmp_path: Path) -> None:
     with atomic_output(tmp_path / "p.csv") as f:
         f.write("x\n")
     assert stat.S_IMODE((tmp_path / "p.csv").stat().st_mode) == 0o666 & ~mask
+
+
+def test_subnormal_time_steps_are_refused_as_a_unit_error_not_a_crash(tmp_path):
+    """Steps of 5e-324 (found by Hypothesis) underflow to 0 s when read as ns: no sampling rate
+    fits any time unit, which must be said as such (it was a ZeroDivisionError)."""
+    from rotorfusion.io.units import UnitError
+
+    n = 20
+    lines = ["time,gyr_x,gyr_y,gyr_z,acc_x,acc_y,acc_z"]
+    lines += [f"{float(i * 5e-324)!r},0,0,0,0,0,9.81" for i in range(n)]
+    path = tmp_path / "sub.csv"
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(UnitError, match=r"time.*no sampling rate"):
+        read_csv(path)

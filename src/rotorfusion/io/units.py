@@ -122,7 +122,9 @@ def time_units_from_steps(t: np.ndarray) -> tuple[float, list[str]]:
         return math.nan, []
     with np.errstate(over="ignore"):  # (the mean of two steps near the float range: inf)
         med = float(np.median(steps))
-    return med, [u for u, f in TIME_UNITS.items() if MIN_RATE_HZ <= 1.0 / (med * f) <= MAX_RATE_HZ]
+    # a step that underflows to 0 s in a unit (a subnormal step read as ns): an infinite rate
+    return med, [u for u, f in TIME_UNITS.items()
+                 if med * f > 0 and MIN_RATE_HZ <= 1.0 / (med * f) <= MAX_RATE_HZ]
 
 
 def _unit_rows(v: np.ndarray, med: float) -> tuple[np.ndarray, np.ndarray]:
