@@ -1,4 +1,5 @@
-"""Offline (non-causal) smoothing: forward, backward and forward again, on one hemisphere.
+"""Offline (non-causal) smoothing: forward, backward and forward again, on one hemisphere,
+then the same passes again with a zero-phase estimate of gravity in place of the accelerometer.
 
 1. A causal forward pass over the recording; its final state carries a converged gyro bias.
 2. A backward pass over the time-reversed recording (gyro negated, so the bias is negated too),
@@ -7,10 +8,38 @@
 4. The estimate is the normalised mean of passes 2 and 3, the backward rotor first made
    stateful against the forward one (eqs. 3–4) so that the mean never mixes hemispheres.
 
+With the earth-frame low-pass on (``FilterParams.acc_lp_tau > 0``, the defaults), steps 1–4 run
+twice. The filter's low-pass is causal and lives in the frame of its own prediction, so seconds
+of hard linear acceleration pull it, and the mean of a forward and a backward pull does not
+cancel. The second round replaces the accelerometer by a zero-phase estimate of gravity
+(:func:`gravity_in_sensor`):
+
+5. The frame of the gyroscope alone, ``G(t)``: the gyro, less the bias of steps 1–4, integrated
+   from the identity (:func:`gyro_frame`; restarted where the filter restarts, at gaps).
+6. The acc turned into it, ``G a G*``, averaged by a symmetric (zero-phase) kernel of standard
+   deviation ``acc_lp_tau`` and turned back, ``ã = G* LP(G a G*) G``. The error of ``G``
+   against the truth, ``G = E T``, grows with the bias error only, slowly against the kernel,
+   so ``ã ≈ T* E* E g T``: gravity in the sensor frame, in which the linear accelerations, whose
+   integral is a bounded velocity, average out over the whole kernel, before and after. A
+   linear drift of ``E`` passes exactly (the kernel is symmetric).
+7. Steps 1–4 again with the gyro less that bias (no bias integral in motion: it came from the
+   passes over the real acc; the rest detector still runs, learning the gravity norm for the
+   gates and any bias left at rest) and the acc replaced, where it was usable, by ``ã`` scaled
+   to the reading's norm: the kernel's tests on ``|acc|`` (plausibility, the heading's
+   acceleration gate, rest) see what they saw, only the direction it turns the inclination to
+   is new.
+
+The flags are those of step 3's forward pass over the real acc; quat, gate and mag_offset
+those of step 7, and bias the bias of steps 1–4 plus what step 7 learned at rest. With
+``acc_lp_tau = 0`` (as in :meth:`FilterParams.paper`) the filter has no low-pass whose
+zero-phase counterpart this would be, and ``offline=True`` stops after step 4, as before.
+
 Every pass is the same compiled step as the online filter.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -19,13 +48,18 @@ from .._validation import FloatArray
 from ..conventions import Frame
 from ..stateful import stateful_sign
 from . import kernel as K
+from .coefficients import initial_state
 from .engine import run_pass
 from .params import FilterParams
 from .result import FusionResult
 
-__all__ = ["smooth"]
+__all__ = ["gravity_in_sensor", "gyro_frame", "smooth"]
 
 _SIGNED = [K.S_BX, K.S_BY, K.S_BZ, K.S_GLX, K.S_GLY, K.S_GLZ]  # state entries odd in the gyro
+
+#: The zero-phase kernel: this many boxes of one width (a quadratic B-spline, close to a
+#: Gaussian, non-negative, so a weighted mean that skips unusable rows stays a mean)
+_BOXES = 3
 
 
 def _reverse_state(st: np.ndarray) -> np.ndarray:
@@ -36,14 +70,29 @@ def _reverse_state(st: np.ndarray) -> np.ndarray:
 
 def smooth(g: FloatArray, a: FloatArray, m: FloatArray | None, dt: np.ndarray,
            params: FilterParams, frame: Frame, st0: np.ndarray) -> FusionResult:
-    """Forward–backward smoothing of validated arrays; see the module docstring.
+    """Offline estimate of validated arrays; see the module docstring.
 
     ``g``, ``a``, ``m`` (N, 3) as :func:`rotorfusion.fuse` checked them (``m`` None for
     6-axis), ``dt`` (1,) or (N,), s, ``st0`` the state before sample 0 (not changed). Returns
     the :class:`FusionResult` of :func:`rotorfusion.fuse` with ``offline=True``: ``quat`` in
-    ``frame``, the flags of the last forward pass, the bias and gates averaged over the last
-    two passes.
+    ``frame``, the flags of the forward pass over the real acc, the bias and gates averaged over
+    the last two passes.
     """
+    first = _passes(g, a, m, dt, params, frame, st0)
+    if not params.acc_lp_tau > 0.0 or g.shape[0] < 2:
+        return first
+    ga = gravity_in_sensor(gyro_frame(g, a, first.bias, dt, params, frame), a, dt, params)
+    gc = (g - first.bias).astype(g.dtype, copy=False)
+    out = _passes(gc, ga.astype(a.dtype, copy=False), m, dt,
+                  params.replace(bias_tau_motion=math.inf), frame, st0)
+    return FusionResult(quat=out.quat, flags=first.flags, frame=frame,
+                        bias=(first.bias + out.bias).astype(out.bias.dtype, copy=False),
+                        gate=out.gate, mag_offset=out.mag_offset)
+
+
+def _passes(g: FloatArray, a: FloatArray, m: FloatArray | None, dt: np.ndarray,
+            params: FilterParams, frame: Frame, st0: np.ndarray) -> FusionResult:
+    """Steps 1–4 of the module docstring."""
     n = g.shape[0]
     if n < 2:
         return run_pass(g, a, m, dt, params, frame, st0.copy())
@@ -66,3 +115,77 @@ def smooth(g: FloatArray, a: FloatArray, m: FloatArray | None, dt: np.ndarray,
     gate = 0.5 * (fwd.gate + back.gate[::-1])
     return FusionResult(quat=q, flags=fwd.flags, frame=frame, bias=bias, gate=gate,
                         mag_offset=fwd.mag_offset)
+
+
+def gyro_frame(g: FloatArray, a: FloatArray, bias: np.ndarray, dt: np.ndarray,
+               params: FilterParams, frame: Frame) -> FloatArray:
+    """The attitude the gyroscope alone integrates, (N, 4), from the identity before sample 0.
+
+    ``g`` (N, 3) rad/s less ``bias`` (N, 3) or (3,), rad/s, integrated by the kernel's own
+    gyro rotor (``params.gyro_rotor``) with no correction (``tau = inf``). Where the filter
+    would restart (a step beyond ``params.gap_s``) it restarts too, from the next valid ``a``
+    (so the frame is only continuous between gaps); a gyro sample the kernel does not take
+    holds it. Its earth frame is arbitrary: only its changes are used.
+    """
+    gp = FilterParams(tau=math.inf, tau_heading=None, rest_bias=False, bias_tau_motion=math.inf,
+                      acc_tol=0.0, mag_norm_tol=0.0, dip_tol=0.0, acc_lp_tau=0.0,
+                      hard_iron_tau=None, gap_s=params.gap_s, gyro_rotor=params.gyro_rotor,
+                      gyr_range_dps=params.gyr_range_dps, acc_range=params.acc_range)
+    st = initial_state(np.array([1.0, 0.0, 0.0, 0.0]), frame)
+    return run_pass((g - bias).astype(g.dtype, copy=False), a, None, dt, gp, frame, st).quat
+
+
+def gravity_in_sensor(q: FloatArray, a: FloatArray, dt: np.ndarray,
+                      params: FilterParams) -> FloatArray:
+    """Zero-phase low-pass of the acc in the frame ``q``, back in the sensor frame, (N, 3).
+
+    ``ã = q* LP(q a q*) q``, scaled to ``|a|`` row by row. ``LP`` is the mean over a symmetric
+    kernel in time of standard deviation ``params.acc_lp_tau`` (the spread of the kernel's
+    causal low-pass, an exponential of that time constant, without its lag): three boxes of
+    width ``2 acc_lp_tau`` on the time axis (``dt``, so variable steps are weighted by time),
+    each a difference of cumulative sums. The mean is taken over the usable rows only — a
+    finite, non-zero, unsaturated acc (``params.acc_range``) of at most
+    ``kernel.FEED_PLAUSIBLE`` times the median norm, which is what the kernel's low-pass
+    averages, and a finite ``q`` — and never across a gap (a step beyond ``params.gap_s``): at
+    the ends of the recording and of each gap it is the mean of what there is. Rows not usable
+    keep their ``a`` as read (the kernel handles them as before), as do rows whose kernel held
+    no usable row.
+    """
+    n = a.shape[0]
+    a64 = np.asarray(a, dtype=np.float64)
+    q64 = np.asarray(q, dtype=np.float64)
+    out = a64.copy()
+    with np.errstate(over="ignore", invalid="ignore"):
+        na = np.sqrt(np.einsum("ij,ij->i", a64, a64))
+        ok = (np.isfinite(na) & (na > 0.0) & np.isfinite(q64).all(axis=1)
+              & (np.abs(a64) < params.acc_range).all(axis=1))
+    if not ok.any():
+        return out
+    ok &= na < K.FEED_PLAUSIBLE * float(np.median(na[ok]))
+    steps = np.broadcast_to(np.asarray(dt, dtype=np.float64), (n,))
+    width = 2.0 * params.acc_lp_tau  # three boxes of width w: a kernel of variance 3 w²/12
+    gap = steps > params.gap_s
+    gap[0] = False
+    # time, with each gap widened beyond the kernel's reach
+    t = np.concatenate([[0.0], np.cumsum(steps[1:])]) + (2 * _BOXES * width) * np.cumsum(gap)
+    lo = np.searchsorted(t, t - 0.5 * width, side="left")
+    hi = np.searchsorted(t, t + 0.5 * width, side="right")
+    num = np.zeros((n, 3))
+    num[ok] = quat.rotate(q64[ok], a64[ok])
+    den = ok.astype(np.float64)
+    for _ in range(_BOXES):
+        num, den = _box_sum(num, lo, hi), _box_sum(den, lo, hi)
+    use = ok & (den > 0.0)
+    ge = quat.rotate(quat.conjugate(q64[use]), num[use] / den[use, None])
+    ng = np.sqrt(np.einsum("ij,ij->i", ge, ge))
+    fine = ng > 0.0
+    rows = np.flatnonzero(use)[fine]
+    out[rows] = ge[fine] * (na[rows] / ng[fine])[:, None]
+    return out
+
+
+def _box_sum(x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Sums of ``x`` over the rows ``lo[i]:hi[i]``, for every ``i``."""
+    c = np.zeros((x.shape[0] + 1, *x.shape[1:]))
+    np.cumsum(x, axis=0, out=c[1:])
+    return c[hi] - c[lo]
