@@ -11,28 +11,31 @@ then the same passes again with a zero-phase estimate of gravity in place of the
 With the earth-frame low-pass on (``FilterParams.acc_lp_tau > 0``, the defaults), steps 1–4 run
 twice. The filter's low-pass is causal and lives in the frame of its own prediction, so seconds
 of hard linear acceleration pull it, and the mean of a forward and a backward pull does not
-cancel. The second round replaces the accelerometer by a zero-phase estimate of gravity
-(:func:`gravity_in_sensor`):
+cancel. The second round uses a zero-phase estimate of gravity instead (as vqf's offline mode
+does in its gyro-integrated frame):
 
 5. The frame of the gyroscope alone, ``G(t)``: the gyro, less the bias of steps 1–4, integrated
    from the identity (:func:`gyro_frame`; restarted where the filter restarts, at gaps).
 6. The acc turned into it, ``G a G*``, averaged by a symmetric (zero-phase) kernel of standard
-   deviation ``acc_lp_tau`` and turned back, ``ã = G* LP(G a G*) G``. The error of ``G``
-   against the truth, ``G = E T``, grows with the bias error only, slowly against the kernel,
-   so ``ã ≈ T* E* E g T``: gravity in the sensor frame, in which the linear accelerations, whose
-   integral is a bounded velocity, average out over the whole kernel, before and after. A
+   deviation ``acc_lp_tau`` and turned back: ``γ = G* LP(G a G*) G``
+   (:func:`gravity_in_sensor`). With ``G = E T`` (``T`` the true attitude, ``E`` the error of
+   the gyro's integral, which grows with the bias error only, slowly against the kernel)
+   ``γ ≈ T* E* E g T``: gravity in the sensor frame. The linear accelerations, whose integral
+   is a bounded velocity, average out over the whole kernel, before and after each sample; a
    linear drift of ``E`` passes exactly (the kernel is symmetric).
-7. Steps 1–4 again with the gyro less that bias (no bias integral in motion: it came from the
-   passes over the real acc; the rest detector still runs, learning the gravity norm for the
-   gates and any bias left at rest) and the acc replaced, where it was usable, by ``ã`` scaled
-   to the reading's norm: the kernel's tests on ``|acc|`` (plausibility, the heading's
-   acceleration gate, rest) see what they saw, only the direction it turns the inclination to
-   is new.
+7. Steps 1–4 again, with the gyro less that bias (no bias integral in motion: it came from the
+   passes over the real acc; the rest detector still runs, learning the gravity norm of the
+   gates and any bias left at rest) and each usable acc replaced by ``γ`` scaled to the
+   reading's norm: the kernel's tests on ``|acc|`` (plausibility, the heading's acceleration
+   gate, rest) see what they saw, only the direction that sets the inclination is new.
+8. The result turned about an earth-horizontal axis until ``γ`` points up (no twist, the
+   heading kept): the passes' own low-pass of ``γ`` would only add lag. Where ``γ`` is not
+   defined (no usable acc within the kernel's reach) step 7's orientation stays.
 
-The flags are those of step 3's forward pass over the real acc; quat, gate and mag_offset
-those of step 7, and bias the bias of steps 1–4 plus what step 7 learned at rest. With
-``acc_lp_tau = 0`` (as in :meth:`FilterParams.paper`) the filter has no low-pass whose
-zero-phase counterpart this would be, and ``offline=True`` stops after step 4, as before.
+The flags are those of step 3's forward pass over the real acc; gate and mag_offset those of
+step 7; bias the bias of steps 1–4 plus what step 7 learned at rest. ``FilterParams.paper()``
+has ``acc_lp_tau = 0``: no low-pass whose zero-phase counterpart this would be, so there
+``offline=True`` stops after step 4, as before.
 
 Every pass is the same compiled step as the online filter.
 """
@@ -81,11 +84,19 @@ def smooth(g: FloatArray, a: FloatArray, m: FloatArray | None, dt: np.ndarray,
     first = _passes(g, a, m, dt, params, frame, st0)
     if not params.acc_lp_tau > 0.0 or g.shape[0] < 2:
         return first
-    ga = gravity_in_sensor(gyro_frame(g, a, first.bias, dt, params, frame), a, dt, params)
+    grav, usable = gravity_in_sensor(gyro_frame(g, a, first.bias, dt, params, frame), a, dt,
+                                     params)
+    feed = np.array(a, dtype=np.float64)
+    with np.errstate(over="ignore", invalid="ignore"):
+        ng = np.sqrt(np.einsum("ij,ij->i", grav, grav))
+        scale = np.sqrt(np.einsum("ij,ij->i", feed, feed)) / ng
+    rows = usable & np.isfinite(scale)
+    feed[rows] = grav[rows] * scale[rows, None]  # the direction of gravity, the norm read
     gc = (g - first.bias).astype(g.dtype, copy=False)
-    out = _passes(gc, ga.astype(a.dtype, copy=False), m, dt,
+    out = _passes(gc, feed.astype(a.dtype, copy=False), m, dt,
                   params.replace(bias_tau_motion=math.inf), frame, st0)
-    return FusionResult(quat=out.quat, flags=first.flags, frame=frame,
+    q = _to_up(out.quat, grav).astype(out.quat.dtype, copy=False)
+    return FusionResult(quat=q, flags=first.flags, frame=frame,
                         bias=(first.bias + out.bias).astype(out.bias.dtype, copy=False),
                         gate=out.gate, mag_offset=out.mag_offset)
 
@@ -136,31 +147,39 @@ def gyro_frame(g: FloatArray, a: FloatArray, bias: np.ndarray, dt: np.ndarray,
 
 
 def gravity_in_sensor(q: FloatArray, a: FloatArray, dt: np.ndarray,
-                      params: FilterParams) -> FloatArray:
-    """Zero-phase low-pass of the acc in the frame ``q``, back in the sensor frame, (N, 3).
+                      params: FilterParams) -> tuple[FloatArray, np.ndarray]:
+    """Zero-phase low-pass of the acc in the frame ``q``, back in the sensor frame.
 
-    ``ã = q* LP(q a q*) q``, scaled to ``|a|`` row by row. ``LP`` is the mean over a symmetric
-    kernel in time of standard deviation ``params.acc_lp_tau`` (the spread of the kernel's
-    causal low-pass, an exponential of that time constant, without its lag): three boxes of
-    width ``2 acc_lp_tau`` on the time axis (``dt``, so variable steps are weighted by time),
-    each a difference of cumulative sums. The mean is taken over the usable rows only — a
-    finite, non-zero, unsaturated acc (``params.acc_range``) of at most
-    ``kernel.FEED_PLAUSIBLE`` times the median norm, which is what the kernel's low-pass
-    averages, and a finite ``q`` — and never across a gap (a step beyond ``params.gap_s``): at
-    the ends of the recording and of each gap it is the mean of what there is. Rows not usable
-    keep their ``a`` as read (the kernel handles them as before), as do rows whose kernel held
-    no usable row.
+    ``LP(q a q*)`` turned back by ``q*``: the mean over a symmetric kernel in time of standard
+    deviation ``params.acc_lp_tau`` (the spread of the kernel's causal low-pass, an exponential
+    of that time constant, without its lag): three boxes of width ``2 acc_lp_tau`` on the time
+    axis (from ``dt``, so variable steps are weighted by time), each a difference of cumulative
+    sums. The mean is taken over the usable rows only — a finite, non-zero, unsaturated acc
+    (``params.acc_range``) of at most ``kernel.FEED_PLAUSIBLE`` times the median norm (what the
+    kernel's low-pass averages) and a finite ``q`` — and never across a gap (a step beyond
+    ``params.gap_s``); at the ends of the recording and beside a gap it is the mean of what
+    there is.
+
+    Returns
+    -------
+    gravity : ndarray (N, 3), float64
+        The low-passed acc in the sensor frame, m/s² (the acc's unit); also at rows that were
+        not usable themselves (the mean of their neighbours); NaN where the kernel held no
+        usable row or ``q`` is not finite.
+    usable : ndarray (N,) bool
+        The rows that entered the mean.
     """
     n = a.shape[0]
     a64 = np.asarray(a, dtype=np.float64)
     q64 = np.asarray(q, dtype=np.float64)
-    out = a64.copy()
+    gravity = np.full((n, 3), np.nan)
     with np.errstate(over="ignore", invalid="ignore"):
         na = np.sqrt(np.einsum("ij,ij->i", a64, a64))
-        ok = (np.isfinite(na) & (na > 0.0) & np.isfinite(q64).all(axis=1)
+        frame_ok = np.isfinite(q64).all(axis=1)
+        ok = (np.isfinite(na) & (na > 0.0) & frame_ok
               & (np.abs(a64) < params.acc_range).all(axis=1))
     if not ok.any():
-        return out
+        return gravity, ok
     ok &= na < K.FEED_PLAUSIBLE * float(np.median(na[ok]))
     steps = np.broadcast_to(np.asarray(dt, dtype=np.float64), (n,))
     width = 2.0 * params.acc_lp_tau  # three boxes of width w: a kernel of variance 3 w²/12
@@ -175,12 +194,28 @@ def gravity_in_sensor(q: FloatArray, a: FloatArray, dt: np.ndarray,
     den = ok.astype(np.float64)
     for _ in range(_BOXES):
         num, den = _box_sum(num, lo, hi), _box_sum(den, lo, hi)
-    use = ok & (den > 0.0)
-    ge = quat.rotate(quat.conjugate(q64[use]), num[use] / den[use, None])
-    ng = np.sqrt(np.einsum("ij,ij->i", ge, ge))
-    fine = ng > 0.0
-    rows = np.flatnonzero(use)[fine]
-    out[rows] = ge[fine] * (na[rows] / ng[fine])[:, None]
+    # (den of a row with usable rows in reach is at least 1: no division by rounding noise)
+    have = frame_ok & (den > 0.5)
+    gravity[have] = quat.rotate(quat.conjugate(q64[have]), num[have] / den[have, None])
+    return gravity, ok
+
+
+def _to_up(q: FloatArray, v: np.ndarray) -> FloatArray:
+    """``q`` turned about an earth-horizontal axis, the shortest arc, until the sensor-frame
+    vector ``v`` points up (no twist: the heading stays); rows where ``v`` or ``q`` is not
+    finite or ``v`` is zero are returned as they are."""
+    out = np.array(q, dtype=np.float64)
+    with np.errstate(invalid="ignore"):
+        u = quat.rotate(out, np.where(np.isfinite(v), v, 0.0))
+        nu = np.sqrt(np.einsum("ij,ij->i", u, u))
+        rows = np.isfinite(v).all(axis=1) & np.isfinite(out).all(axis=1) & (nu > 0.0)
+    u = u[rows] / nu[rows, None]
+    # (1 + u·z, u × z): the rotor from u to z, normalised; u = −z (upside down by 180°) does not
+    # occur here (the estimate and the low-pass are never half a turn apart)
+    r = np.stack([1.0 + u[:, 2], u[:, 1], -u[:, 0], np.zeros(len(u))], axis=1)
+    fine = r[:, 0] > 1e-6
+    sel = np.flatnonzero(rows)[fine]
+    out[sel] = quat.normalize(quat.multiply(quat.normalize(r[fine]), out[sel]))
     return out
 
 
