@@ -187,8 +187,11 @@ def gravity_in_sensor(q: FloatArray, a: FloatArray, dt: np.ndarray,
     gap[0] = False
     # time, with each gap widened beyond the kernel's reach
     t = np.concatenate([[0.0], np.cumsum(steps[1:])]) + (2 * _BOXES * width) * np.cumsum(gap)
-    lo = np.searchsorted(t, t - 0.5 * width, side="left")
-    hi = np.searchsorted(t, t + 0.5 * width, side="right")
+    # each box spans t ± w/2, its ends widened by far less than a step so that the rounding of
+    # the summed steps cannot take a sample at one end and drop its mirror at the other
+    half = 0.5 * width + 1e-9 * width
+    lo = np.searchsorted(t, t - half, side="left")
+    hi = np.searchsorted(t, t + half, side="right")
     num = np.zeros((n, 3))
     num[ok] = quat.rotate(q64[ok], a64[ok])
     den = ok.astype(np.float64)
