@@ -72,7 +72,13 @@ def fuse(
         Non-causal smoothing with the whole recording (see :func:`rotorfusion.filters.offline`):
         a forward pass, a backward pass started from its final state (bias included), and a
         second forward pass started from the backward pass's bias; the two last passes are
-        averaged on one hemisphere (stateful rotor). Needs a recording, not a stream.
+        averaged on one hemisphere (stateful rotor). With the earth-frame low-pass on
+        (``acc_lp_tau > 0``, the defaults; not :meth:`FilterParams.paper`) the three passes
+        run again on the gyro less that bias, with the acc's direction replaced by a
+        zero-phase estimate of gravity (the acc averaged in the gyro-only frame over a
+        symmetric kernel of standard deviation ``acc_lp_tau``), and the result is turned to
+        it; ``flags`` stay those of the passes over the acc as read. Needs a recording, not a
+        stream.
     dtype : {np.float64, np.float32}, default float64
         Precision of the whole filter step, as an MCU's single-precision FPU would run it: the
         step is compiled with every constant in that type, the inputs are converted to it and

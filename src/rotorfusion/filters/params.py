@@ -135,6 +135,9 @@ class FilterParams:
         them with a second-order roll-off together with ``tau``. Every reading up to 32 g (in
         units of the gravity reference) is averaged, also the implausible ones: the mean of a
         linear acceleration vanishes only over all of it. 0 disables it. Needs ``tau_heading``.
+        Offline (``fuse(..., offline=True)``) it is also the standard deviation, s, of the
+        zero-phase mean of the acc in the gyro-only frame that replaces the acc's direction in
+        a second round of the passes (:mod:`rotorfusion.filters.offline`); 0 skips that round.
     hard_iron_tau : float or None, default 300.0
         Memory of the online hard-iron estimate, s. A hard iron ``h`` is fixed in the sensor and
         the earth field in a frame the gyro follows, so every reading is ``mag = Gᵀ M + h``
