@@ -63,6 +63,7 @@ _SIGNED = [K.S_BX, K.S_BY, K.S_BZ, K.S_GLX, K.S_GLY, K.S_GLZ]  # state entries o
 #: The zero-phase kernel: this many boxes of one width (a quadratic B-spline, close to a
 #: Gaussian, non-negative, so a weighted mean that skips unusable rows stays a mean)
 _BOXES = 3
+_IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
 
 
 def _reverse_state(st: np.ndarray) -> np.ndarray:
@@ -172,14 +173,13 @@ def gravity_in_sensor(q: FloatArray, a: FloatArray, dt: np.ndarray,
     n = a.shape[0]
     a64 = np.asarray(a, dtype=np.float64)
     q64 = np.asarray(q, dtype=np.float64)
-    gravity = np.full((n, 3), np.nan)
     with np.errstate(over="ignore", invalid="ignore"):
         na = np.sqrt(np.einsum("ij,ij->i", a64, a64))
-        frame_ok = np.isfinite(q64).all(axis=1)
-        ok = (np.isfinite(na) & (na > 0.0) & frame_ok
-              & (np.abs(a64) < params.acc_range).all(axis=1))
+        frame_ok = np.asarray(np.isfinite(q64).all(axis=1))
+        ok = np.asarray(np.isfinite(na) & (na > 0.0) & frame_ok
+                        & (np.abs(a64) < params.acc_range).all(axis=1))
     if not ok.any():
-        return gravity, ok
+        return np.full((n, 3), np.nan), ok
     ok &= na < K.FEED_PLAUSIBLE * float(np.median(na[ok]))
     steps = np.broadcast_to(np.asarray(dt, dtype=np.float64), (n,))
     width = 2.0 * params.acc_lp_tau  # three boxes of width w: a kernel of variance 3 w²/12
@@ -192,14 +192,18 @@ def gravity_in_sensor(q: FloatArray, a: FloatArray, dt: np.ndarray,
     half = 0.5 * width + 1e-9 * width
     lo = np.searchsorted(t, t - half, side="left")
     hi = np.searchsorted(t, t + half, side="right")
-    num = np.zeros((n, 3))
-    num[ok] = quat.rotate(q64[ok], a64[ok])
-    den = ok.astype(np.float64)
+    # the acc in the frame q and the count of usable rows, side by side: one sum per box
+    qs = np.where(frame_ok[:, None], q64, _IDENTITY)
+    x = np.zeros((n, 4))
+    x[:, :3] = quat.rotate(qs, np.where(ok[:, None], a64, 0.0))
+    x[:, 3] = ok
     for _ in range(_BOXES):
-        num, den = _box_sum(num, lo, hi), _box_sum(den, lo, hi)
-    # (den of a row with usable rows in reach is at least 1: no division by rounding noise)
-    have = frame_ok & (den > 0.5)
-    gravity[have] = quat.rotate(quat.conjugate(q64[have]), num[have] / den[have, None])
+        x = _box_sum(x, lo, hi)
+    # (a row with usable rows in reach counts at least 1: no division by rounding noise)
+    have = frame_ok & (x[:, 3] > 0.5)
+    mean = x[:, :3] / np.where(have, x[:, 3], 1.0)[:, None]
+    gravity = quat.rotate(quat.conjugate(qs), mean)
+    gravity[~have] = np.nan
     return gravity, ok
 
 
@@ -207,23 +211,21 @@ def _to_up(q: FloatArray, v: np.ndarray) -> FloatArray:
     """``q`` turned about an earth-horizontal axis, the shortest arc, until the sensor-frame
     vector ``v`` points up (no twist: the heading stays); rows where ``v`` or ``q`` is not
     finite or ``v`` is zero are returned as they are."""
-    out = np.array(q, dtype=np.float64)
+    q64 = np.asarray(q, dtype=np.float64)
     with np.errstate(invalid="ignore"):
-        u = quat.rotate(out, np.where(np.isfinite(v), v, 0.0))
-        nu = np.sqrt(np.einsum("ij,ij->i", u, u))
-        rows = np.isfinite(v).all(axis=1) & np.isfinite(out).all(axis=1) & (nu > 0.0)
-    u = u[rows] / nu[rows, None]
-    # (1 + u·z, u × z): the rotor from u to z, normalised; u = −z (upside down by 180°) does not
-    # occur here (the estimate and the low-pass are never half a turn apart)
-    r = np.stack([1.0 + u[:, 2], u[:, 1], -u[:, 0], np.zeros(len(u))], axis=1)
-    fine = r[:, 0] > 1e-6
-    sel = np.flatnonzero(rows)[fine]
-    out[sel] = quat.normalize(quat.multiply(quat.normalize(r[fine]), out[sel]))
-    return out
+        rows = np.isfinite(v).all(axis=1) & np.isfinite(q64).all(axis=1)
+    u = quat.rotate(np.where(rows[:, None], q64, _IDENTITY), np.where(rows[:, None], v, 0.0))
+    nu = np.sqrt(np.einsum("ij,ij->i", u, u))
+    # (|u| + u·z, u × z): the rotor from u to z (unnormalised); u = −z (half a turn) does not
+    # occur here: the estimate and the low-pass are never that far apart
+    r = np.stack([nu + u[:, 2], u[:, 1], -u[:, 0], np.zeros(len(u))], axis=1)
+    rows &= r[:, 0] > 1e-6 * nu
+    turned = quat.normalize(quat.multiply(np.where(rows[:, None], r, _IDENTITY), q64))
+    return np.where(rows[:, None], turned, q64)
 
 
 def _box_sum(x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
-    """Sums of ``x`` over the rows ``lo[i]:hi[i]``, for every ``i``."""
-    c = np.zeros((x.shape[0] + 1, *x.shape[1:]))
+    """Sums of ``x`` (N, k) over the rows ``lo[i]:hi[i]``, for every ``i``."""
+    c = np.zeros((x.shape[0] + 1, x.shape[1]))
     np.cumsum(x, axis=0, out=c[1:])
     return c[hi] - c[lo]
