@@ -37,6 +37,13 @@ step 7; bias the bias of steps 1–4 plus what step 7 learned at rest. ``FilterP
 has ``acc_lp_tau = 0``: no low-pass whose zero-phase counterpart this would be, so there
 ``offline=True`` stops after step 4, as before.
 
+What it costs (``benchmarks/generalise.py``, defaults, against the passes alone): under 8-s
+10-g bursts 0.60° → 0.06° (offlineVQF 0.03°), 3-s bursts 0.13° → 0.06° (0.04°), and less on
+the simulated magnet and no-rest bias; on the BROAD developer trials level or a little worse
+(plain 1.980° → 1.988°, uncalibrated magnetometer 16.42° → 16.50°): the gyro-only frame also
+carries the gyro's own fast errors (at 150–180 °/s in the fast-translation trial the
+inclination is 0.45° → 0.55°, as offlineVQF's 0.56°). About 3× the time of steps 1–4.
+
 Every pass is the same compiled step as the online filter.
 """
 
