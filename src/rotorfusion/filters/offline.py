@@ -1,4 +1,5 @@
-"""Offline (non-causal) smoothing: forward, backward and forward again, on one hemisphere.
+"""Offline (non-causal) smoothing: forward, backward and forward again, on one hemisphere,
+then the same passes again with a zero-phase estimate of gravity in place of the accelerometer.
 
 1. A causal forward pass over the recording; its final state carries a converged gyro bias.
 2. A backward pass over the time-reversed recording (gyro negated, so the bias is negated too),
@@ -7,10 +8,48 @@
 4. The estimate is the normalised mean of passes 2 and 3, the backward rotor first made
    stateful against the forward one (eqs. 3–4) so that the mean never mixes hemispheres.
 
+With the earth-frame low-pass on (``FilterParams.acc_lp_tau > 0``, the defaults), steps 1–4 run
+twice. The filter's low-pass is causal and lives in the frame of its own prediction, so seconds
+of hard linear acceleration pull it, and the mean of a forward and a backward pull does not
+cancel. The second round uses a zero-phase estimate of gravity instead (as vqf's offline mode
+does in its gyro-integrated frame):
+
+5. The frame of the gyroscope alone, ``G(t)``: the gyro, less the bias of steps 1–4, integrated
+   from the identity (:func:`gyro_frame`; restarted where the filter restarts, at gaps).
+6. The acc turned into it, ``G a G*``, averaged by a symmetric (zero-phase) kernel of standard
+   deviation ``acc_lp_tau`` and turned back: ``γ = G* LP(G a G*) G``
+   (:func:`gravity_in_sensor`). With ``G = E T`` (``T`` the true attitude, ``E`` the error of
+   the gyro's integral, which grows with the bias error only, slowly against the kernel)
+   ``γ ≈ T* E* E g T``: gravity in the sensor frame. The linear accelerations, whose integral
+   is a bounded velocity, average out over the whole kernel, before and after each sample; a
+   linear drift of ``E`` passes exactly (the kernel is symmetric).
+7. Steps 1–4 again, with the gyro less that bias (no bias integral in motion: it came from the
+   passes over the real acc; the rest detector still runs, learning the gravity norm of the
+   gates and any bias left at rest) and each usable acc replaced by ``γ`` scaled to the
+   reading's norm: the kernel's tests on ``|acc|`` (plausibility, the heading's acceleration
+   gate, rest) see what they saw, only the direction that sets the inclination is new.
+8. The result turned about an earth-horizontal axis until ``γ`` points up (no twist, the
+   heading kept): the passes' own low-pass of ``γ`` would only add lag. Where ``γ`` is not
+   defined (no usable acc within the kernel's reach) step 7's orientation stays.
+
+The flags are those of step 3's forward pass over the real acc; gate and mag_offset those of
+step 7; bias the bias of steps 1–4 plus what step 7 learned at rest. ``FilterParams.paper()``
+has ``acc_lp_tau = 0``: no low-pass whose zero-phase counterpart this would be, so there
+``offline=True`` stops after step 4, as before.
+
+What it costs (``benchmarks/generalise.py``, defaults, against the passes alone): under 8-s
+10-g bursts 0.60° → 0.06° (offlineVQF 0.03°), 3-s bursts 0.13° → 0.06° (0.04°), and less on
+the simulated magnet and no-rest bias; on the BROAD developer trials level or a little worse
+(plain 1.980° → 1.988°, uncalibrated magnetometer 16.42° → 16.50°): the gyro-only frame also
+carries the gyro's own fast errors (at 150–180 °/s in the fast-translation trial the
+inclination is 0.45° → 0.55°, as offlineVQF's 0.56°). About 3× the time of steps 1–4.
+
 Every pass is the same compiled step as the online filter.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 
@@ -19,13 +58,19 @@ from .._validation import FloatArray
 from ..conventions import Frame
 from ..stateful import stateful_sign
 from . import kernel as K
+from .coefficients import initial_state
 from .engine import run_pass
 from .params import FilterParams
 from .result import FusionResult
 
-__all__ = ["smooth"]
+__all__ = ["gravity_in_sensor", "gyro_frame", "smooth"]
 
 _SIGNED = [K.S_BX, K.S_BY, K.S_BZ, K.S_GLX, K.S_GLY, K.S_GLZ]  # state entries odd in the gyro
+
+#: The zero-phase kernel: this many boxes of one width (a quadratic B-spline, close to a
+#: Gaussian, non-negative, so a weighted mean that skips unusable rows stays a mean)
+_BOXES = 3
+_IDENTITY = np.array([1.0, 0.0, 0.0, 0.0])
 
 
 def _reverse_state(st: np.ndarray) -> np.ndarray:
@@ -36,14 +81,37 @@ def _reverse_state(st: np.ndarray) -> np.ndarray:
 
 def smooth(g: FloatArray, a: FloatArray, m: FloatArray | None, dt: np.ndarray,
            params: FilterParams, frame: Frame, st0: np.ndarray) -> FusionResult:
-    """Forward–backward smoothing of validated arrays; see the module docstring.
+    """Offline estimate of validated arrays; see the module docstring.
 
     ``g``, ``a``, ``m`` (N, 3) as :func:`rotorfusion.fuse` checked them (``m`` None for
     6-axis), ``dt`` (1,) or (N,), s, ``st0`` the state before sample 0 (not changed). Returns
     the :class:`FusionResult` of :func:`rotorfusion.fuse` with ``offline=True``: ``quat`` in
-    ``frame``, the flags of the last forward pass, the bias and gates averaged over the last
-    two passes.
+    ``frame``, the flags of the forward pass over the real acc, the bias and gates averaged over
+    the last two passes.
     """
+    first = _passes(g, a, m, dt, params, frame, st0)
+    if not params.acc_lp_tau > 0.0 or g.shape[0] < 2:
+        return first
+    grav, usable = gravity_in_sensor(gyro_frame(g, a, first.bias, dt, params, frame), a, dt,
+                                     params)
+    feed = np.array(a, dtype=np.float64)
+    with np.errstate(over="ignore", invalid="ignore"):
+        ng = np.sqrt(np.einsum("ij,ij->i", grav, grav))
+        scale = np.sqrt(np.einsum("ij,ij->i", feed, feed)) / ng
+    rows = usable & np.isfinite(scale)
+    feed[rows] = grav[rows] * scale[rows, None]  # the direction of gravity, the norm read
+    gc = (g - first.bias).astype(g.dtype, copy=False)
+    out = _passes(gc, feed.astype(a.dtype, copy=False), m, dt,
+                  params.replace(bias_tau_motion=math.inf), frame, st0)
+    q = _to_up(out.quat, grav).astype(out.quat.dtype, copy=False)
+    return FusionResult(quat=q, flags=first.flags, frame=frame,
+                        bias=(first.bias + out.bias).astype(out.bias.dtype, copy=False),
+                        gate=out.gate, mag_offset=out.mag_offset)
+
+
+def _passes(g: FloatArray, a: FloatArray, m: FloatArray | None, dt: np.ndarray,
+            params: FilterParams, frame: Frame, st0: np.ndarray) -> FusionResult:
+    """Steps 1–4 of the module docstring."""
     n = g.shape[0]
     if n < 2:
         return run_pass(g, a, m, dt, params, frame, st0.copy())
@@ -66,3 +134,105 @@ def smooth(g: FloatArray, a: FloatArray, m: FloatArray | None, dt: np.ndarray,
     gate = 0.5 * (fwd.gate + back.gate[::-1])
     return FusionResult(quat=q, flags=fwd.flags, frame=frame, bias=bias, gate=gate,
                         mag_offset=fwd.mag_offset)
+
+
+def gyro_frame(g: FloatArray, a: FloatArray, bias: np.ndarray, dt: np.ndarray,
+               params: FilterParams, frame: Frame) -> FloatArray:
+    """The attitude the gyroscope alone integrates, (N, 4), from the identity before sample 0.
+
+    ``g`` (N, 3) rad/s less ``bias`` (N, 3) or (3,), rad/s, integrated by the kernel's own
+    gyro rotor (``params.gyro_rotor``) with no correction (``tau = inf``). Where the filter
+    would restart (a step beyond ``params.gap_s``) it restarts too, from the next valid ``a``
+    (so the frame is only continuous between gaps); a gyro sample the kernel does not take
+    holds it. Its earth frame is arbitrary: only its changes are used.
+    """
+    gp = FilterParams(tau=math.inf, tau_heading=None, rest_bias=False, bias_tau_motion=math.inf,
+                      acc_tol=0.0, mag_norm_tol=0.0, dip_tol=0.0, acc_lp_tau=0.0,
+                      hard_iron_tau=None, gap_s=params.gap_s, gyro_rotor=params.gyro_rotor,
+                      gyr_range_dps=params.gyr_range_dps, acc_range=params.acc_range)
+    st = initial_state(np.array([1.0, 0.0, 0.0, 0.0]), frame)
+    return run_pass((g - bias).astype(g.dtype, copy=False), a, None, dt, gp, frame, st).quat
+
+
+def gravity_in_sensor(q: FloatArray, a: FloatArray, dt: np.ndarray,
+                      params: FilterParams) -> tuple[FloatArray, np.ndarray]:
+    """Zero-phase low-pass of the acc in the frame ``q``, back in the sensor frame.
+
+    ``LP(q a q*)`` turned back by ``q*``: the mean over a symmetric kernel in time of standard
+    deviation ``params.acc_lp_tau`` (the spread of the kernel's causal low-pass, an exponential
+    of that time constant, without its lag): three boxes of width ``2 acc_lp_tau`` on the time
+    axis (from ``dt``, so variable steps are weighted by time), each a difference of cumulative
+    sums. The mean is taken over the usable rows only — a finite, non-zero, unsaturated acc
+    (``params.acc_range``) of at most ``kernel.FEED_PLAUSIBLE`` times the median norm (what the
+    kernel's low-pass averages) and a finite ``q`` — and never across a gap (a step beyond
+    ``params.gap_s``); at the ends of the recording and beside a gap it is the mean of what
+    there is.
+
+    Returns
+    -------
+    gravity : ndarray (N, 3), float64
+        The low-passed acc in the sensor frame, m/s² (the acc's unit); also at rows that were
+        not usable themselves (the mean of their neighbours); NaN where the kernel held no
+        usable row or ``q`` is not finite.
+    usable : ndarray (N,) bool
+        The rows that entered the mean.
+    """
+    n = a.shape[0]
+    a64 = np.asarray(a, dtype=np.float64)
+    q64 = np.asarray(q, dtype=np.float64)
+    with np.errstate(over="ignore", invalid="ignore"):
+        na = np.sqrt(np.einsum("ij,ij->i", a64, a64))
+        frame_ok = np.asarray(np.isfinite(q64).all(axis=1))
+        ok = np.asarray(np.isfinite(na) & (na > 0.0) & frame_ok
+                        & (np.abs(a64) < params.acc_range).all(axis=1))
+    if not ok.any():
+        return np.full((n, 3), np.nan), ok
+    ok &= na < K.FEED_PLAUSIBLE * float(np.median(na[ok]))
+    steps = np.broadcast_to(np.asarray(dt, dtype=np.float64), (n,))
+    width = 2.0 * params.acc_lp_tau  # three boxes of width w: a kernel of variance 3 w²/12
+    gap = steps > params.gap_s
+    gap[0] = False
+    # time, with each gap widened beyond the kernel's reach
+    t = np.concatenate([[0.0], np.cumsum(steps[1:])]) + (2 * _BOXES * width) * np.cumsum(gap)
+    # each box spans t ± w/2, its ends widened by far less than a step so that the rounding of
+    # the summed steps cannot take a sample at one end and drop its mirror at the other
+    half = 0.5 * width + 1e-9 * width
+    lo = np.searchsorted(t, t - half, side="left")
+    hi = np.searchsorted(t, t + half, side="right")
+    # the acc in the frame q and the count of usable rows, side by side: one sum per box
+    qs = np.where(frame_ok[:, None], q64, _IDENTITY)
+    x = np.zeros((n, 4))
+    x[:, :3] = quat.rotate(qs, np.where(ok[:, None], a64, 0.0))
+    x[:, 3] = ok
+    for _ in range(_BOXES):
+        x = _box_sum(x, lo, hi)
+    # (a row with usable rows in reach counts at least 1: no division by rounding noise)
+    have = frame_ok & (x[:, 3] > 0.5)
+    mean = x[:, :3] / np.where(have, x[:, 3], 1.0)[:, None]
+    gravity = quat.rotate(quat.conjugate(qs), mean)
+    gravity[~have] = np.nan
+    return gravity, ok
+
+
+def _to_up(q: FloatArray, v: np.ndarray) -> FloatArray:
+    """``q`` turned about an earth-horizontal axis, the shortest arc, until the sensor-frame
+    vector ``v`` points up (no twist: the heading stays); rows where ``v`` or ``q`` is not
+    finite or ``v`` is zero are returned as they are."""
+    q64 = np.asarray(q, dtype=np.float64)
+    with np.errstate(invalid="ignore"):
+        rows = np.isfinite(v).all(axis=1) & np.isfinite(q64).all(axis=1)
+    u = quat.rotate(np.where(rows[:, None], q64, _IDENTITY), np.where(rows[:, None], v, 0.0))
+    nu = np.sqrt(np.einsum("ij,ij->i", u, u))
+    # (|u| + u·z, u × z): the rotor from u to z (unnormalised); u = −z (half a turn) does not
+    # occur here: the estimate and the low-pass are never that far apart
+    r = np.stack([nu + u[:, 2], u[:, 1], -u[:, 0], np.zeros(len(u))], axis=1)
+    rows &= r[:, 0] > 1e-6 * nu
+    turned = quat.normalize(quat.multiply(np.where(rows[:, None], r, _IDENTITY), q64))
+    return np.where(rows[:, None], turned, q64)
+
+
+def _box_sum(x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Sums of ``x`` (N, k) over the rows ``lo[i]:hi[i]``, for every ``i``."""
+    c = np.zeros((x.shape[0] + 1, x.shape[1]))
+    np.cumsum(x, axis=0, out=c[1:])
+    return c[hi] - c[lo]
