@@ -132,7 +132,7 @@ static RF_INLINE float rf_bits_f32(int32_t i)
 //------------------------------------------------------------------------------
 // The kernel functions (generated; callees first)
 
-/* src/rotorfusion/filters/kernel.py:242: The rotor of a body rotation by ``2h`` rad (``h = ω dt / 2``), eqs. (11)–(12). */
+/* src/rotorfusion/filters/kernel.py:248: The rotor of a body rotation by ``2h`` rad (``h = ω dt / 2``), eqs. (11)–(12). */
 static RF_INLINE void rf_k_gyro_rotor(RF_REAL hx, RF_REAL hy, RF_REAL hz, int order, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2, RF_REAL *rf_out3)
 {
     RF_REAL h2 = 0;
@@ -181,7 +181,7 @@ static RF_INLINE void rf_k_qmul(RF_REAL aw, RF_REAL ax, RF_REAL ay, RF_REAL az, 
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:335: Update the rest detector; True when the sensor has been still for long enough. */
+/* src/rotorfusion/filters/kernel.py:350: Update the rest detector; True when the sensor has been still for long enough. */
 static RF_INLINE int rf_k_detect_rest(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL gx, RF_REAL gy, RF_REAL gz, RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL dt)
 {
     RF_REAL k = 0;
@@ -220,7 +220,7 @@ static RF_INLINE int rf_k_detect_rest(RF_REAL *RF_RESTRICT st, const RF_REAL *RF
     return (st[RF_S_REST_T] >= cf[RF_C_REST_MIN_T]);
 }
 
-/* src/rotorfusion/filters/kernel.py:629: Turn the hard-iron fit's gyro frame by this step's gyro rotor: ``G ← G ⊗ r`` (renormalised). */
+/* src/rotorfusion/filters/kernel.py:648: Turn the hard-iron fit's gyro frame by this step's gyro rotor: ``G ← G ⊗ r`` (renormalised). */
 static RF_INLINE void rf_k_hard_iron_frame(RF_REAL *RF_RESTRICT st, RF_REAL rw, RF_REAL rx, RF_REAL ry, RF_REAL rz)
 {
     RF_REAL gw = 0;
@@ -237,7 +237,7 @@ static RF_INLINE void rf_k_hard_iron_frame(RF_REAL *RF_RESTRICT st, RF_REAL rw, 
     st[RF_S_HTURN] += (RF_TWO * RF_SQRT((((rx * rx) + (ry * ry)) + (rz * rz))));
 }
 
-/* src/rotorfusion/filters/kernel.py:366: Scale the bias estimate back to the largest magnitude allowed. */
+/* src/rotorfusion/filters/kernel.py:381: Scale the bias estimate back to the largest magnitude allowed. */
 static RF_INLINE void rf_k_clip_bias(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf)
 {
     RF_REAL b2 = 0;
@@ -398,7 +398,7 @@ static RF_INLINE void rf_k_dcm_nwu(RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL m
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:638: Forget the field M of the hard-iron fit (keep h): after a gap G no longer matches it. */
+/* src/rotorfusion/filters/kernel.py:657: Forget the field M of the hard-iron fit (keep h): after a gap G no longer matches it. */
 static RF_INLINE void rf_k_hard_iron_restart(RF_REAL *RF_RESTRICT st)
 {
     st[(RF_S_HP + 3)] = st[(RF_S_HP + 4)] = st[(RF_S_HP + 5)] = RF_ZERO;
@@ -416,7 +416,7 @@ static RF_INLINE void rf_k_hard_iron_restart(RF_REAL *RF_RESTRICT st)
     st[RF_S_HMZ] = RF_ZERO;
 }
 
-/* src/rotorfusion/filters/kernel.py:266: NWU north (x axis) in sensor coordinates: the first row of the rotation matrix of q. */
+/* src/rotorfusion/filters/kernel.py:272: NWU north (x axis) in sensor coordinates: the first row of the rotation matrix of q. */
 static RF_INLINE void rf_k_north_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_REAL qz, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
 {
     *rf_out0 = (RF_ONE - (((qy * qy) + (qz * qz)) * RF_TWO));
@@ -425,7 +425,7 @@ static RF_INLINE void rf_k_north_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, R
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:286: NWU up (z axis) in sensor coordinates: the last row of the rotation matrix of q. */
+/* src/rotorfusion/filters/kernel.py:292: NWU up (z axis) in sensor coordinates: the last row of the rotation matrix of q. */
 static RF_INLINE void rf_k_up_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_REAL qz, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
 {
     *rf_out0 = (((qx * qz) - (qw * qy)) * RF_TWO);
@@ -434,7 +434,7 @@ static RF_INLINE void rf_k_up_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_R
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:576: The weight of a correction during start-up: ``max(k, 1/n)`` at its n-th use, so that the first estimate is the mean of the first measurements; then ``k`` for ever. */
+/* src/rotorfusion/filters/kernel.py:595: The weight of a correction during start-up: ``max(k, 1/n)`` at its n-th use, so that the first estimate is the mean of the first measurements; then ``k`` for ever. */
 static RF_INLINE RF_REAL rf_k_startup_weight(RF_REAL *RF_RESTRICT st, int index, RF_REAL k)
 {
     RF_REAL n = 0;
@@ -448,45 +448,37 @@ static RF_INLINE RF_REAL rf_k_startup_weight(RF_REAL *RF_RESTRICT st, int index,
     return ((n > k) ? n : k);
 }
 
-/* src/rotorfusion/filters/kernel.py:312: The prediction p turned about an earth-horizontal axis until a measured up points up. */
-static RF_INLINE void rf_k_swing_rotor(RF_REAL pw, RF_REAL px, RF_REAL py, RF_REAL pz, RF_REAL en, RF_REAL ew, RF_REAL eu, RF_REAL fn, int isqrt, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2, RF_REAL *rf_out3, int *rf_out4)
+/* src/rotorfusion/filters/kernel.py:335: The shortest arc ``(w, x, y, 0)`` from the NWU vector ``(en, ew, eu)`` of norm ``fn`` to up, ``(fn + eu, ew, −en, 0) / √(2 fn (fn + eu))``, and whether it exists (see :func:`swing_rotor`); the identity when it does not. */
+static RF_INLINE void rf_k_up_arc(RF_REAL en, RF_REAL ew, RF_REAL eu, RF_REAL fn, int isqrt, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2, int *rf_out3)
 {
     RF_REAL cw = 0;
     RF_REAL n2 = 0;
     RF_REAL n = 0;
-    RF_REAL sw = 0;
-    RF_REAL sx = 0;
-    RF_REAL sy = 0;
-    RF_REAL sz = 0;
     cw = (fn + eu);
     n2 = ((RF_TWO * fn) * cw);
     if (!((fn > RF_ZERO) && (cw > (RF_SWING_EPS * fn)) && isfinite(n2))) {
         *rf_out0 = (RF_ONE + (RF_ZERO * fn));
         *rf_out1 = (RF_ZERO * fn);
         *rf_out2 = (RF_ZERO * fn);
-        *rf_out3 = (RF_ZERO * fn);
-        *rf_out4 = 0;
+        *rf_out3 = 0;
         return;
     }
     if ((isqrt != RF_ISQRT_EXACT) && (!(RF_F32_MIN < n2 && n2 < RF_F32_MAX))) {
         *rf_out0 = (RF_ONE + (RF_ZERO * fn));
         *rf_out1 = (RF_ZERO * fn);
         *rf_out2 = (RF_ZERO * fn);
-        *rf_out3 = (RF_ZERO * fn);
-        *rf_out4 = 0;
+        *rf_out3 = 0;
         return;
     }
     n = rf_k_inv_sqrt(n2, isqrt);
-    rf_k_qmul((cw * n), (ew * n), ((-en) * n), RF_ZERO, pw, px, py, pz, &sw, &sx, &sy, &sz);
-    *rf_out0 = sw;
-    *rf_out1 = sx;
-    *rf_out2 = sy;
-    *rf_out3 = sz;
-    *rf_out4 = 1;
+    *rf_out0 = (cw * n);
+    *rf_out1 = (ew * n);
+    *rf_out2 = ((-en) * n);
+    *rf_out3 = 1;
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:276: NWU west (y axis) in sensor coordinates: the second row of the rotation matrix of q. */
+/* src/rotorfusion/filters/kernel.py:282: NWU west (y axis) in sensor coordinates: the second row of the rotation matrix of q. */
 static RF_INLINE void rf_k_west_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_REAL qz, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
 {
     *rf_out0 = (((qx * qy) + (qw * qz)) * RF_TWO);
@@ -518,7 +510,7 @@ static RF_INLINE void rf_k_stateful_scalar(RF_REAL w, RF_REAL x, RF_REAL y, RF_R
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:305: Vector part of p* ⊗ s: half the small rotation from p to s, in sensor coordinates. */
+/* src/rotorfusion/filters/kernel.py:311: Vector part of p* ⊗ s: half the small rotation from p to s, in sensor coordinates. */
 static RF_INLINE void rf_k_error_vector(RF_REAL pw, RF_REAL px, RF_REAL py, RF_REAL pz, RF_REAL sw, RF_REAL sx, RF_REAL sy, RF_REAL sz, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
 {
     RF_REAL ex = 0;
@@ -533,7 +525,7 @@ static RF_INLINE void rf_k_error_vector(RF_REAL pw, RF_REAL px, RF_REAL py, RF_R
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:565: One term of the three-way blend: ``q + w (ŝ − p)`` with ``ŝ`` the rotor ``s`` made stateful against the prediction ``p`` (eqs. 3–4, 16), and the gated residual ``g · vec(p* ⊗ ŝ)`` that feeds the bias estimate. */
+/* src/rotorfusion/filters/kernel.py:584: One term of the three-way blend: ``q + w (ŝ − p)`` with ``ŝ`` the rotor ``s`` made stateful against the prediction ``p`` (eqs. 3–4, 16), and the gated residual ``g · vec(p* ⊗ ŝ)`` that feeds the bias estimate. */
 static RF_INLINE void rf_k_pull_towards(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_REAL qz, RF_REAL pw, RF_REAL px, RF_REAL py, RF_REAL pz, RF_REAL sw, RF_REAL sx, RF_REAL sy, RF_REAL sz, RF_REAL g, RF_REAL w, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2, RF_REAL *rf_out3, RF_REAL *rf_out4, RF_REAL *rf_out5, RF_REAL *rf_out6)
 {
     RF_REAL ex = 0;
@@ -551,7 +543,7 @@ static RF_INLINE void rf_k_pull_towards(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_R
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:653: One scalar reading ``y = φ·θ`` into the hard-iron fit (unit weight); returns its residual. */
+/* src/rotorfusion/filters/kernel.py:672: One scalar reading ``y = φ·θ`` into the hard-iron fit (unit weight); returns its residual. */
 static RF_INLINE RF_REAL rf_k_rls6(RF_REAL *RF_RESTRICT st, RF_REAL f0, RF_REAL f1, RF_REAL f2, RF_REAL f3, RF_REAL f4, RF_REAL f5, RF_REAL y)
 {
     RF_REAL k0 = 0;
@@ -614,7 +606,7 @@ static RF_INLINE RF_REAL rf_k_rls6(RF_REAL *RF_RESTRICT st, RF_REAL f0, RF_REAL 
     return err;
 }
 
-/* src/rotorfusion/filters/kernel.py:715: Update the hard-iron fit with one field sample; returns the field to use, µT. */
+/* src/rotorfusion/filters/kernel.py:734: Update the hard-iron fit with one field sample; returns the field to use, µT. */
 static RF_INLINE void rf_k_hard_iron(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL mx, RF_REAL my, RF_REAL mz, RF_REAL dt, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
 {
     RF_REAL s0 = 0;
@@ -822,7 +814,7 @@ static RF_INLINE void rf_k_hard_iron(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:296: 1 − |deviation|/tolerance clipped to [0, 1]; always 1 when tolerance is 0 (no gate). */
+/* src/rotorfusion/filters/kernel.py:302: 1 − |deviation|/tolerance clipped to [0, 1]; always 1 when tolerance is 0 (no gate). */
 static RF_INLINE RF_REAL rf_k_gate(RF_REAL deviation, RF_REAL tolerance)
 {
     RF_REAL g = 0;
@@ -833,7 +825,7 @@ static RF_INLINE RF_REAL rf_k_gate(RF_REAL deviation, RF_REAL tolerance)
     return ((g > RF_ZERO) ? g : RF_ZERO);
 }
 
-/* src/rotorfusion/filters/kernel.py:588: The heading gate from the field's norm ``mn`` and dip sine ``dip``, in [0, 1]. */
+/* src/rotorfusion/filters/kernel.py:607: The heading gate from the field's norm ``mn`` and dip sine ``dip``, in [0, 1]. */
 static RF_INLINE RF_REAL rf_k_mag_gate(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL mn, RF_REAL dip, RF_REAL dt)
 {
     RF_REAL tol_n = 0;
@@ -896,7 +888,7 @@ static RF_INLINE RF_REAL rf_k_mag_gate(RF_REAL *RF_RESTRICT st, const RF_REAL *R
     return g;
 }
 
-/* src/rotorfusion/filters/kernel.py:378: The integral gain of the bias estimate in motion, 1/s². */
+/* src/rotorfusion/filters/kernel.py:393: The integral gain of the bias estimate in motion, 1/s². */
 static RF_INLINE RF_REAL rf_k_bias_gain(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL dt)
 {
     RF_REAL n = 0;
@@ -919,7 +911,28 @@ static RF_INLINE RF_REAL rf_k_bias_gain(RF_REAL *RF_RESTRICT st, const RF_REAL *
     return (RF_ONE / n);
 }
 
-/* src/rotorfusion/filters/kernel.py:838: Separate, gated inclination and heading corrections: a three-way stateful blend. */
+/* src/rotorfusion/filters/kernel.py:318: The prediction p turned about an earth-horizontal axis until a measured up points up. */
+static RF_INLINE void rf_k_swing_rotor(RF_REAL pw, RF_REAL px, RF_REAL py, RF_REAL pz, RF_REAL en, RF_REAL ew, RF_REAL eu, RF_REAL fn, int isqrt, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2, RF_REAL *rf_out3, int *rf_out4)
+{
+    RF_REAL cw = 0;
+    RF_REAL cx = 0;
+    RF_REAL cy = 0;
+    int ok = 0;
+    RF_REAL sw = 0;
+    RF_REAL sx = 0;
+    RF_REAL sy = 0;
+    RF_REAL sz = 0;
+    rf_k_up_arc(en, ew, eu, fn, isqrt, &cw, &cx, &cy, &ok);
+    rf_k_qmul(cw, cx, cy, RF_ZERO, pw, px, py, pz, &sw, &sx, &sy, &sz);
+    *rf_out0 = sw;
+    *rf_out1 = sx;
+    *rf_out2 = sy;
+    *rf_out3 = sz;
+    *rf_out4 = ok;
+    return;
+}
+
+/* src/rotorfusion/filters/kernel.py:857: Separate, gated inclination and heading corrections: a three-way stateful blend. */
 static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL pw, RF_REAL px, RF_REAL py, RF_REAL pz, RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL mx, RF_REAL my, RF_REAL mz, int acc_ok, int acc_feed, int mag_ok, RF_REAL dt, RF_REAL k, RF_REAL kh, int isqrt, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2, RF_REAL *rf_out3)
 {
     RF_REAL an = 0;
@@ -935,19 +948,25 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
     RF_REAL wy = 0;
     RF_REAL wz = 0;
     RF_REAL ka = 0;
+    RF_REAL en = 0;
+    RF_REAL ew = 0;
+    RF_REAL eu = 0;
     RF_REAL fx = 0;
     RF_REAL fy = 0;
     RF_REAL fz = 0;
     RF_REAL fn = 0;
     RF_REAL gi = 0;
-    RF_REAL en = 0;
-    RF_REAL ew = 0;
-    RF_REAL eu = 0;
+    RF_REAL fi = 0;
+    RF_REAL h2 = 0;
+    RF_REAL v2 = 0;
+    RF_REAL cw = 0;
+    RF_REAL cx = 0;
+    RF_REAL cy = 0;
+    int ok = 0;
     RF_REAL sw = 0;
     RF_REAL sx = 0;
     RF_REAL sy = 0;
     RF_REAL sz = 0;
-    int ok = 0;
     RF_REAL qw = 0;
     RF_REAL qx = 0;
     RF_REAL qy = 0;
@@ -974,18 +993,17 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
     int okh = 0;
     RF_REAL wh = 0;
     RF_REAL gb = 0;
-    RF_REAL n2 = 0;
-    RF_REAL s = 0;
-    RF_REAL nw = 0;
-    RF_REAL nx = 0;
-    RF_REAL ny = 0;
-    RF_REAL nz = 0;
-    RF_REAL cx = 0;
-    RF_REAL cy = 0;
-    RF_REAL cz = 0;
     RF_REAL rw = 0;
     RF_REAL rx = 0;
     RF_REAL ry = 0;
+    RF_REAL s = 0;
+    RF_REAL tn = 0;
+    RF_REAL tw = 0;
+    RF_REAL tu = 0;
+    RF_REAL kx = 0;
+    RF_REAL ky = 0;
+    RF_REAL kz = 0;
+    RF_REAL gv = 0;
     RF_REAL rz = 0;
     int okr = 0;
     RF_REAL dx = 0;
@@ -1010,18 +1028,33 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
             st[RF_S_AEX] += (ka * ((((vx * ax) + (vy * ay)) + (vz * az)) - st[RF_S_AEX]));
             st[RF_S_AEY] += (ka * ((((wx * ax) + (wy * ay)) + (wz * az)) - st[RF_S_AEY]));
             st[RF_S_AEZ] += (ka * ((((ux * ax) + (uy * ay)) + (uz * az)) - st[RF_S_AEZ]));
+            st[RF_S_AMX] -= (ka * st[RF_S_AMX]);
+            st[RF_S_AMY] -= (ka * st[RF_S_AMY]);
+            st[RF_S_AMZ] -= (ka * st[RF_S_AMZ]);
         }
-        fx = (((vx * st[RF_S_AEX]) + (wx * st[RF_S_AEY])) + (ux * st[RF_S_AEZ]));
-        fy = (((vy * st[RF_S_AEX]) + (wy * st[RF_S_AEY])) + (uy * st[RF_S_AEZ]));
-        fz = (((vz * st[RF_S_AEX]) + (wz * st[RF_S_AEY])) + (uz * st[RF_S_AEZ]));
-        fn = RF_SQRT((((st[RF_S_AEX] * st[RF_S_AEX]) + (st[RF_S_AEY] * st[RF_S_AEY])) + (st[RF_S_AEZ] * st[RF_S_AEZ])));
+        en = (st[RF_S_AEX] + st[RF_S_AMX]);
+        ew = (st[RF_S_AEY] + st[RF_S_AMY]);
+        eu = (st[RF_S_AEZ] + st[RF_S_AMZ]);
+        fx = (((vx * en) + (wx * ew)) + (ux * eu));
+        fy = (((vy * en) + (wy * ew)) + (uy * eu));
+        fz = (((vz * en) + (wz * ew)) + (uz * eu));
+        fn = RF_SQRT((((en * en) + (ew * ew)) + (eu * eu)));
         if (st[RF_S_NI] > RF_ZERO) {
             st[RF_S_GNORM] = fn;
         }
         gi = RF_ONE;
-        en = st[RF_S_AEX];
-        ew = st[RF_S_AEY];
-        eu = st[RF_S_AEZ];
+        fi = fn;
+        if (!starting) {
+            h2 = ((en * en) + (ew * ew));
+            v2 = ((st[RF_S_GNORM] * st[RF_S_GNORM]) - h2);
+            if (v2 > RF_ZERO) {
+                eu = ((eu >= RF_ZERO) ? RF_SQRT(v2) : (-RF_SQRT(v2)));
+                fi = st[RF_S_GNORM];
+            } else {
+                eu = RF_ZERO;
+                fi = RF_SQRT(h2);
+            }
+        }
     } else {
         fx = ax;
         fy = ay;
@@ -1032,8 +1065,10 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
         en = (((vx * ax) + (vy * ay)) + (vz * az));
         ew = (((wx * ax) + (wy * ay)) + (wz * az));
         eu = (((ux * ax) + (uy * ay)) + (uz * az));
+        fi = fn;
     }
-    rf_k_swing_rotor(pw, px, py, pz, en, ew, eu, fn, isqrt, &sw, &sx, &sy, &sz, &ok);
+    rf_k_up_arc(en, ew, eu, fi, isqrt, &cw, &cx, &cy, &ok);
+    rf_k_qmul(cw, cx, cy, RF_ZERO, pw, px, py, pz, &sw, &sx, &sy, &sz);
     qw = pw;
     qx = px;
     qy = py;
@@ -1089,19 +1124,33 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
             }
         }
     }
-    if (starting) {
-        n2 = ((((qw * qw) + (qx * qx)) + (qy * qy)) + (qz * qz));
-        s = (RF_ONE_HALF - (RF_HALF * n2));
-        nw = (qw * s);
-        nx = (qx * s);
-        ny = (qy * s);
-        nz = (qz * s);
-        rf_k_north_in_sensor(nw, nx, ny, nz, &cx, &cy, &cz);
-        st[RF_S_AEX] = (((cx * fx_lp) + (cy * fy_lp)) + (cz * fz_lp));
-        rf_k_west_in_sensor(nw, nx, ny, nz, &cx, &cy, &cz);
-        st[RF_S_AEY] = (((cx * fx_lp) + (cy * fy_lp)) + (cz * fz_lp));
-        rf_k_up_in_sensor(nw, nx, ny, nz, &cx, &cy, &cz);
-        st[RF_S_AEZ] = (((cx * fx_lp) + (cy * fy_lp)) + (cz * fz_lp));
+    if (RF_SWITCH_ACC_LP(cf) && (gi > RF_ZERO)) {
+        rw = ((RF_ONE - wi) + (wi * cw));
+        rx = (wi * cx);
+        ry = (wi * cy);
+        s = (RF_ONE_HALF - (RF_HALF * (((rw * rw) + (rx * rx)) + (ry * ry))));
+        rw = (rw * s);
+        rx = (rx * s);
+        ry = (ry * s);
+        tn = st[RF_S_AEX];
+        tw = st[RF_S_AEY];
+        tu = st[RF_S_AEZ];
+        kx = (ry * tu);
+        ky = ((-rx) * tu);
+        kz = ((rx * tw) - (ry * tn));
+        st[RF_S_AEX] = (tn + (RF_TWO * ((rw * kx) + (ry * kz))));
+        st[RF_S_AEY] = (tw + (RF_TWO * ((rw * ky) - (rx * kz))));
+        st[RF_S_AEZ] = (tu + (RF_TWO * (((rw * kz) + (rx * ky)) - (ry * kx))));
+        if (starting) {
+            st[RF_S_AVL] = tu;
+        } else {
+            st[RF_S_AVL] += ((dt * cf[RF_C_BIAS_LP]) * (tu - st[RF_S_AVL]));
+            gv = ((st[RF_S_AVL] < st[RF_S_GNORM]) ? st[RF_S_AVL] : st[RF_S_GNORM]);
+            gv *= (RF_TWO * rw);
+            st[RF_S_AMX] -= (gv * ry);
+            st[RF_S_AMY] += (gv * rx);
+            st[RF_S_AMZ] -= (st[RF_S_AEZ] - tu);
+        }
     }
     if (RF_SWITCH_BIAS_KI(cf)) {
         if (RF_SWITCH_ACC_LP(cf)) {
@@ -1170,7 +1219,7 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:404: Advance the state ``st`` (in place) by one sample; returns the sample's flags. */
+/* src/rotorfusion/filters/kernel.py:419: Advance the state ``st`` (in place) by one sample; returns the sample's flags. */
 static RF_INLINE int rf_k_step(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL gx, RF_REAL gy, RF_REAL gz, RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL mx, RF_REAL my, RF_REAL mz, RF_REAL dt, RF_REAL k, RF_REAL kh)
 {
     int flags = 0;
@@ -1257,6 +1306,10 @@ static RF_INLINE int rf_k_step(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRI
             st[RF_S_AEY] = rf_t1;
             st[RF_S_AEZ] = rf_t2;
         }
+        st[RF_S_AMX] = RF_ZERO;
+        st[RF_S_AMY] = RF_ZERO;
+        st[RF_S_AMZ] = RF_ZERO;
+        st[RF_S_AVL] = st[RF_S_GNORM];
     }
     acc_feed = (acc_ok && (na < (((RF_FEED_PLAUSIBLE * RF_FEED_PLAUSIBLE) * st[RF_S_GNORM]) * st[RF_S_GNORM])));
     if (acc_ok) {
@@ -1367,6 +1420,10 @@ static RF_INLINE int rf_k_step(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRI
             st[RF_S_AEY] = rf_t1;
             st[RF_S_AEZ] = rf_t2;
         }
+        st[RF_S_AMX] = RF_ZERO;
+        st[RF_S_AMY] = RF_ZERO;
+        st[RF_S_AMZ] = RF_ZERO;
+        st[RF_S_AVL] = st[RF_S_GNORM];
         if (split) {
             st[RF_S_NI] = RF_ONE;
             st[RF_S_NH] = RF_ONE;
@@ -1419,7 +1476,7 @@ static RF_INLINE int rf_k_step(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRI
     return flags;
 }
 
-/* src/rotorfusion/filters/kernel.py:1014: out_q[i] = (NWU → frame) ⊗ q, or NaN before initialisation. */
+/* src/rotorfusion/filters/kernel.py:1073: out_q[i] = (NWU → frame) ⊗ q, or NaN before initialisation. */
 static RF_INLINE void rf_k_write_output(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, int flags, RF_REAL *RF_RESTRICT out_q, int i)
 {
     RF_REAL qw = 0;

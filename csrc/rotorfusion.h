@@ -12,8 +12,8 @@
  * the bit between two machines, compile with -ffp-contract=off (GCC's default with -std=c99).
  *
  * Sizes: sizeof(rf_state) = RF_NSTATE * sizeof(RF_REAL), sizeof(rf_coef) = RF_NCOEF *
- * sizeof(RF_REAL); see RF_STATE_BYTES / RF_COEF_BYTES below (float: 324 B and 124 B;
- * double: 648 B and 248 B). rf_step uses no memory besides these and its stack.
+ * sizeof(RF_REAL); see RF_STATE_BYTES / RF_COEF_BYTES below (float: 340 B and 124 B;
+ * double: 680 B and 248 B). rf_step uses no memory besides these and its stack.
  *
  * Units: gyro rad/s, acc any unit (m/s^2 in the defaults' thresholds), mag any unit (uT),
  * time s; sensor frame in, orientation sensor-to-earth out, scalar first.
@@ -43,7 +43,7 @@ typedef float RF_REAL;
 #define RF_API
 #endif
 
-#define RF_NSTATE 81 /* entries of the state */
+#define RF_NSTATE 85 /* entries of the state */
 #define RF_NCOEF 31 /* entries of the coefficients */
 
 /* state entries (rf_state.s[RF_S_*]), as filters/kernel.py S_* */
@@ -101,6 +101,10 @@ enum {
     RF_S_HDT = 70,
     RF_S_BN = 71,
     RF_S_BF = 72,
+    RF_S_AMX = 81,
+    RF_S_AMY = 82,
+    RF_S_AMZ = 83,
+    RF_S_AVL = 84,
 };
 
 /* coefficient entries (rf_coef.c[RF_C_*]), as kernel.py C_* */
@@ -160,14 +164,14 @@ enum {
 
 /* layout of the Python streaming filter's buffer (rotorfusion.RotorFilter), kernel.py B_* */
 #define RF_B_STATE 0
-#define RF_B_CF_MAG 81
-#define RF_B_CF_NOMAG 112
-#define RF_B_DT 143
-#define RF_B_K 144
-#define RF_B_NOMAG 146
-#define RF_B_FLAGS 149
-#define RF_B_ROW 150
-#define RF_NBUF 151
+#define RF_B_CF_MAG 85
+#define RF_B_CF_NOMAG 116
+#define RF_B_DT 147
+#define RF_B_K 148
+#define RF_B_NOMAG 150
+#define RF_B_FLAGS 153
+#define RF_B_ROW 154
+#define RF_NBUF 155
 #define RF_BLOCK 256
 #define RF_UPDATE_FULL -4
 

@@ -147,6 +147,29 @@ def test_inclination_corrections_do_not_turn_the_heading() -> None:
     assert np.abs(after_start).max() < 0.05, np.abs(after_start).max()
 
 
+def test_long_bursts_leave_no_tilt_in_the_rests_after_them() -> None:
+    # 8-s bursts of 10 g at 1.5 Hz along slanted axes (seeds unlike the benchmark's): the
+    # corrections swing the prediction by about a degree at the burst's frequency, in phase with
+    # the acceleration. A low-pass fed with the acc as that swinging p rotates it, and a tilt read
+    # as the direction of the low-pass (whose horizontal and vertical parts swing together),
+    # both turned that product into a mean tilt that the bursts left in the low-pass: 0.7–0.9°
+    # RMS of inclination error in the 3-s rests after them, 1.4° at most, and 0.9° total. Now
+    # the low-pass is averaged in the frame the gyro follows with the corrections' integral
+    # action kept apart (driven by the turn of gravity only) and the tilt read as the horizontal
+    # part over g: 0.03–0.05° in the rests, 0.3–0.4° total
+    for seed in (5, 6, 7):
+        sc = S.translation_bursts(90.0, RATE, peak_g=10.0, burst_s=8.0, rest_s=3.0, freq_hz=1.5,
+                                  max_rate_dps=60.0, seed=seed)
+        sim = sc.simulate(noise=S.SensorNoise.mpu9250(RATE), seed=seed)
+        res = rf.fuse(sim.gyr, sim.acc, sim.mag, rate=RATE)
+        e = _errors(res.quat, sim.quat)
+        rests = ~sc.movement
+        rests[: int(4 * RATE)] = False  # the rests after a burst
+        assert np.sqrt(np.mean(e.inclination_deg[rests] ** 2)) < 0.2, seed
+        assert e.inclination_deg[rests].max() < 0.3, seed
+        assert np.sqrt(np.mean(e.total_deg**2)) < 0.5, seed
+
+
 #: The uncalibrated magnetometer of the hard-iron tests: 1.5 × field + this offset, µT.
 HARD_IRON_UT = np.array([15.0, -10.0, 8.0])
 

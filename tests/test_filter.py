@@ -488,7 +488,7 @@ def test_rotor_filter_argument_errors():
 
 
 @pytest.mark.parametrize("bad", [
-    {"version": 1}, {"version": 5, "quat_nwu": [1, 0, 0, 0], "gyr_bias": [0, 0, 0], "initialized": True},
+    {"version": 1}, {"version": 6, "quat_nwu": [1, 0, 0, 0], "gyr_bias": [0, 0, 0], "initialized": True},
     {"version": 1, "quat_nwu": [1, 0, 0], "gyr_bias": [0, 0, 0], "initialized": True},
     {"version": 1, "quat_nwu": [1, 0, 0, float("nan")], "gyr_bias": [0, 0, 0], "initialized": True},
     {"version": 1, "quat_nwu": [1, 0, 0, 0], "gyr_bias": [0, 0, 0], "initialized": "yes"},
@@ -667,7 +667,7 @@ def test_version_1_state_keeps_orientation_and_bias():
     old = {"version": 1, "quat_nwu": q_nwu, "gyr_bias": bias, "initialized": True,
            "internal": [0.0] * 25}  # the old layout's length: not used
     f.set_state(old)
-    assert f.state["version"] == 4
+    assert f.state["version"] == 5
     np.testing.assert_array_equal(f.state["quat_nwu"], q_nwu)
     np.testing.assert_array_equal(f.state["gyr_bias"], bias)
 

@@ -32,7 +32,11 @@ S_MNORM = 16  # reference |mag| (learned while undisturbed), µT
 S_MDIP = 17  # reference sine of the dip: â·m̂ (learned while undisturbed)
 S_MREJ_T = 18  # time the magnetometer has been rejected, s
 S_GATE_I, S_GATE_H = 19, 20  # the last sample's inclination and heading gate, [0, 1]
-S_AEX, S_AEY, S_AEZ = 21, 22, 23  # acc low-passed in the earth frame (NWU), m/s²
+# the earth-frame acc low-pass f = t + m (NWU), m/s², in two parts (see split_correction): t, the
+# low-pass turned with every inclination correction (the acc averaged in the frame the gyro
+# follows), and m, the memory of those corrections (what t would not have been turned by had it
+# stayed in the earth frame of the prediction)
+S_AEX, S_AEY, S_AEZ = 21, 22, 23  # t
 S_AREJ_T = 24  # time the acc has been implausible against its reference norm, s
 S_NI, S_NH = 25, 26  # start-up weights of the inclination and heading corrections (1/n; 0: settled)
 S_MREF = 27  # 1 once a magnetic reference (norm and dip) has been accepted
@@ -53,7 +57,9 @@ S_HSEEN = 69  # the angle turned since the estimate was last switched (capped), 
 S_HDT = 70  # the time since the fit's last update, s
 S_BN = 71  # 1 / the gain of the bias in motion, s² (0: nothing observed yet; −1: settled)
 S_BF = 72  # Φ: the sensor-to-NWU rotation matrix low-passed (row by row), 72 … 80
-NSTATE = 81
+S_AMX, S_AMY, S_AMZ = 81, 82, 83  # m, the corrections' memory of the acc low-pass (NWU), m/s²
+S_AVL = 84  # the vertical of t low-passed over tau, m/s²: the gravity the corrections turn
+NSTATE = 85
 
 #: After this long implausible, the current acc (mag) norm becomes the reference, s: a first
 #: sample that was a glitch cannot lock the corrections out for ever.
@@ -320,15 +326,24 @@ def swing_rotor(pw, px, py, pz, en, ew, eu, fn, isqrt):  # type: ignore[no-untyp
     pull of a fraction of it each sample towards a low-pass swinging by ±20° under seconds of
     10 g accumulated that twist into the heading.)
     """
+    cw, cx, cy, ok = up_arc(en, ew, eu, fn, isqrt)
+    sw, sx, sy, sz = _scalar.qmul(cw, cx, cy, ZERO, pw, px, py, pz)
+    return sw, sx, sy, sz, ok
+
+
+@kernel
+def up_arc(en, ew, eu, fn, isqrt):  # type: ignore[no-untyped-def]
+    """The shortest arc ``(w, x, y, 0)`` from the NWU vector ``(en, ew, eu)`` of norm ``fn`` to up,
+    ``(fn + eu, ew, −en, 0) / √(2 fn (fn + eu))``, and whether it exists (see :func:`swing_rotor`);
+    the identity when it does not."""
     cw = fn + eu
     n2 = TWO * fn * cw
     if not (fn > ZERO and cw > SWING_EPS * fn and np.isfinite(n2)):
-        return ONE + ZERO * fn, ZERO * fn, ZERO * fn, ZERO * fn, False
+        return ONE + ZERO * fn, ZERO * fn, ZERO * fn, False
     if isqrt != _scalar.ISQRT_EXACT and not (_scalar.F32_MIN < n2 < _scalar.F32_MAX):
-        return ONE + ZERO * fn, ZERO * fn, ZERO * fn, ZERO * fn, False  # the bit trick's range
+        return ONE + ZERO * fn, ZERO * fn, ZERO * fn, False  # the bit trick's range
     n = _scalar.inv_sqrt(n2, isqrt)
-    sw, sx, sy, sz = _scalar.qmul(cw * n, ew * n, -en * n, ZERO, pw, px, py, pz)
-    return sw, sx, sy, sz, True
+    return cw * n, ew * n, -en * n, True
 
 
 @kernel
@@ -438,6 +453,8 @@ def step(st, cf, gx, gy, gz, ax, ay, az, mx, my, mz, dt, k, kh):  # type: ignore
     if acc_ok and st[S_GNORM] == ZERO:  # no reference yet (e.g. started from q0): this one
         st[S_GNORM] = np.sqrt(na)
         st[S_AEX], st[S_AEY], st[S_AEZ] = ZERO, ZERO, st[S_GNORM]
+        st[S_AMX], st[S_AMY], st[S_AMZ] = ZERO, ZERO, ZERO
+        st[S_AVL] = st[S_GNORM]
     # plausible for the earth-frame low-pass: anything an accelerometer can really read
     acc_feed = acc_ok and na < FEED_PLAUSIBLE * FEED_PLAUSIBLE * st[S_GNORM] * st[S_GNORM]
     if acc_ok:  # plausible against the reference norm
@@ -515,6 +532,8 @@ def step(st, cf, gx, gy, gz, ax, ay, az, mx, my, mz, dt, k, kh):  # type: ignore
             hard_iron_restart(st)
         st[S_GNORM] = np.sqrt(ax * ax + ay * ay + az * az)
         st[S_AEX], st[S_AEY], st[S_AEZ] = ZERO, ZERO, st[S_GNORM]
+        st[S_AMX], st[S_AMY], st[S_AMZ] = ZERO, ZERO, ZERO
+        st[S_AVL] = st[S_GNORM]
         if split:  # the corrections start as the mean of the first samples
             st[S_NI] = ONE
             st[S_NH] = ONE
@@ -843,8 +862,10 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
     only in inclination and ``s_h = dcm(up of p, mag)`` (:func:`triad_rotor`) only in heading;
     both are made
     stateful against ``p`` and ``q = p + g_i k (s_i − p) + g_h kh (s_h − p)`` (eq. (16) with two
-    measured rotors). With the earth-frame low-pass ``s_i`` comes from the low-passed acc and
-    ``g_i`` is 1 (without it, ``g_i`` falls with ``| |acc| − g |``); ``g_h`` falls with the
+    measured rotors). With the earth-frame low-pass ``s_i`` comes from the low-passed acc ``f``
+    (kept as ``t + m``: the acc averaged in the frame the gyro follows and the corrections'
+    memory; its tilt read as the one whose sine is the horizontal part over g) and ``g_i`` is 1
+    (without it, ``g_i`` falls with ``| |acc| − g |``); ``g_h`` falls with the
     acceleration (to a floor), |mag| and the dip against their references. The corrections start
     as the mean of the first samples (:func:`startup_weight`); the field may first pass the
     hard-iron fit (:func:`hard_iron`). The residuals drive the gyro bias estimate in motion.
@@ -869,14 +890,31 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
             st[S_AEX] += ka * (vx * ax + vy * ay + vz * az - st[S_AEX])
             st[S_AEY] += ka * (wx * ax + wy * ay + wz * az - st[S_AEY])
             st[S_AEZ] += ka * (ux * ax + uy * ay + uz * az - st[S_AEZ])
-        fx = vx * st[S_AEX] + wx * st[S_AEY] + ux * st[S_AEZ]
-        fy = vy * st[S_AEX] + wy * st[S_AEY] + uy * st[S_AEZ]
-        fz = vz * st[S_AEX] + wz * st[S_AEY] + uz * st[S_AEZ]
-        fn = np.sqrt(st[S_AEX] * st[S_AEX] + st[S_AEY] * st[S_AEY] + st[S_AEZ] * st[S_AEZ])
+            st[S_AMX] -= ka * st[S_AMX]  # (f = t + m is the one low-pass: m decays with it)
+            st[S_AMY] -= ka * st[S_AMY]
+            st[S_AMZ] -= ka * st[S_AMZ]
+        en, ew, eu = st[S_AEX] + st[S_AMX], st[S_AEY] + st[S_AMY], st[S_AEZ] + st[S_AMZ]
+        fx = vx * en + wx * ew + ux * eu  # f seen from p
+        fy = vy * en + wy * ew + uy * eu
+        fz = vz * en + wz * ew + uz * eu
+        fn = np.sqrt(en * en + ew * ew + eu * eu)
         if st[S_NI] > ZERO:  # start-up: gravity is the norm of the mean, not of one sample
             st[S_GNORM] = fn
         gi = ONE
-        en, ew, eu = st[S_AEX], st[S_AEY], st[S_AEZ]  # (f seen from p: the low-pass itself)
+        fi = fn
+        if not starting:
+            # the tilt whose sine is f's horizontal part over g: a vertical linear acceleration
+            # tells nothing of the tilt, but in f's direction it would scale the horizontal part
+            # (a burst along a slanted axis makes both swing together, and their product a mean
+            # tilt of degrees over seconds of 10 g)
+            h2 = en * en + ew * ew
+            v2 = st[S_GNORM] * st[S_GNORM] - h2
+            if v2 > ZERO:
+                eu = np.sqrt(v2) if eu >= ZERO else -np.sqrt(v2)
+                fi = st[S_GNORM]
+            else:  # (a horizontal part beyond g: a tilt of 90°)
+                eu = ZERO
+                fi = np.sqrt(h2)
     else:
         fx, fy, fz, fn = ax, ay, az, an
         gi = gate(an - st[S_GNORM], cf[C_ACC_TOL]) if acc_ok else ZERO
@@ -884,15 +922,17 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
         en = vx * ax + vy * ay + vz * az
         ew = wx * ax + wy * ay + wz * az
         eu = ux * ax + uy * ay + uz * az
-    sw, sx, sy, sz, ok = swing_rotor(pw, px, py, pz, en, ew, eu, fn, isqrt)
+        fi = fn
+    cw, cx, cy, ok = up_arc(en, ew, eu, fi, isqrt)  # the inclination rotor c ⊗ p
+    sw, sx, sy, sz = _scalar.qmul(cw, cx, cy, ZERO, pw, px, py, pz)
     qw, qx, qy, qz = pw, px, py, pz
     ex, ey, ez = ZERO, ZERO, ZERO
     # During start-up (the first tau seconds) the inclination is set to the low-pass's (weight
-    # 1): the mean of the acc seen in the frame the gyro follows, as vqf starts; the low-pass is
-    # turned with each correction below to stay in that frame. Afterwards it stays in the earth
-    # frame of the prediction, so it still holds a tilt the correction removed and asks for it
-    # again: an integral action that cancels the drift of a gyro bias, in a second-order loop
-    # (ζ = √(τ/τ_acc)/2 ≈ 0.4) that made a start in motion take ~10 s to settle
+    # 1): the mean of the acc seen in the frame the gyro follows, as vqf starts. Afterwards the
+    # low-pass f = t + m acts as if it stayed in the earth frame of the prediction: it still
+    # holds a tilt the correction removed and asks for it again, an integral action that
+    # cancels the drift of a gyro bias (a second-order loop, ζ = √(τ/τ_acc)/2 ≈ 0.4). See the
+    # end of this function for why it is kept in two parts
     wi = gi * ki
     if starting:
         wi = ONE
@@ -943,16 +983,35 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
                 ez += fz
             else:
                 gh = -ONE
-    if starting:  # the start-up low-pass turned with the correction: it still reads f from q
-        n2 = qw * qw + qx * qx + qy * qy + qz * qz
-        s = ONE_HALF - HALF * n2
-        nw, nx, ny, nz = qw * s, qx * s, qy * s, qz * s
-        cx, cy, cz = north_in_sensor(nw, nx, ny, nz)  # (the rows of the corrected attitude)
-        st[S_AEX] = cx * fx_lp + cy * fy_lp + cz * fz_lp
-        cx, cy, cz = west_in_sensor(nw, nx, ny, nz)
-        st[S_AEY] = cx * fx_lp + cy * fy_lp + cz * fz_lp
-        cx, cy, cz = up_in_sensor(nw, nx, ny, nz)
-        st[S_AEZ] = cx * fx_lp + cy * fy_lp + cz * fz_lp
+    if switch(cf, C_ACC_LP) and gi > ZERO:
+        # t is turned with the inclination correction (it still reads t from the corrected
+        # attitude: the acc averaged in the frame the gyro follows). A low-pass left in the earth
+        # frame of the prediction instead takes in the acc as p, which the corrections swing,
+        # rotates it: under seconds of 10 g that swing (a degree at the burst's frequency) times
+        # the linear acceleration is a mean of tenths of m/s² — degrees of tilt, left in the
+        # low-pass when the burst ends. Only its integral action is wanted: m ← m − (r − 1) t with
+        # t's vertical (low-passed over tau, at most g) for t, that is the turn r gives gravity,
+        # not the acceleration; along the vertical, which the inclination does not read, m takes
+        # t's exact change (the norm of f, which the bias gate below compares, stays that of an
+        # earth-frame low-pass). r = normalize((1 − wi) + wi c) is the pull's rotation of p
+        # (q = p + wi (c ⊗ p − p)), (w, x, y, 0) like c: a turn about a horizontal axis
+        rw, rx, ry = ONE - wi + wi * cw, wi * cx, wi * cy
+        s = ONE_HALF - HALF * (rw * rw + rx * rx + ry * ry)  # (one Newton step from 1)
+        rw, rx, ry = rw * s, rx * s, ry * s
+        tn, tw, tu = st[S_AEX], st[S_AEY], st[S_AEZ]
+        kx, ky, kz = ry * tu, -rx * tu, rx * tw - ry * tn  # t' = t + 2 rw (r × t) + 2 r × (r × t)
+        st[S_AEX] = tn + TWO * (rw * kx + ry * kz)
+        st[S_AEY] = tw + TWO * (rw * ky - rx * kz)
+        st[S_AEZ] = tu + TWO * (rw * kz + rx * ky - ry * kx)
+        if starting:
+            st[S_AVL] = tu
+        else:
+            st[S_AVL] += dt * cf[C_BIAS_LP] * (tu - st[S_AVL])
+            gv = st[S_AVL] if st[S_AVL] < st[S_GNORM] else st[S_GNORM]
+            gv *= TWO * rw  # (r − 1) up = 2 rw (ry, −rx, 0) + 2 r × (r × up), the last vertical
+            st[S_AMX] -= gv * ry
+            st[S_AMY] += gv * rx
+            st[S_AMZ] -= st[S_AEZ] - tu
     if switch(cf, C_BIAS_KI):
         if switch(cf, C_ACC_LP):
             # the bias integral needs the tilt error of *now* (Mahony's argument: then the drift

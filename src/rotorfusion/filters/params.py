@@ -134,7 +134,16 @@ class FilterParams:
         accelerations average out there (their integral is a bounded velocity), so this rejects
         them with a second-order roll-off together with ``tau``. Every reading up to 32 g (in
         units of the gravity reference) is averaged, also the implausible ones: the mean of a
-        linear acceleration vanishes only over all of it. 0 disables it. Needs ``tau_heading``.
+        linear acceleration vanishes only over all of it. The low-pass acts as one left in the
+        earth frame of the prediction (it holds a tilt the correction removed and asks for it
+        again: the integral action that cancels a gyro bias's drift, ζ = √(τ/τ_acc)/2), but is
+        kept as the acc averaged in the frame the gyro follows plus the memory of the
+        corrections, which only the turn they give gravity feeds; and the inclination is read
+        as the tilt whose sine is its horizontal part over ``g``. Both are the same to first
+        order; to second order each turned an acceleration of seconds at 10 g into a mean tilt
+        of degrees (the prediction, swung by the corrections in phase with the acceleration,
+        rotating it; the vertical part scaling the horizontal one). 0 disables it. Needs
+        ``tau_heading``.
     hard_iron_tau : float or None, default 300.0
         Memory of the online hard-iron estimate, s. A hard iron ``h`` is fixed in the sensor and
         the earth field in a frame the gyro follows, so every reading is ``mag = Gᵀ M + h``

@@ -221,7 +221,7 @@ def count_step(params: Any, *, q: Any, gyr: Any, acc: Any, mag: Any, dt: float,
     # (once, with a square root and a division) are taken from an uncounted compiled step
     warm = st0.copy()
     _call_by_name(K.step, {**values, **sample, "st": warm, "cf": cf})
-    for i in (K.S_GNORM, K.S_MNORM, K.S_MDIP, K.S_AEX, K.S_AEY, K.S_AEZ):
+    for i in (K.S_GNORM, K.S_MNORM, K.S_MDIP, K.S_AEX, K.S_AEY, K.S_AEZ, K.S_AVL):
         st0[i] = warm[i]
     st = st0.tolist()
     for i in (K.S_QW, K.S_QX, K.S_QY, K.S_QZ):
