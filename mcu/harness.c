@@ -2,15 +2,23 @@
  * prints each sample's quaternion as the bits of four floats over semihosting, and brackets
  * each update with marker_begin()/marker_end(), whose addresses tools/mcu.py finds in the ELF
  * to count the instructions between them in QEMU's -singlestep exec trace. The same file is
- * the host build's main (HOST defined): the same adapter, the same data, printf. */
+ * the host build's main (HOST defined): the same adapter, the same data, printf. With
+ * HARNESS_FIXED (tools/mcu_fixed.py) the data are int32 counts and the output four int32. */
 #include <stdint.h>
 #include <string.h>
 #include "data.h"
 
+#ifdef HARNESS_FIXED /* the fixed-point build (adapters/rfq.c): raw counts in, Q1.30 out */
+typedef int32_t filt_in;
+typedef int32_t filt_out;
+#else
+typedef float filt_in;
+typedef float filt_out;
+#endif
 void filt_init(float rate);
-void filt_input(const float g[3], const float a[3], const float m[3]);
+void filt_input(const filt_in g[3], const filt_in a[3], const filt_in m[3]);
 void filt_update(void);
-void filt_output(float q[4]);
+void filt_output(filt_out q[4]);
 
 #ifdef HOST
 #include <stdio.h>
@@ -42,7 +50,7 @@ static void hex(char *p, uint32_t v)
 int main(void)
 {
     char line[40];
-    float q[4];
+    filt_out q[4];
     filt_init(RATE);
 #ifndef HOST
     /* paint the stack below us, to find how deep the updates go */

@@ -177,7 +177,10 @@ def _run(cmd: list[str], **kw: Any) -> subprocess.CompletedProcess[str]:
     return res
 
 
-def build_arm(name: str, f: dict[str, Any], data_dir: Path, out: Path) -> Path:
+def build_arm(name: str, f: dict[str, Any], data_dir: Path, out: Path,
+              flags: list[str] | None = None) -> Path:
+    """The harness + ``f``'s sources for the chip, with ``flags`` (default :data:`ARM_FLAGS`)."""
+    flags = ARM_FLAGS if flags is None else flags
     cc = "arm-none-eabi-g++" if f["cxx"] else "arm-none-eabi-gcc"
     objs = []
     for src in [MCU / "harness.c", MCU / "startup.c", *f["src"]]:
@@ -185,11 +188,11 @@ def build_arm(name: str, f: dict[str, Any], data_dir: Path, out: Path) -> Path:
         comp = "arm-none-eabi-g++" if is_cxx else "arm-none-eabi-gcc"
         std = ["-std=c++11", "-fno-exceptions", "-fno-rtti"] if is_cxx else ["-std=c99"]
         obj = out / f"{name}_{src.stem}.o"
-        _run([comp, *ARM_FLAGS, *std, *f["defs"], f"-I{data_dir}",
+        _run([comp, *flags, *std, *f["defs"], f"-I{data_dir}",
               *[f"-I{i}" for i in f["inc"]], "-c", src, "-o", obj])
         objs.append(obj)
     elf = out / f"{name}.elf"
-    _run([cc, *ARM_FLAGS, "-nostartfiles", "--specs=nano.specs", "-T", MCU / "link.ld",
+    _run([cc, *flags, "-nostartfiles", "--specs=nano.specs", "-T", MCU / "link.ld",
           "-Wl,--gc-sections", *objs, "-lm", "-o", elf])
     return elf
 
@@ -222,8 +225,8 @@ def symbol(elf: Path, name: str) -> int:
     raise RuntimeError(f"{name} not in {elf}")
 
 
-def qemu_output(elf: Path) -> tuple[list[str], int]:
-    res = _run([*QEMU, "-kernel", elf], timeout=600)
+def qemu_output(elf: Path, qemu: list[str] | None = None) -> tuple[list[str], int]:
+    res = _run([*(QEMU if qemu is None else qemu), "-kernel", elf], timeout=600)
     lines = (res.stdout + res.stderr).splitlines()  # semihosting writes to QEMU's stderr
     stack = int(next(x for x in lines if x.startswith("stack ")).split()[1], 16)
     return [x for x in lines if re.fullmatch(r"([0-9a-f]{8} ){3}[0-9a-f]{8}", x)], stack
@@ -347,7 +350,8 @@ def per_function(elf: Path, pcs: Counter[int], updates: int) -> dict[str, float]
     return {k: v / max(updates, 1) for k, v in sorted(per.items(), key=lambda kv: -kv[1])}
 
 
-def qemu_count(elf: Path, attribute: Iterable[int] = ()) -> tuple[list[int], Counter[int]]:
+def qemu_count(elf: Path, attribute: Iterable[int] = (),
+               qemu: list[str] | None = None) -> tuple[list[int], Counter[int]]:
     """Instructions between marker_begin and marker_end of every update (exact: -singlestep),
     and the PCs executed in the updates listed in ``attribute``.
 
@@ -358,7 +362,8 @@ def qemu_count(elf: Path, attribute: Iterable[int] = ()) -> tuple[list[int], Cou
         fifo, err = Path(tmp) / "trace", Path(tmp) / "stderr"
         os.mkfifo(fifo)
         with open(err, "w") as fh:
-            proc = subprocess.Popen([*QEMU, "-kernel", str(elf), "-singlestep", "-d",
+            proc = subprocess.Popen([*(QEMU if qemu is None else qemu), "-kernel", str(elf),
+                                     "-singlestep", "-d",
                                      "exec,nochain", "-D", str(fifo)],
                                     stdout=subprocess.DEVNULL, stderr=fh)
 
