@@ -264,6 +264,22 @@ def chip(quick: bool) -> dict[str, Any]:
                 r["per_function_noinline"] = M.per_function(pelf, ppcs, len(steady))
         out[core] = r
         print(core, json.dumps({k: v for k, v in r.items() if k != "functions"}))
+    # for comparison: the float paper preset (csrc/rotorfusion.c, -DRF_SPEC=RF_SPEC_PAPER) on
+    # the same Cortex-M3, in software floating point
+    fdata = BUILD / "data_float"
+    fdata.mkdir(exist_ok=True)
+    M.write_data(fdata / "data.h", rec, M.START, n_trace)
+    ff = dict(src=[ROOT / "mcu" / "adapters" / "rf.c", ROOT / "csrc" / "rotorfusion.c"],
+              inc=[ROOT / "csrc"], defs=["-DRF_PAPER", "-DRF_SPEC=RF_SPEC_PAPER"], cxx=False)
+    fnone = dict(src=[ROOT / "mcu" / "adapters" / "none.c"], inc=[], defs=[], cxx=False)
+    elf = M.build_arm("rf_paper_m3_soft", ff, fdata, obj, M3_FLAGS)
+    base = M.size(M.build_arm("none_m3_soft", fnone, fdata, obj, M3_FLAGS))
+    sz = M.size(elf)
+    counts, _ = M.qemu_count(elf, (), QEMU_M3)
+    out["m3_float_soft"] = {"flash_bytes": sz["text"] + sz["data"] - base["text"] - base["data"],
+                            "ram_bytes": sz["data"] + sz["bss"] - base["data"] - base["bss"],
+                            "instructions": M._stats(counts[M.STEADY_FROM:])}
+    print("m3_float_soft", json.dumps(out["m3_float_soft"]))
     return out
 
 
@@ -350,6 +366,13 @@ def markdown(res: dict[str, Any]) -> str:
         lines.append(f"| {label} | {txt} | {utxt} | {r['flash_bytes']:,} | "
                      f"{r['step_code_bytes']:,} | {r['ram_bytes']:,} + "
                      f"{'–' if stack is None else f'{stack:,}'} | {bits} |")
+    soft = res["chip"].get("m3_float_soft")
+    if soft:
+        ins = soft["instructions"]
+        lines.append(f"| Cortex-M3, the float paper preset (`csrc/rotorfusion.c`, "
+                     f"`-DRF_SPEC=RF_SPEC_PAPER`) in software floating point | {ins['mean']:,.0f} "
+                     f"({ins['min']:,}–{ins['max']:,}) | – | {soft['flash_bytes']:,} | – | "
+                     f"{soft['ram_bytes']:,} + – | – |")
     lines += ["", "For comparison (`benchmarks/results/mcu.md`, Cortex-M4F with its FPU): the "
               "float paper preset 381 instructions per update (`-DRF_SPEC=RF_SPEC_PAPER`), "
               "Fusion 310.", ""]

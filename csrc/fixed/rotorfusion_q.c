@@ -1,23 +1,25 @@
 /* rotorfusion_q.c: the paper preset of rotorfusion in fixed point (see rotorfusion_q.h and
  * docs/fixed-point.md). Hand-written after rf_k_step of the generated csrc/rotorfusion.c,
- * branch for branch for the paper preset's switches; the comments name the float build's
- * lines they follow. Q formats (value = integer * 2^-F, "QI.F"):
+ * branch for branch for the paper preset's switches. Q formats (value = integer * 2^-F,
+ * "QI.F"; int16 counts in):
  *
- *   quaternions q, p, r, s, frame rotors   Q1.30 int32   |.| <= ~1.003 (the fast inverse
- *                                                          square root's 1.75e-3 included)
- *   gyro half-angle h = w dt / 2           Q1.30 int64   checked |h| < 1 before use
- *   acc A                                  Q11.20 int32  |A| < 1024 m/s^2
- *   mag M                                  Q15.16 int32  |M| < 16384 uT
- *   |A|^2, |M|^2 and their references      Q22.40, Q30.32 int64
- *   A x M (TRIAD)                          Q.36 int64    then normalised to 30 bits
- *   A x v (v: a unit vector, Q1.30)        Q.50 int64    then normalised to 30 bits
- *   unit a, c, n of the DCM                Q1.30 int32
- *   D of the DCM rotor (eq. 9)             Q2.30 int64   in [~1, 4.02]
- *   weights k, 1 - k                       Q1.30 int32   [0, 1]
- *   timers                                 uint32 us     saturating
+ *   quaternions q, p, r, s, frame rotors  Q1.30 int32   |.| <= ~1.004 (the fast inverse
+ *                                                        square root's 1.75e-3 included)
+ *   gyro half-angle h = w dt / 2          Q1.30 int32   |h_i| < 1 (checked |h| < 1)
+ *   acc A, mag M                          int32, fa / fm fraction bits chosen at set-up so
+ *                                         that 32768 counts stay under 2^30 (+-16 g: Q9.22
+ *                                         m/s^2; +-4900 uT: Q14.17 uT); their squared
+ *                                         norms int64
+ *   TRIAD inputs an, vn                   A, v shifted so that max |.| is in [2^29, 2^30)
+ *   an x vn                               int64 (< 2^61), then shifted to [2^29, 2^30)
+ *   unit a, c, n of the DCM               Q1.30 int32
+ *   D and sums of the DCM rotor (eq. 9)   Q3.28 int32   D <= 4.02
+ *   1/sqrt of a squared norm x            R = 2^59 / sqrt(x), x normalised to [2^58, 2^62)
+ *   weights k, 1 - k                      Q1.30 int32   [0, 1]
+ *   timers                                uint32 us     saturating
  *
- * Products are 32x32 -> 64 bits (SMULL/UMULL on a Cortex-M3, __aeabi_lmul on a Cortex-M0+),
- * then shifted back with rounding (half up). */
+ * Products are 32 x 32 -> 64 bits (SMULL/UMULL on a Cortex-M3, __aeabi_lmul on a
+ * Cortex-M0+), shifted back with rounding (half up). */
 #include "rotorfusion_q.h"
 
 #include <float.h>
@@ -25,8 +27,6 @@
 #define RFQ_MAGIC 0x5F3759DF          /* RF_QUAKE_MAGIC */
 #define RFQ_RESET_US 2000000u         /* RF_REFERENCE_RESET_S, us */
 #define RFQ_NEWTON_BAND (RFQ_ONE / 16) /* RF_RENORM_NEWTON 0.0625, Q1.30 */
-#define RFQ_QA 20                     /* fraction bits of acc */
-#define RFQ_QM 16                     /* fraction bits of mag */
 
 #ifndef RFQ_INLINE
 #if defined(__GNUC__)
@@ -92,53 +92,51 @@ static RFQ_INLINE int64_t shl(int64_t v, int s)
 /* Q1.30 product */
 static RFQ_INLINE int32_t mulq(int32_t a, int32_t b) { return (int32_t)rsh(mul(a, b), 30); }
 
-/* v * m * 2^-sh (|v| < 2^32, 0 < m < 2^31) */
-static RFQ_INLINE int32_t apply(int64_t v, int32_t m, int sh)
+/* v * 2^s for int32 v, s of either sign (|result| < 2^31) */
+static RFQ_INLINE int32_t shift32(int32_t v, int s)
 {
-    return (int32_t)shl(v * (int64_t)m, -sh);
+    return s >= 0 ? (int32_t)((uint32_t)v << s) : v >> -s;
 }
 
-/* 1/sqrt(x) for x = X * 2^-F > 0 (a normal float32), as rf_k_fast_inv_sqrt_quake computes it:
- * the seed from the bits of (float)x (rounded to nearest even, as the cast) and the magic,
- * then one Newton step y (1.5 - x y^2 / 2) (the float build's in its precision, here to
- * ~2^-29). Returns m and *e with 1/sqrt(x) ~ m * 2^*e, m in [2^28, 2^31). */
-static RFQ_INLINE int32_t isqrt_quake(uint64_t X, int F, int *e)
+/* 1/sqrt(x) for an integer x in [2^58, 2^62), as rf_k_fast_inv_sqrt_quake computes it: the
+ * seed from the bits of (float)x (rounded to nearest even, as the cast) and the magic, then one
+ * Newton step y (1.5 - x y^2 / 2) (the float build's in double; here to ~2^-28). Returns
+ * R = y 2^59, in (2^28, 2^30] (one Newton step never overshoots: y <= 1/sqrt(x)).
+ *
+ * Why an integer x serves: the callers' x is the square of a fixed-point vector, v^2 2^-2F;
+ * scaling x by an even power of two 2^-2F scales the float bits' exponent by 2F, the seed's by
+ * exactly F and the Newton step's result by exactly 2^F. So quake(v^2 2^-2F) = 2^F quake(v^2),
+ * bit for bit, and the callers normalise v so that v^2 is in this range. */
+static RFQ_INLINE int32_t rsqrt_quake(uint64_t x)
 {
-    const int len = bitlen64(X);
-    int ex = len - 1 - F; /* x in [2^ex, 2^(ex+1)) */
-    uint32_t mant;        /* the 24-bit significand of (float)x */
-    uint32_t xn;          /* x = xn * 2^(ex - 30), 31 bits */
-    if (len <= 24) {
-        mant = (uint32_t)X << (24 - len);
-    } else {
-        const int r = len - 24;
-        const uint64_t rem = X & (((uint64_t)1 << r) - 1u);
-        const uint64_t half = (uint64_t)1 << (r - 1);
-        mant = (uint32_t)(X >> r);
-        if (rem > half || (rem == half && (mant & 1u))) {
-            mant++;
+    const uint32_t hi = (uint32_t)(x >> 32), lo = (uint32_t)x;
+    const int len = 32 + bitlen32(hi); /* 59 .. 62 bits */
+    const int r = len - 56;             /* the float32 significand: hi >> r (24 bits) */
+    uint32_t mant = hi >> r;
+    const uint32_t below = hi & ((1u << r) - 1u), half = 1u << (r - 1);
+    const uint32_t xn = (hi << (63 - len)) | (lo >> (len - 31)); /* x = xn 2^(len - 31) */
+    int ex = len - 1;
+    if (below > half || (below == half && (lo != 0u || (mant & 1u)))) {
+        mant++;
+        if (mant == (1u << 24)) {
+            mant >>= 1;
+            ex++;
         }
     }
-    if (mant == (1u << 24)) {
-        mant >>= 1;
-        ex++;
-    }
-    xn = len <= 31 ? (uint32_t)X << (31 - len) : (uint32_t)(X >> (len - 31));
     {
         const int32_t bits = (int32_t)(((uint32_t)(ex + 127) << 23) | (mant & 0x7FFFFFu));
         const int32_t i = RFQ_MAGIC - (bits >> 1);
-        const int ey = (int)(i >> 23) - 127;
+        const int ey = (int)(i >> 23) - 127;                        /* -32 .. -29 */
         const uint32_t ym = ((uint32_t)i & 0x7FFFFFu) | 0x800000u; /* y0 = ym 2^(ey - 23) */
-        const uint64_t u = ((uint64_t)xn * ym) >> 24;              /* x y0 = u 2^(ex+ey-29) */
-        const uint64_t t = u * ym;                      /* x y0^2 = t 2^(ex + 2 ey - 52) */
-        const int s = ex + 2 * ey - 22;                 /* to Q1.30 */
-        const int64_t t30 = shl((int64_t)t, s);
-        const int64_t n31 = 3 * (int64_t)RFQ_ONE - t30; /* (1.5 - x y0^2 / 2), Q1.31 */
-        *e = ey - 28;
-        return (int32_t)(((int64_t)ym * n31 + ((int64_t)1 << 25)) >> 26);
+        const uint32_t u = (uint32_t)(((uint64_t)xn * ym) >> 24); /* x y0 = u 2^(len+ey-30) */
+        const uint64_t t = (uint64_t)u * ym;                        /* x y0^2 = t 2^(len+2ey-53) */
+        /* x y0^2 in Q1.30 (about 1: the shift 23 - len - 2 ey is 23 .. 26) */
+        const uint32_t t30 = (uint32_t)(t >> (23 - len - 2 * ey));
+        const uint32_t n31 = 3u * (uint32_t)RFQ_ONE - t30;        /* 1.5 - x y0^2 / 2, Q1.31 */
+        /* y1 = ym n31 2^(ey - 54); R = y1 2^59 */
+        return (int32_t)((uint32_t)(((uint64_t)ym * n31) >> 24) >> (-ey - 29));
     }
 }
-
 /* Hamilton product, Q1.30 (rf_k_qmul) */
 static RFQ_INLINE void qmul(int32_t aw, int32_t ax, int32_t ay, int32_t az, int32_t bw,
                             int32_t bx, int32_t by, int32_t bz, int32_t out[4])
@@ -156,110 +154,111 @@ static RFQ_INLINE int64_t sq3(const int32_t v[3])
 
 static RFQ_INLINE uint64_t mag64(int64_t v) { return v < 0 ? (uint64_t)(-v) : (uint64_t)v; }
 
-/* a1 * a2 * 2^ea > b1 * b2 for a1, a2, b1, b2 > 0 (< 2^63), to ~2^-29: the top 31 bits */
-static int gt_product(uint64_t a1, uint64_t a2, int ea, uint64_t b1, uint64_t b2)
-{
-    const int la1 = bitlen64(a1), la2 = bitlen64(a2), lb1 = bitlen64(b1), lb2 = bitlen64(b2);
-    const uint64_t pa = (uint64_t)(uint32_t)shl((int64_t)a1, 31 - la1)
-                        * (uint32_t)shl((int64_t)a2, 31 - la2);
-    const uint64_t pb = (uint64_t)(uint32_t)shl((int64_t)b1, 31 - lb1)
-                        * (uint32_t)shl((int64_t)b2, 31 - lb2);
-    /* a = pa 2^(la1 + la2 - 62 + ea), b = pb 2^(lb1 + lb2 - 62); pa, pb in [2^60, 2^62) */
-    const int da = la1 + la2 + ea + bitlen64(pa), db = lb1 + lb2 + bitlen64(pb);
-    if (da != db) {
-        return da > db;
-    }
-    return (pa << (62 - bitlen64(pa))) > (pb << (62 - bitlen64(pb)));
-}
+static RFQ_INLINE uint32_t mag32(int32_t v) { return v < 0 ? -(uint32_t)v : (uint32_t)v; }
 
 //------------------------------------------------------------------------------
 // The measured rotor (csrc/rotorfusion.c rf_k_dcm_rotor, rf_k_triad_rotor)
 
-/* Eqs. (6)-(10): the rotor of R = [n c a] (unit vectors, Q1.30), from the largest D. */
+/* Eqs. (6)-(10): the rotor of R = [n c a] (unit vectors, Q1.30), from the largest D. D and
+ * the sums are taken in Q3.28 (int32: D <= 4.02 with the fast inverse square root's
+ * errors). The four D sum to 4 exactly, so the largest is in [1, 4.02]: D 2^58 is in
+ * rsqrt_quake's range (an even shift) and k = 1/(2 sqrt(D)) = R 2^-31. */
 static RFQ_INLINE void dcm_rotor(const int32_t n[3], const int32_t c[3], const int32_t a[3],
                                  int32_t s[4])
 {
-    const int64_t one = RFQ_ONE;
-    const int64_t d0 = one + n[0] + c[1] + a[2];
-    const int64_t d1 = one + n[0] - c[1] - a[2];
-    const int64_t d2 = one - n[0] + c[1] - a[2];
-    const int64_t d3 = one - n[0] - c[1] + a[2];
-    int e;
-    int32_t m;
-    int sh;
+    const int32_t one = RFQ_ONE >> 2;
+    const int32_t n0 = n[0] >> 2, n1 = n[1] >> 2, n2 = n[2] >> 2;
+    const int32_t c0 = c[0] >> 2, c1 = c[1] >> 2, c2 = c[2] >> 2;
+    const int32_t a0 = a[0] >> 2, a1 = a[1] >> 2, a2 = a[2] >> 2;
+    const int32_t d0 = one + n0 + c1 + a2, d1 = one + n0 - c1 - a2;
+    const int32_t d2 = one - n0 + c1 - a2, d3 = one - n0 - c1 + a2;
+    int32_t e[4], d, r;
+    int i;
     if (d0 >= d1 && d0 >= d2 && d0 >= d3) {
-        m = isqrt_quake((uint64_t)d0, 30, &e); /* k = m 2^(e-1) */
-        sh = 1 - e;
-        s[0] = apply(d0, m, sh);
-        s[1] = apply((int64_t)a[1] - c[2], m, sh);
-        s[2] = apply((int64_t)n[2] - a[0], m, sh);
-        s[3] = apply((int64_t)c[0] - n[1], m, sh);
+        e[0] = d = d0;
+        e[1] = a1 - c2;
+        e[2] = n2 - a0;
+        e[3] = c0 - n1;
     } else if (d1 >= d2 && d1 >= d3) {
-        m = isqrt_quake((uint64_t)d1, 30, &e);
-        sh = 1 - e;
-        s[0] = apply((int64_t)a[1] - c[2], m, sh);
-        s[1] = apply(d1, m, sh);
-        s[2] = apply((int64_t)c[0] + n[1], m, sh);
-        s[3] = apply((int64_t)a[0] + n[2], m, sh);
+        e[0] = a1 - c2;
+        e[1] = d = d1;
+        e[2] = c0 + n1;
+        e[3] = a0 + n2;
     } else if (d2 >= d3) {
-        m = isqrt_quake((uint64_t)d2, 30, &e);
-        sh = 1 - e;
-        s[0] = apply((int64_t)n[2] - a[0], m, sh);
-        s[1] = apply((int64_t)c[0] + n[1], m, sh);
-        s[2] = apply(d2, m, sh);
-        s[3] = apply((int64_t)a[1] + c[2], m, sh);
+        e[0] = n2 - a0;
+        e[1] = c0 + n1;
+        e[2] = d = d2;
+        e[3] = a1 + c2;
     } else {
-        m = isqrt_quake((uint64_t)d3, 30, &e);
-        sh = 1 - e;
-        s[0] = apply((int64_t)c[0] - n[1], m, sh);
-        s[1] = apply((int64_t)a[0] + n[2], m, sh);
-        s[2] = apply((int64_t)a[1] + c[2], m, sh);
-        s[3] = apply(d3, m, sh);
+        e[0] = c0 - n1;
+        e[1] = a0 + n2;
+        e[2] = a1 + c2;
+        e[3] = d = d3;
+    }
+    r = rsqrt_quake((uint64_t)(uint32_t)d << 30);
+    for (i = 0; i < 4; i++) {
+        s[i] = (int32_t)rsh(mul(e[i], r), 29); /* e 2^-28 R 2^-31, to Q1.30 */
     }
 }
 
-/* Eqs. (5)-(10): TRIAD with acc A (Q11.20) primary and v (fv fraction bits) secondary, the
- * sensor-to-NWU rotor s (Q1.30). 0 (s untouched) when A = 0 or v is parallel to A:
- * |A x v|^2 <= 1e-12 |A|^2 |v|^2, as the float build (its float32-range guard cannot fail
- * within the ranges of the Q formats). */
-static int triad(const int32_t A[3], const int32_t v[3], int fv, int32_t s[4])
+/* Eqs. (5)-(10): TRIAD with acc A primary and v secondary (any fixed-point scales: only their
+ * directions and the mantissas of their norms matter, see rsqrt_quake), the sensor-to-NWU
+ * rotor s (Q1.30). 0 (s untouched) when v is zero or parallel to A: |A x v|^2 <= 1e-12
+ * |A|^2 |v|^2, as the float build (whose float32-range guard cannot fail here). A is not
+ * zero; sa normalises it (norm_shift) and na = |A << sa|^2. */
+static int triad(const int32_t A[3], int sa, int64_t na, const int32_t v[3], int32_t s[4])
 {
-    const int64_t c0 = mul(A[1], v[2]) - mul(A[2], v[1]); /* Q(20 + fv) */
-    const int64_t c1 = mul(A[2], v[0]) - mul(A[0], v[2]);
-    const int64_t c2 = mul(A[0], v[1]) - mul(A[1], v[0]);
-    uint64_t top = mag64(c0);
-    int32_t cs[3], a[3], c[3], n[3];
-    int sh, fc, e;
-    int32_t m;
-    int64_t na, nc;
-    if (mag64(c1) > top) {
-        top = mag64(c1);
-    }
-    if (mag64(c2) > top) {
-        top = mag64(c2);
-    }
-    if (top == 0u) {
-        return 0; /* parallel, or A or v zero */
-    }
-    sh = bitlen64(top) - 30; /* c to at most 30 bits: |cs| <= 2^30 */
-    cs[0] = (int32_t)shl(c0, -sh);
-    cs[1] = (int32_t)shl(c1, -sh);
-    cs[2] = (int32_t)shl(c2, -sh);
-    fc = RFQ_QA + fv - sh;
-    na = sq3(A);
-    nc = sq3(cs);
-    /* nc 2^(2 sh) > 1e-12 na nv, i.e. nc 2^(2 sh) 1e12 > na nv (1e12 = 1953125000 2^9) */
-    if (!gt_product((uint64_t)nc, 1953125000u, 2 * sh + 9, (uint64_t)na, (uint64_t)sq3(v))) {
+    const uint32_t vtop = mag32(v[0]) | mag32(v[1]) | mag32(v[2]);
+    int sv, sh, e;
+    int32_t an[3], vn[3], cs[3], a[3], c[3], n[3];
+    int64_t c0, c1, c2, nc;
+    uint64_t top, lhs, rhs;
+    int32_t r;
+    if (vtop == 0u) {
         return 0;
     }
-    m = isqrt_quake((uint64_t)na, 2 * RFQ_QA, &e);
-    a[0] = apply(A[0], m, RFQ_QA - 30 - e);
-    a[1] = apply(A[1], m, RFQ_QA - 30 - e);
-    a[2] = apply(A[2], m, RFQ_QA - 30 - e);
-    m = isqrt_quake((uint64_t)nc, 2 * fc, &e);
-    c[0] = apply(cs[0], m, fc - 30 - e);
-    c[1] = apply(cs[1], m, fc - 30 - e);
-    c[2] = apply(cs[2], m, fc - 30 - e);
+    sv = 30 - bitlen32(vtop);
+    an[0] = shift32(A[0], sa);
+    an[1] = shift32(A[1], sa);
+    an[2] = shift32(A[2], sa);
+    vn[0] = shift32(v[0], sv);
+    vn[1] = shift32(v[1], sv);
+    vn[2] = shift32(v[2], sv);
+    c0 = mul(an[1], vn[2]) - mul(an[2], vn[1]); /* |.| < 2^61 */
+    c1 = mul(an[2], vn[0]) - mul(an[0], vn[2]);
+    c2 = mul(an[0], vn[1]) - mul(an[1], vn[0]);
+    top = mag64(c0) | mag64(c1) | mag64(c2);
+    if (top == 0u) {
+        return 0; /* parallel */
+    }
+    sh = bitlen64(top) - 30; /* c to [2^29, 2^30) */
+    if (sh > 0) {
+        cs[0] = (int32_t)(c0 >> sh);
+        cs[1] = (int32_t)(c1 >> sh);
+        cs[2] = (int32_t)(c2 >> sh);
+    } else {
+        cs[0] = (int32_t)((uint32_t)c0 << -sh);
+        cs[1] = (int32_t)((uint32_t)c1 << -sh);
+        cs[2] = (int32_t)((uint32_t)c2 << -sh);
+    }
+    nc = sq3(cs);
+    /* |c|^2 = nc 2^(2 sh) > 1e-12 |an|^2 |vn|^2 (1e12 = 1953125000 2^9), on the top bits */
+    e = 2 * sh - 22; /* is lhs 2^e > rhs? */
+    if (e < 4) {
+        lhs = ((uint64_t)nc >> 31) * 1953125000u;
+        rhs = ((uint64_t)na >> 31) * ((uint64_t)sq3(vn) >> 31);
+        if (e <= -62 || !(e >= 0 ? lhs > (rhs >> e) : (lhs >> -e) > rhs)) {
+            return 0;
+        }
+    }
+    r = rsqrt_quake((uint64_t)na);
+    a[0] = (int32_t)rsh(mul(an[0], r), 29);
+    a[1] = (int32_t)rsh(mul(an[1], r), 29);
+    a[2] = (int32_t)rsh(mul(an[2], r), 29);
+    r = rsqrt_quake((uint64_t)nc);
+    c[0] = (int32_t)rsh(mul(cs[0], r), 29);
+    c[1] = (int32_t)rsh(mul(cs[1], r), 29);
+    c[2] = (int32_t)rsh(mul(cs[2], r), 29);
     n[0] = (int32_t)rsh(mul(c[1], a[2]) - mul(c[2], a[1]), 30);
     n[1] = (int32_t)rsh(mul(c[2], a[0]) - mul(c[0], a[2]), 30);
     n[2] = (int32_t)rsh(mul(c[0], a[1]) - mul(c[1], a[0]), 30);
@@ -278,6 +277,12 @@ static RFQ_INLINE int out_of(const int32_t v[3], int32_t range)
            || v[2] <= -range;
 }
 
+/* counts -> the sensor's Q format (coefficients: (count * m + 2^15) >> 16) */
+static RFQ_INLINE int32_t scale16(int32_t count, int32_t m)
+{
+    return (int32_t)rsh(mul(count, m), 16);
+}
+
 //------------------------------------------------------------------------------
 // The step (rf_k_step, paper preset)
 
@@ -290,7 +295,7 @@ int rfq_step_dt(rfq_state *st, const rfq_coef *cf, const rfq_weights_t *w,
     int init = st->init;
     int32_t A[3], M[3] = {0, 0, 0}, s[4] = {RFQ_ONE, 0, 0, 0};
     int64_t na, nm = 0;
-    int acc_ok, mag_ok, ok = 0;
+    int acc_ok, mag_ok, ok = 0, sa = 0;
     q[0] = st->q[0];
     q[1] = st->q[1];
     q[2] = st->q[2];
@@ -301,29 +306,38 @@ int rfq_step_dt(rfq_state *st, const rfq_coef *cf, const rfq_weights_t *w,
         flags |= RF_FLAG_GAP;
     }
     /* (a non-finite gyro reading cannot occur in integers) */
-    if (out_of(gyr, cf->gyr_range)) {
+    if (cf->ranges && out_of(gyr, cf->gyr_range)) {
         flags |= RF_FLAG_SATURATED;
     }
     if (init) {
-        /* h = w dt / 2; a rotation of 2 rad or more in one step is refused */
-        const int64_t hx = rsh((int64_t)gyr[0] * w->hm, w->hs);
-        const int64_t hy = rsh((int64_t)gyr[1] * w->hm, w->hs);
-        const int64_t hz = rsh((int64_t)gyr[2] * w->hm, w->hs);
+        /* h = w dt / 2 (Q1.30); a rotation of 2 rad or more in one step is refused */
+        int32_t hx, hy, hz;
         int64_t h2;
-        if (mag64(hx) >= RFQ_ONE || mag64(hy) >= RFQ_ONE || mag64(hz) >= RFQ_ONE) {
-            return flags | RF_FLAG_GYR_INVALID;
+        if (w->hs == 16) { /* the usual step: |h_i| < 1 for any int16 count */
+            hx = scale16(gyr[0], w->hm);
+            hy = scale16(gyr[1], w->hm);
+            hz = scale16(gyr[2], w->hm);
+        } else { /* a long (or very short) step */
+            const int64_t gx = w->hs ? rsh(mul(gyr[0], w->hm), w->hs) : mul(gyr[0], w->hm);
+            const int64_t gy = w->hs ? rsh(mul(gyr[1], w->hm), w->hs) : mul(gyr[1], w->hm);
+            const int64_t gz = w->hs ? rsh(mul(gyr[2], w->hm), w->hs) : mul(gyr[2], w->hm);
+            if (mag64(gx) >= RFQ_ONE || mag64(gy) >= RFQ_ONE || mag64(gz) >= RFQ_ONE) {
+                return flags | RF_FLAG_GYR_INVALID;
+            }
+            hx = (int32_t)gx;
+            hy = (int32_t)gy;
+            hz = (int32_t)gz;
         }
-        h2 = hx * hx + hy * hy + hz * hz; /* Q.60 */
+        h2 = mul(hx, hx) + mul(hy, hy) + mul(hz, hz); /* Q.60 */
         if (h2 >= ((int64_t)1 << 60)) {
             return flags | RF_FLAG_GYR_INVALID;
         }
         /* first-order rotor (1 - |h|^2 / 2, h) (eqs. 11-12), prediction p = q (x) r */
-        qmul(q[0], q[1], q[2], q[3], (int32_t)(RFQ_ONE - rsh(h2, 31)), (int32_t)hx,
-             (int32_t)hy, (int32_t)hz, q);
+        qmul(q[0], q[1], q[2], q[3], (int32_t)(RFQ_ONE - rsh(h2, 31)), hx, hy, hz, q);
     }
-    A[0] = (int32_t)rsh((int64_t)acc[0] * cf->am, cf->as);
-    A[1] = (int32_t)rsh((int64_t)acc[1] * cf->am, cf->as);
-    A[2] = (int32_t)rsh((int64_t)acc[2] * cf->am, cf->as);
+    A[0] = scale16(acc[0], cf->am);
+    A[1] = scale16(acc[1], cf->am);
+    A[2] = scale16(acc[2], cf->am);
     na = sq3(A);
     acc_ok = na > 0;
     if (acc_ok && st->gn2 == 0) {
@@ -342,14 +356,14 @@ int rfq_step_dt(rfq_state *st, const rfq_coef *cf, const rfq_weights_t *w,
             }
         }
     }
-    if (out_of(acc, cf->acc_range)) {
+    if (cf->ranges && out_of(acc, cf->acc_range)) {
         flags |= RF_FLAG_SATURATED;
         acc_ok = 0;
     }
     if (mag != NULL && cf->has_mag) {
-        M[0] = (int32_t)rsh((int64_t)mag[0] * cf->mm, cf->ms);
-        M[1] = (int32_t)rsh((int64_t)mag[1] * cf->mm, cf->ms);
-        M[2] = (int32_t)rsh((int64_t)mag[2] * cf->mm, cf->ms);
+        M[0] = scale16(mag[0], cf->mm);
+        M[1] = scale16(mag[1], cf->mm);
+        M[2] = scale16(mag[2], cf->mm);
         nm = sq3(M);
     }
     mag_ok = cf->has_mag && nm > 0;
@@ -369,10 +383,11 @@ int rfq_step_dt(rfq_state *st, const rfq_coef *cf, const rfq_weights_t *w,
     }
     if (!acc_ok) {
         flags |= RF_FLAG_ACC_INVALID;
-    }
-    if (acc_ok) {
+    } else {
+        const int64_t nan = na << (2 * (sa = 30 - bitlen32(mag32(A[0]) | mag32(A[1])
+                                                             | mag32(A[2]))));
         if (mag_ok) {
-            ok = triad(A, M, RFQ_QM, s);
+            ok = triad(A, sa, nan, M, s);
         }
         if (!ok) {
             if (cf->has_mag) {
@@ -383,12 +398,12 @@ int rfq_step_dt(rfq_state *st, const rfq_coef *cf, const rfq_weights_t *w,
                 v[0] = (int32_t)(RFQ_ONE - rsh(mul(q[2], q[2]) + mul(q[3], q[3]), 29));
                 v[1] = (int32_t)rsh(mul(q[1], q[2]) - mul(q[0], q[3]), 29);
                 v[2] = (int32_t)rsh(mul(q[1], q[3]) + mul(q[0], q[2]), 29);
-                ok = triad(A, v, 30, s);
+                ok = triad(A, sa, nan, v, s);
             } else {
-                ok = triad(A, north_x, 30, s);
+                ok = triad(A, sa, nan, north_x, s);
             }
             if (!ok) {
-                ok = triad(A, north_y, 30, s);
+                ok = triad(A, sa, nan, north_y, s);
             }
             if (ok && !init) {
                 qmul(cf->yw, 0, 0, cf->yz, s[0], s[1], s[2], s[3], s);
@@ -438,13 +453,15 @@ int rfq_step_dt(rfq_state *st, const rfq_coef *cf, const rfq_weights_t *w,
             st->q[1] = mulq(q[1], n);
             st->q[2] = mulq(q[2], n);
             st->q[3] = mulq(q[3], n);
-        } else {
-            int e;
-            const int32_t m = isqrt_quake((uint64_t)n2, 60, &e);
-            st->q[0] = apply(q[0], m, -e);
-            st->q[1] = apply(q[1], m, -e);
-            st->q[2] = apply(q[2], m, -e);
-            st->q[3] = apply(q[3], m, -e);
+        } else { /* (q / 2^b)^2 in [2^58, 2^62): quake(n2) = quake(that) 2^-b */
+            const uint32_t top = mag32(q[0]) | mag32(q[1]) | mag32(q[2]) | mag32(q[3]);
+            const int b = bitlen32(top) - 30, i2 = 2 * b;
+            const int32_t r = rsqrt_quake(i2 >= 0 ? (uint64_t)n2 >> i2 : (uint64_t)n2 << -i2);
+            /* 1/|q| = r 2^-59 2^-b (Q.60 units): q / |q| in Q1.30 = q r 2^(-29 - b) */
+            st->q[0] = (int32_t)shl(mul(q[0], r), -29 - b);
+            st->q[1] = (int32_t)shl(mul(q[1], r), -29 - b);
+            st->q[2] = (int32_t)shl(mul(q[2], r), -29 - b);
+            st->q[3] = (int32_t)shl(mul(q[3], r), -29 - b);
         }
     }
     st->init = 1;
@@ -482,16 +499,25 @@ int rfq_output(const rfq_state *st, const rfq_coef *cf, int flags, int32_t q[4])
 
 void rfq_weights(const rfq_coef *cf, uint32_t dt_us, rfq_weights_t *w)
 {
-    /* h's scale: gm 2^-gs per count and us, times dt_us, to 31 bits */
+    /* h per count = gm 2^-gs dt_us: as hm 2^-16 (the step's fast path) when that keeps 24 or
+     * more bits, else with hm normalised to 31 bits */
     const uint64_t p = (uint64_t)(uint32_t)cf->gm * dt_us;
-    const int r = bitlen64(p) - 31;
+    const int len = bitlen64(p);
     w->dt_us = dt_us;
-    if (r > 0) {
-        w->hm = (int32_t)((p + ((uint64_t)1 << (r - 1))) >> r);
-        w->hs = cf->gs - r;
+    if (cf->gs >= 16 && len - (cf->gs - 16) >= 25 && len - (cf->gs - 16) <= 31) {
+        const int r = cf->gs - 16;
+        w->hm = (int32_t)(r ? (p + ((uint64_t)1 << (r - 1))) >> r : p);
+        w->hs = 16;
         if (w->hm < 0) { /* rounded up to 2^31 */
-            w->hm = (int32_t)(p >> (r + 1));
-            w->hs = cf->gs - r - 1;
+            w->hm = INT32_MAX;
+        }
+    } else if (len > 31) {
+        const int r = len - 31;
+        w->hm = (int32_t)(p >> r);
+        w->hs = cf->gs - r;
+        if (w->hs < 0) { /* 2 rad or more per count: any non-zero count is refused */
+            w->hm = INT32_MAX;
+            w->hs = 0;
         }
     } else {
         w->hm = (int32_t)p;
@@ -562,6 +588,28 @@ static void to_fixed(double v, int32_t *m, int32_t *s)
     *s = sh;
 }
 
+static double pow2(int n)
+{
+    double r = 1.0;
+    for (; n > 0; n--) {
+        r *= 2.0;
+    }
+    for (; n < 0; n++) {
+        r *= 0.5;
+    }
+    return r;
+}
+
+/* fraction bits f for a sensor of this LSB: the largest with 32768 lsb 2^f < 2^30 */
+static int32_t frac_bits(double lsb)
+{
+    int32_t f = 60;
+    while (f > -60 && 32768.0 * lsb * pow2(f) >= 1073741824.0) {
+        f--;
+    }
+    return f;
+}
+
 static int32_t q30(double v)
 {
     const double r = v * 1073741824.0;
@@ -615,16 +663,16 @@ int rfq_coefficients(const rf_params *p, const rfq_scales *sc, double rate_hz, r
         return -1; /* an extension of the defaults: not in this build */
     }
     if (!(rate_hz > 0.0) || !(sc->gyr_lsb > 0.0) || !(sc->acc_lsb > 0.0) || !(sc->mag_lsb > 0.0)
-        || sc->acc_lsb * 32768.0 >= 1024.0 || sc->mag_lsb * 32768.0 >= 16384.0
         || !(p->alpha >= 0.0 ? p->alpha <= 1.0 : p->tau > 0.0)) {
         return -1;
     }
-    to_fixed(sc->acc_lsb * (double)(1L << RFQ_QA), &cf->am, &cf->as);
-    to_fixed(sc->mag_lsb * (double)(1L << RFQ_QM), &cf->mm, &cf->ms);
+    /* acc and mag: (count * m) >> 16 in the format whose fraction bits f keep 32768 counts
+     * under 2^30 */
+    cf->fa = frac_bits(sc->acc_lsb);
+    cf->fm = frac_bits(sc->mag_lsb);
+    cf->am = (int32_t)(sc->acc_lsb * pow2(16 + cf->fa) + 0.5);
+    cf->mm = (int32_t)(sc->mag_lsb * pow2(16 + cf->fm) + 0.5);
     to_fixed(sc->gyr_lsb * 0.5e-6 * 1073741824.0, &cf->gm, &cf->gs);
-    if (cf->as < 1 || cf->ms < 1) {
-        return -1;
-    }
     if (p->alpha >= 0.0) {
         cf->k_fixed = q30(1.0 - p->alpha);
         cf->itm = cf->its = 0;
@@ -643,15 +691,24 @@ int rfq_coefficients(const rf_params *p, const rfq_scales *sc, double rate_hz, r
         }
     }
     /* the nominal step from the exact dt (rfq_weights would round it to whole us) */
-    to_fixed(sc->gyr_lsb * dt * 0.5 * 1073741824.0, &cf->w.hm, &cf->w.hs);
-    if (cf->w.hs < 1) {
-        return -1;
+    {
+        const double h = sc->gyr_lsb * dt * 0.5 * 1073741824.0; /* h per count, Q1.30 */
+        if (h * 65536.0 >= 16777216.0 && h * 65536.0 < 2147483647.0) {
+            cf->w.hm = (int32_t)(h * 65536.0 + 0.5);
+            cf->w.hs = 16;
+        } else {
+            to_fixed(h, &cf->w.hm, &cf->w.hs);
+            if (cf->w.hs < 0) {
+                return -1; /* 2 rad or more per count */
+            }
+        }
     }
     cf->w.k = q30(k);
     cf->w.dt_us = (uint32_t)(dt * 1e6 + 0.5);
     cf->gap_us = p->gap_s * 1e6 >= 4294967295.0 ? UINT32_MAX : (uint32_t)(p->gap_s * 1e6 + 0.5);
     cf->gyr_range = count_range(p->gyr_range_dps * (3.14159265358979323846 / 180.0), sc->gyr_lsb);
     cf->acc_range = count_range(p->acc_range, sc->acc_lsb);
+    cf->ranges = cf->gyr_range != INT32_MAX || cf->acc_range != INT32_MAX;
     cf->has_mag = has_mag ? 1 : 0;
     cf->stateful = p->stateful ? 1 : 0;
     cf->fw = q30(fr[0]);

@@ -42,8 +42,8 @@ extern "C" {
 #define RFQ_ONE (1L << 30) /* 1.0 in Q1.30 */
 
 /** @brief The size of one count of each sensor (set-up only). For an int16 sensor with full
- * scale FS: FS / 32768 (e.g. gyro 2000 deg/s: 2000 / 32768 * pi / 180 rad/s). Ranges the
- * Q formats hold: |acc| < 1024 m/s^2, |mag| < 16384 uT, |gyr| < 2^15 counts. */
+ * scale FS: FS / 32768 (e.g. gyro 2000 deg/s: 2000 / 32768 * pi / 180 rad/s). The counts
+ * must be those of an int16 sensor: -32768 .. 32767 (the Q formats are chosen for them). */
 typedef struct {
     double gyr_lsb; /* rad/s per count */
     double acc_lsb; /* m/s^2 per count */
@@ -53,7 +53,8 @@ typedef struct {
 /** @brief The per-sample weights of one time step (rfq_weights; the nominal step's are in
  * rfq_coef). */
 typedef struct {
-    int32_t hm;     /* gyro count -> h = w dt / 2 in Q1.30: h = (count * hm) >> hs */
+    int32_t hm;     /* gyro count -> h = w dt / 2 in Q1.30: h = (count * hm) >> hs
+                       (hs = 16 for the usual steps: the step's fast path) */
     int32_t hs;
     int32_t k;      /* weight of the measured rotor, Q1.30 (0 .. 2^30) */
     uint32_t dt_us; /* the step, us (the reference-reset timers, the gap test) */
@@ -62,14 +63,15 @@ typedef struct {
 /** @brief Coefficients (caller-owned, computed once by rfq_coefficients; private by contract). */
 typedef struct {
     rfq_weights_t w;   /* the nominal step's weights (rate given to rfq_coefficients) */
-    int32_t am, as;    /* acc count -> m/s^2 in Q11.20: (count * am) >> as */
-    int32_t mm, ms;    /* mag count -> uT in Q15.16: (count * mm) >> ms */
+    int32_t am, fa;    /* acc count -> m/s^2 with fa fraction bits: (count * am) >> 16 */
+    int32_t mm, fm;    /* mag count -> uT with fm fraction bits: (count * mm) >> 16 */
     int32_t gm, gs;    /* rfq_weights: h per count and us, Q1.30: gm * 2^-gs */
     int32_t itm, its;  /* rfq_weights: dt/tau in Q1.30 = (dt_us * itm) >> its */
     int32_t k_fixed;   /* -1: k from tau; else the constant 1 - alpha, Q1.30 */
     uint32_t gap_us;   /* dt above this: a gap (UINT32_MAX: never, the paper preset) */
     int32_t gyr_range; /* |count| >= this: saturated (INT32_MAX: never) */
     int32_t acc_range; /* |count| >= this: saturated, acc unused (INT32_MAX: never) */
+    int32_t ranges;    /* 0: neither range is checked (the paper preset) */
     int32_t has_mag;   /* 1: 9-axis, 0: 6-axis */
     int32_t stateful;  /* 1: the stateful rotor (eqs. 3-4), 0: the plain DCM rotor */
     int32_t fw, fx, fy, fz; /* NWU -> output frame rotor, Q1.30 */
@@ -79,8 +81,8 @@ typedef struct {
 /** @brief The filter state (caller-owned; private by contract). 56 bytes. */
 typedef struct {
     int32_t q[4];      /* orientation sensor -> NWU, Q1.30, unit norm */
-    int64_t gn2;       /* acc reference norm^2, Q22.40 (m/s^2)^2; 0: not yet set */
-    int64_t mn2;       /* mag reference norm^2, Q30.32 uT^2; 0: not yet set */
+    int64_t gn2;       /* acc reference norm^2, (m/s^2)^2 with 2 fa fraction bits; 0: not set */
+    int64_t mn2;       /* mag reference norm^2, uT^2 with 2 fm fraction bits; 0: not set */
     uint32_t arej_us;  /* time the acc norm has been implausible, us (< 2 s + dt) */
     uint32_t mrej_us;  /* time the mag norm has been implausible, us (< 2 s + dt) */
     int32_t init;      /* 0: not initialised */
