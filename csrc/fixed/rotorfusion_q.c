@@ -77,8 +77,49 @@ static RFQ_INLINE int bitlen64(uint64_t x)
     return hi ? 32 + bitlen32(hi) : bitlen32((uint32_t)x);
 }
 
-/* 32 x 32 -> 64 */
+/* 32 x 32 -> 64. The Cortex-M0/M0+ (ARMv6-M) has only a 32-bit MULS: there four 16 x 16
+ * products, cheaper than libgcc's general 64 x 64 __aeabi_lmul (the same numbers: exact). */
+#if defined(__ARM_ARCH_6M__) && !defined(RFQ_LIBGCC_MUL)
+#if defined(__GNUC__)
+__attribute__((noinline)) /* one copy: inlined, the step's code doubles */
+#endif
+static int64_t mul(int32_t a, int32_t b)
+{
+    const int32_t ah = a >> 16, bh = b >> 16;
+    const uint32_t al = (uint32_t)a & 0xFFFFu, bl = (uint32_t)b & 0xFFFFu;
+    const int32_t m1 = ah * (int32_t)bl, m2 = (int32_t)al * bh; /* |.| < 2^31 */
+    uint32_t lo = al * bl, t;
+    int32_t hi = ah * bh;
+    t = (uint32_t)m1 << 16;
+    lo += t;
+    hi += (m1 >> 16) + (int32_t)(lo < t);
+    t = (uint32_t)m2 << 16;
+    lo += t;
+    hi += (m2 >> 16) + (int32_t)(lo < t);
+    return (int64_t)(((uint64_t)(uint32_t)hi << 32) | lo);
+}
+
+#if defined(__GNUC__)
+__attribute__((noinline))
+#endif
+static uint64_t umul(uint32_t a, uint32_t b)
+{
+    const uint32_t ah = a >> 16, bh = b >> 16, al = a & 0xFFFFu, bl = b & 0xFFFFu;
+    const uint32_t m1 = ah * bl, m2 = al * bh;
+    uint32_t lo = al * bl, hi = ah * bh, t;
+    t = m1 << 16;
+    lo += t;
+    hi += (m1 >> 16) + (lo < t);
+    t = m2 << 16;
+    lo += t;
+    hi += (m2 >> 16) + (lo < t);
+    return ((uint64_t)hi << 32) | lo;
+}
+#else
 static RFQ_INLINE int64_t mul(int32_t a, int32_t b) { return (int64_t)a * (int64_t)b; }
+
+static RFQ_INLINE uint64_t umul(uint32_t a, uint32_t b) { return (uint64_t)a * b; }
+#endif
 
 /* v / 2^s rounded (half up), s >= 1 */
 static RFQ_INLINE int64_t rsh(int64_t v, int s) { return (v + ((int64_t)1 << (s - 1))) >> s; }
@@ -128,13 +169,13 @@ static RFQ_INLINE int32_t rsqrt_quake(uint64_t x)
         const int32_t i = RFQ_MAGIC - (bits >> 1);
         const int ey = (int)(i >> 23) - 127;                        /* -32 .. -29 */
         const uint32_t ym = ((uint32_t)i & 0x7FFFFFu) | 0x800000u; /* y0 = ym 2^(ey - 23) */
-        const uint32_t u = (uint32_t)(((uint64_t)xn * ym) >> 24); /* x y0 = u 2^(len+ey-30) */
-        const uint64_t t = (uint64_t)u * ym;                        /* x y0^2 = t 2^(len+2ey-53) */
+        const uint32_t u = (uint32_t)(umul(xn, ym) >> 24); /* x y0 = u 2^(len+ey-30) */
+        const uint64_t t = umul(u, ym);                             /* x y0^2 = t 2^(len+2ey-53) */
         /* x y0^2 in Q1.30 (about 1: the shift 23 - len - 2 ey is 23 .. 26) */
         const uint32_t t30 = (uint32_t)(t >> (23 - len - 2 * ey));
         const uint32_t n31 = 3u * (uint32_t)RFQ_ONE - t30;        /* 1.5 - x y0^2 / 2, Q1.31 */
         /* y1 = ym n31 2^(ey - 54); R = y1 2^59 */
-        return (int32_t)((uint32_t)(((uint64_t)ym * n31) >> 24) >> (-ey - 29));
+        return (int32_t)((uint32_t)(umul(ym, n31) >> 24) >> (-ey - 29));
     }
 }
 /* Hamilton product, Q1.30 (rf_k_qmul) */
@@ -245,8 +286,8 @@ static int triad(const int32_t A[3], int sa, int64_t na, const int32_t v[3], int
     /* |c|^2 = nc 2^(2 sh) > 1e-12 |an|^2 |vn|^2 (1e12 = 1953125000 2^9), on the top bits */
     e = 2 * sh - 22; /* is lhs 2^e > rhs? */
     if (e < 4) {
-        lhs = ((uint64_t)nc >> 31) * 1953125000u;
-        rhs = ((uint64_t)na >> 31) * ((uint64_t)sq3(vn) >> 31);
+        lhs = umul((uint32_t)((uint64_t)nc >> 31), 1953125000u);
+        rhs = umul((uint32_t)((uint64_t)na >> 31), (uint32_t)((uint64_t)sq3(vn) >> 31));
         if (e <= -62 || !(e >= 0 ? lhs > (rhs >> e) : (lhs >> -e) > rhs)) {
             return 0;
         }
