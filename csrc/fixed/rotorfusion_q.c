@@ -238,7 +238,7 @@ static RFQ_INLINE void dcm_rotor(const int32_t n[3], const int32_t c[3], const i
     }
     r = rsqrt_quake((uint64_t)(uint32_t)d << 30);
     for (i = 0; i < 4; i++) {
-        s[i] = (int32_t)rsh(mul(e[i], r), 29); /* e 2^-28 R 2^-31, to Q1.30 */
+        s[i] = (int32_t)(mul(e[i], r) >> 29); /* e 2^-28 R 2^-31, to Q1.30 */
     }
 }
 
@@ -293,16 +293,16 @@ static int triad(const int32_t A[3], int sa, int64_t na, const int32_t v[3], int
         }
     }
     r = rsqrt_quake((uint64_t)na);
-    a[0] = (int32_t)rsh(mul(an[0], r), 29);
-    a[1] = (int32_t)rsh(mul(an[1], r), 29);
-    a[2] = (int32_t)rsh(mul(an[2], r), 29);
+    a[0] = (int32_t)(mul(an[0], r) >> 29);
+    a[1] = (int32_t)(mul(an[1], r) >> 29);
+    a[2] = (int32_t)(mul(an[2], r) >> 29);
     r = rsqrt_quake((uint64_t)nc);
-    c[0] = (int32_t)rsh(mul(cs[0], r), 29);
-    c[1] = (int32_t)rsh(mul(cs[1], r), 29);
-    c[2] = (int32_t)rsh(mul(cs[2], r), 29);
-    n[0] = (int32_t)rsh(mul(c[1], a[2]) - mul(c[2], a[1]), 30);
-    n[1] = (int32_t)rsh(mul(c[2], a[0]) - mul(c[0], a[2]), 30);
-    n[2] = (int32_t)rsh(mul(c[0], a[1]) - mul(c[1], a[0]), 30);
+    c[0] = (int32_t)(mul(cs[0], r) >> 29);
+    c[1] = (int32_t)(mul(cs[1], r) >> 29);
+    c[2] = (int32_t)(mul(cs[2], r) >> 29);
+    n[0] = (int32_t)((mul(c[1], a[2]) - mul(c[2], a[1])) >> 30);
+    n[1] = (int32_t)((mul(c[2], a[0]) - mul(c[0], a[2])) >> 30);
+    n[2] = (int32_t)((mul(c[0], a[1]) - mul(c[1], a[0])) >> 30);
     dcm_rotor(n, c, a, s);
     return 1;
 }
@@ -695,7 +695,7 @@ int rfq_coefficients(const rf_params *p, const rfq_scales *sc, double rate_hz, r
         {0.0, 1.0, 0.0, 0.0, 1.0, 0.0},       /* NED */
         {1.0, 0.0, 0.0, 0.0, 1.0, 0.0},       /* NWU */
     };
-    const double *fr = frames[(frame >= RF_FRAME_ENU && frame <= RF_FRAME_NWU) ? frame : 0];
+    const double *fr = frames[(unsigned)frame <= (unsigned)RF_FRAME_NWU ? (unsigned)frame : 0u];
     const double dt = 1.0 / rate_hz;
     double k;
     if (p->gyro_rotor != RF_ROTOR_FIRST || p->inv_sqrt != RF_ISQRT_QUAKE
