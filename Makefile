@@ -9,7 +9,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-dev
 BENCH_STAMP := $(VENV)/.installed-bench
 
-.PHONY: test demo lint bench reproduce install clean clean-cache csrc mcu
+.PHONY: test demo lint bench reproduce install clean clean-cache csrc mcu mcu-fixed
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -44,6 +44,11 @@ csrc: $(BIN)/python
 mcu: $(STAMP)
 	$(BIN)/python -m pip install --quiet vqf
 	$(BIN)/python tools/mcu.py
+
+# the fixed-point paper preset (csrc/fixed/) against float64 on BROAD, and on an emulated
+# Cortex-M3 (mps2-an385) and M0 (microbit): writes benchmarks/results/mcu_fixed.md
+mcu-fixed: $(STAMP)
+	$(BIN)/python tools/mcu_fixed.py
 
 demo: $(STAMP)
 	$(BIN)/python examples/demo.py

@@ -379,7 +379,9 @@ def markdown(res: dict[str, Any]) -> str:
     for label, key in (("not inlined", "per_function_noinline"), ("inlined", "per_function")):
         parts = m3.get(key)
         if parts:
-            total = f", total {sum(parts.values()):,.0f}" if key.endswith("noinline") else ""
+            total = (f", `-DRFQ_INLINE=__attribute__((noinline))`: each helper counted with its "
+                     f"call and return, total {sum(parts.values()):,.0f}"
+                     if key.endswith("noinline") else "")
             lines += [f"Cortex-M3, instructions per steady-state update by function ({label}"
                       f"{total}):",
                       "", "| function | instructions / update |", "|---|---:|"]

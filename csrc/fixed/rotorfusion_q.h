@@ -39,7 +39,7 @@ extern "C" {
 //------------------------------------------------------------------------------
 // Definitions
 
-#define RFQ_ONE (1L << 30) /* 1.0 in Q1.30 */
+#define RFQ_ONE ((int32_t)1 << 30) /* 1.0 in Q1.30 */
 
 /** @brief The size of one count of each sensor (set-up only). For an int16 sensor with full
  * scale FS: FS / 32768 (e.g. gyro 2000 deg/s: 2000 / 32768 * pi / 180 rad/s). The counts
@@ -78,7 +78,7 @@ typedef struct {
     int32_t yw, yz;    /* yaw-zero rotor of a 6-axis start, Q1.30 */
 } rfq_coef;
 
-/** @brief The filter state (caller-owned; private by contract). 56 bytes. */
+/** @brief The filter state (caller-owned; private by contract). 48 bytes (rfq_coef: 100). */
 typedef struct {
     int32_t q[4];      /* orientation sensor -> NWU, Q1.30, unit norm */
     int64_t gn2;       /* acc reference norm^2, (m/s^2)^2 with 2 fa fraction bits; 0: not set */
