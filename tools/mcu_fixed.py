@@ -300,6 +300,19 @@ def _build(name: str, f: dict[str, Any], data: Path, obj: Path, flags: list[str]
     return elf
 
 
+def _float_comparison() -> str:
+    """The float builds' figures on the Cortex-M4F, read from ``make mcu``'s mcu.json."""
+    try:
+        fl = json.loads((M.RESULTS / "mcu.json").read_text())["filters"]
+        paper = fl["rotorfusion_paper"]["instructions"]["mean"]
+        fusion = fl["fusion"]["instructions"]["mean"]
+    except (OSError, KeyError, ValueError):
+        return "(`make mcu` has not written `benchmarks/results/mcu.json`: no float figures.)"
+    return ("For comparison (`benchmarks/results/mcu.md`, Cortex-M4F with its FPU, steady state): "
+            f"the float paper preset {paper:,.0f} instructions per update "
+            f"(`-DRF_SPEC=RF_SPEC_PAPER`), Fusion {fusion:,.0f}.")
+
+
 def markdown(res: dict[str, Any]) -> str:
     acc, m3 = res["accuracy"], res["chip"].get("m3", {})
     m0 = res["chip"].get("m0plus", {})
@@ -373,9 +386,7 @@ def markdown(res: dict[str, Any]) -> str:
                      f"`-DRF_SPEC=RF_SPEC_PAPER`) in software floating point | {ins['mean']:,.0f} "
                      f"({ins['min']:,}–{ins['max']:,}) | – | {soft['flash_bytes']:,} | – | "
                      f"{soft['ram_bytes']:,} + – | – |")
-    lines += ["", "For comparison (`benchmarks/results/mcu.md`, Cortex-M4F with its FPU): the "
-              "float paper preset 381 instructions per update (`-DRF_SPEC=RF_SPEC_PAPER`), "
-              "Fusion 310.", ""]
+    lines += ["", _float_comparison(), ""]
     for label, key in (("not inlined", "per_function_noinline"), ("inlined", "per_function")):
         parts = m3.get(key)
         if parts:
