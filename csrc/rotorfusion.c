@@ -224,7 +224,24 @@ static RF_INLINE int rf_k_detect_rest(RF_REAL *RF_RESTRICT st, const RF_REAL *RF
     return (st[RF_S_REST_T] >= cf[RF_C_REST_MIN_T]);
 }
 
-/* src/rotorfusion/filters/kernel.py:694: Turn the hard-iron fit's gyro frame by this step's gyro rotor: ``G ← G ⊗ r`` (renormalised). */
+/* src/rotorfusion/filters/kernel.py:440: The earth-frame acc low-pass ``f = t + m`` started at gravity: ``t`` straight up with the reference norm, no memory of corrections ``m``, and ``t``'s low-passed vertical at g. */
+static RF_INLINE void rf_k_restart_acc_lowpass(RF_REAL *RF_RESTRICT st)
+{
+    {
+        const RF_REAL rf_t0 = RF_ZERO;
+        const RF_REAL rf_t1 = RF_ZERO;
+        const RF_REAL rf_t2 = st[RF_S_GNORM];
+        st[RF_S_AEX] = rf_t0;
+        st[RF_S_AEY] = rf_t1;
+        st[RF_S_AEZ] = rf_t2;
+    }
+    st[RF_S_AMX] = RF_ZERO;
+    st[RF_S_AMY] = RF_ZERO;
+    st[RF_S_AMZ] = RF_ZERO;
+    st[RF_S_AVL] = st[RF_S_GNORM];
+}
+
+/* src/rotorfusion/filters/kernel.py:699: Turn the hard-iron fit's gyro frame by this step's gyro rotor: ``G ← G ⊗ r`` (renormalised). */
 static RF_INLINE void rf_k_hard_iron_frame(RF_REAL *RF_RESTRICT st, RF_REAL rw, RF_REAL rx, RF_REAL ry, RF_REAL rz)
 {
     RF_REAL gw = 0;
@@ -406,7 +423,7 @@ static RF_INLINE void rf_k_dcm_nwu(RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL m
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:703: Forget the field M of the hard-iron fit (keep h): after a gap G no longer matches it. */
+/* src/rotorfusion/filters/kernel.py:708: Forget the field M of the hard-iron fit (keep h): after a gap G no longer matches it. */
 static RF_INLINE void rf_k_hard_iron_restart(RF_REAL *RF_RESTRICT st)
 {
     st[(RF_S_HP + 3)] = st[(RF_S_HP + 4)] = st[(RF_S_HP + 5)] = RF_ZERO;
@@ -442,7 +459,7 @@ static RF_INLINE void rf_k_up_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_R
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:641: The weight of a correction during start-up: ``max(k, 1/n)`` at its n-th use, so that the first estimate is the mean of the first measurements; then ``k`` for ever. */
+/* src/rotorfusion/filters/kernel.py:646: The weight of a correction during start-up: ``max(k, 1/n)`` at its n-th use, so that the first estimate is the mean of the first measurements; then ``k`` for ever. */
 static RF_INLINE RF_REAL rf_k_startup_weight(RF_REAL *RF_RESTRICT st, int index, RF_REAL k)
 {
     RF_REAL n = 0;
@@ -533,7 +550,7 @@ static RF_INLINE void rf_k_error_vector(RF_REAL pw, RF_REAL px, RF_REAL py, RF_R
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:630: One term of the three-way blend: ``q + w (ŝ − p)`` with ``ŝ`` the rotor ``s`` made stateful against the prediction ``p`` (eqs. 3–4, 16), and the gated residual ``g · vec(p* ⊗ ŝ)`` that feeds the bias estimate. */
+/* src/rotorfusion/filters/kernel.py:635: One term of the three-way blend: ``q + w (ŝ − p)`` with ``ŝ`` the rotor ``s`` made stateful against the prediction ``p`` (eqs. 3–4, 16), and the gated residual ``g · vec(p* ⊗ ŝ)`` that feeds the bias estimate. */
 static RF_INLINE void rf_k_pull_towards(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_REAL qz, RF_REAL pw, RF_REAL px, RF_REAL py, RF_REAL pz, RF_REAL sw, RF_REAL sx, RF_REAL sy, RF_REAL sz, RF_REAL g, RF_REAL w, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2, RF_REAL *rf_out3, RF_REAL *rf_out4, RF_REAL *rf_out5, RF_REAL *rf_out6)
 {
     RF_REAL ex = 0;
@@ -551,7 +568,7 @@ static RF_INLINE void rf_k_pull_towards(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_R
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:718: One scalar reading ``y = φ·θ`` into the hard-iron fit (unit weight); returns its residual. */
+/* src/rotorfusion/filters/kernel.py:723: One scalar reading ``y = φ·θ`` into the hard-iron fit (unit weight); returns its residual. */
 static RF_INLINE RF_REAL rf_k_rls6(RF_REAL *RF_RESTRICT st, RF_REAL f0, RF_REAL f1, RF_REAL f2, RF_REAL f3, RF_REAL f4, RF_REAL f5, RF_REAL y)
 {
     RF_REAL k0 = 0;
@@ -614,7 +631,7 @@ static RF_INLINE RF_REAL rf_k_rls6(RF_REAL *RF_RESTRICT st, RF_REAL f0, RF_REAL 
     return err;
 }
 
-/* src/rotorfusion/filters/kernel.py:780: Update the hard-iron fit with one field sample; returns the field to use, µT. */
+/* src/rotorfusion/filters/kernel.py:785: Update the hard-iron fit with one field sample; returns the field to use, µT. */
 static RF_INLINE void rf_k_hard_iron(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL mx, RF_REAL my, RF_REAL mz, RF_REAL dt, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
 {
     RF_REAL s0 = 0;
@@ -833,7 +850,7 @@ static RF_INLINE RF_REAL rf_k_gate(RF_REAL deviation, RF_REAL tolerance)
     return ((g > RF_ZERO) ? g : RF_ZERO);
 }
 
-/* src/rotorfusion/filters/kernel.py:653: The heading gate from the field's norm ``mn`` and dip sine ``dip``, in [0, 1]. */
+/* src/rotorfusion/filters/kernel.py:658: The heading gate from the field's norm ``mn`` and dip sine ``dip``, in [0, 1]. */
 static RF_INLINE RF_REAL rf_k_mag_gate(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL mn, RF_REAL dip, RF_REAL dt)
 {
     RF_REAL tol_n = 0;
@@ -940,7 +957,7 @@ static RF_INLINE void rf_k_swing_rotor(RF_REAL pw, RF_REAL px, RF_REAL py, RF_RE
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:903: Separate, gated inclination and heading corrections: a three-way stateful blend. */
+/* src/rotorfusion/filters/kernel.py:908: Separate, gated inclination and heading corrections: a three-way stateful blend. */
 static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL pw, RF_REAL px, RF_REAL py, RF_REAL pz, RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL mx, RF_REAL my, RF_REAL mz, int acc_ok, int acc_feed, int mag_ok, RF_REAL dt, RF_REAL k, RF_REAL kh, int isqrt, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2, RF_REAL *rf_out3)
 {
     RF_REAL an = 0;
@@ -1227,7 +1244,7 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:440: Advance the state ``st`` (in place) by one sample; returns the sample's flags. */
+/* src/rotorfusion/filters/kernel.py:449: Advance the state ``st`` (in place) by one sample; returns the sample's flags. */
 static RF_INLINE int rf_k_step(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL gx, RF_REAL gy, RF_REAL gz, RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL mx, RF_REAL my, RF_REAL mz, RF_REAL dt, RF_REAL k, RF_REAL kh)
 {
     int flags = 0;
@@ -1319,18 +1336,7 @@ static RF_INLINE int rf_k_step(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRI
         acc_finite = acc_ok;
         if (acc_ok && (st[RF_S_GNORM] == RF_ZERO)) {
             st[RF_S_GNORM] = RF_SQRT(na);
-            {
-                const RF_REAL rf_t0 = RF_ZERO;
-                const RF_REAL rf_t1 = RF_ZERO;
-                const RF_REAL rf_t2 = st[RF_S_GNORM];
-                st[RF_S_AEX] = rf_t0;
-                st[RF_S_AEY] = rf_t1;
-                st[RF_S_AEZ] = rf_t2;
-            }
-            st[RF_S_AMX] = RF_ZERO;
-            st[RF_S_AMY] = RF_ZERO;
-            st[RF_S_AMZ] = RF_ZERO;
-            st[RF_S_AVL] = st[RF_S_GNORM];
+            rf_k_restart_acc_lowpass(st);
         }
         acc_feed = (acc_ok && (na < (((RF_FEED_PLAUSIBLE * RF_FEED_PLAUSIBLE) * st[RF_S_GNORM]) * st[RF_S_GNORM])));
         if (acc_ok) {
@@ -1442,18 +1448,7 @@ static RF_INLINE int rf_k_step(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRI
             rf_k_hard_iron_restart(st);
         }
         st[RF_S_GNORM] = RF_SQRT((((ax * ax) + (ay * ay)) + (az * az)));
-        {
-            const RF_REAL rf_t0 = RF_ZERO;
-            const RF_REAL rf_t1 = RF_ZERO;
-            const RF_REAL rf_t2 = st[RF_S_GNORM];
-            st[RF_S_AEX] = rf_t0;
-            st[RF_S_AEY] = rf_t1;
-            st[RF_S_AEZ] = rf_t2;
-        }
-        st[RF_S_AMX] = RF_ZERO;
-        st[RF_S_AMY] = RF_ZERO;
-        st[RF_S_AMZ] = RF_ZERO;
-        st[RF_S_AVL] = st[RF_S_GNORM];
+        rf_k_restart_acc_lowpass(st);
         if (split) {
             st[RF_S_NI] = RF_ONE;
             st[RF_S_NH] = RF_ONE;
@@ -1506,7 +1501,7 @@ static RF_INLINE int rf_k_step(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRI
     return flags;
 }
 
-/* src/rotorfusion/filters/kernel.py:1119: out_q[i] = (NWU → frame) ⊗ q, or NaN before initialisation. */
+/* src/rotorfusion/filters/kernel.py:1124: out_q[i] = (NWU → frame) ⊗ q, or NaN before initialisation. */
 static RF_INLINE void rf_k_write_output(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, int flags, RF_REAL *RF_RESTRICT out_q, int i)
 {
     RF_REAL qw = 0;

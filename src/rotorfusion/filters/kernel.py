@@ -437,6 +437,15 @@ def bias_gain(st, cf, dt):  # type: ignore[no-untyped-def]
 
 
 @kernel
+def restart_acc_lowpass(st):  # type: ignore[no-untyped-def]
+    """The earth-frame acc low-pass ``f = t + m`` started at gravity: ``t`` straight up with the
+    reference norm, no memory of corrections ``m``, and ``t``'s low-passed vertical at g."""
+    st[S_AEX], st[S_AEY], st[S_AEZ] = ZERO, ZERO, st[S_GNORM]
+    st[S_AMX], st[S_AMY], st[S_AMZ] = ZERO, ZERO, ZERO
+    st[S_AVL] = st[S_GNORM]
+
+
+@kernel
 def step(st, cf, gx, gy, gz, ax, ay, az, mx, my, mz, dt, k, kh):  # type: ignore[no-untyped-def]
     """Advance the state ``st`` (in place) by one sample; returns the sample's flags.
 
@@ -491,9 +500,7 @@ def step(st, cf, gx, gy, gz, ax, ay, az, mx, my, mz, dt, k, kh):  # type: ignore
         acc_finite = acc_ok
         if acc_ok and st[S_GNORM] == ZERO:  # no reference yet (e.g. started from q0): this one
             st[S_GNORM] = np.sqrt(na)
-            st[S_AEX], st[S_AEY], st[S_AEZ] = ZERO, ZERO, st[S_GNORM]
-            st[S_AMX], st[S_AMY], st[S_AMZ] = ZERO, ZERO, ZERO
-            st[S_AVL] = st[S_GNORM]
+            restart_acc_lowpass(st)
         # plausible for the earth-frame low-pass: anything an accelerometer can really read
         acc_feed = acc_ok and na < FEED_PLAUSIBLE * FEED_PLAUSIBLE * st[S_GNORM] * st[S_GNORM]
         if acc_ok:  # plausible against the reference norm
@@ -577,9 +584,7 @@ def step(st, cf, gx, gy, gz, ax, ay, az, mx, my, mz, dt, k, kh):  # type: ignore
         if switch(cf, C_HARD) and st[S_HS] != ZERO:  # G lost track across the gap
             hard_iron_restart(st)
         st[S_GNORM] = np.sqrt(ax * ax + ay * ay + az * az)
-        st[S_AEX], st[S_AEY], st[S_AEZ] = ZERO, ZERO, st[S_GNORM]
-        st[S_AMX], st[S_AMY], st[S_AMZ] = ZERO, ZERO, ZERO
-        st[S_AVL] = st[S_GNORM]
+        restart_acc_lowpass(st)
         if split:  # the corrections start as the mean of the first samples
             st[S_NI] = ONE
             st[S_NH] = ONE
