@@ -58,8 +58,8 @@ def test_gyr_range_component_at_full_scale_is_saturated_just_below_is_not(axis, 
     assert not res.flags[2] & K.FLAG_SATURATED
     assert not res.flags[3] & K.FLAG_SATURATED
     # integrated as read: the same orientation as with a full scale no reading reaches (a
-    # finite one, so that the same build runs: without any, the presets' own build does, whose
-    # compiled arithmetic may round differently in the last bit)
+    # finite one, so that the same build runs: without any, the presets' own build does, which
+    # fuses multiply-adds and equals the generic build to 1e-12, not to the bit; _engine_spec.h)
     free = rf.fuse(g, a, m, rate=100.0, params=params.replace(gyr_range_dps=1e30))
     assert not (free.flags & K.FLAG_SATURATED).any()
     np.testing.assert_array_equal(res.quat, free.quat)
