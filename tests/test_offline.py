@@ -12,6 +12,7 @@ import pytest
 
 import rotorfusion as rf
 from rotorfusion import simulate as sim
+from rotorfusion.conventions import Frame
 from rotorfusion.filters import kernel as K
 from rotorfusion.filters import offline
 from rotorfusion.filters.coefficients import initial_state
@@ -199,16 +200,28 @@ def test_gravity_in_sensor_skips_unusable_rows_and_gaps():
     assert np.isnan(grav).all()
 
 
-def test_to_up_turns_only_the_inclination():
+@pytest.mark.parametrize(("frame", "up"), [("ENU", 1.0), ("NWU", 1.0), ("NED", -1.0)])
+def test_to_up_turns_only_the_inclination(frame, up):
     rng = np.random.default_rng(5)
     q = rf.quaternion.normalize(rng.normal(size=(200, 4)))
     v = rng.normal(size=(200, 3))
-    out = offline._to_up(q, v)
-    up = rf.quaternion.rotate(out, v / np.linalg.norm(v, axis=1, keepdims=True))
-    np.testing.assert_allclose(up, np.tile([0.0, 0.0, 1.0], (200, 1)), atol=1e-12)
+    out = offline._to_up(q, v, Frame.parse(frame))
+    turned = rf.quaternion.rotate(out, v / np.linalg.norm(v, axis=1, keepdims=True))
+    np.testing.assert_allclose(turned, np.tile([0.0, 0.0, up], (200, 1)), atol=1e-12)
     # the rotor applied is about a horizontal axis: its earth-frame z component is zero
     r = rf.quaternion.multiply(out, rf.quaternion.conjugate(q))
     np.testing.assert_allclose(r[:, 3], 0.0, atol=1e-12)
     v[3] = np.nan
-    np.testing.assert_array_equal(offline._to_up(q, v)[3], q[3])
+    np.testing.assert_array_equal(offline._to_up(q, v, Frame.parse(frame))[3], q[3])
     assert math.isclose(float(np.linalg.norm(out[0])), 1.0, rel_tol=1e-12)
+
+
+@pytest.mark.parametrize("frame", ["NED", "NWU"])
+def test_offline_result_is_the_same_orientation_in_every_earth_frame(frame):
+    """The zero-phase round's last turn points gravity up in the output frame (NED's up is −z):
+    once re-expressed in ENU, the orientation must not depend on the frame asked for."""
+    s = _bursts(0, duration=40.0)
+    enu = rf.fuse(s.gyr, s.acc, s.mag, rate=RATE, offline=True)
+    other = rf.fuse(s.gyr, s.acc, s.mag, rate=RATE, offline=True, frame=frame)
+    back = rf.conventions.change_frame(other.quat, frame, "ENU")
+    assert np.degrees(rf.quaternion.angle_between(back, enu.quat)).max() < 1e-9

@@ -55,7 +55,7 @@ import numpy as np
 
 from .. import quaternion as quat
 from .._validation import FloatArray
-from ..conventions import Frame
+from ..conventions import Frame, frame_rotation
 from ..stateful import stateful_sign
 from . import kernel as K
 from .coefficients import initial_state
@@ -103,7 +103,7 @@ def smooth(g: FloatArray, a: FloatArray, m: FloatArray | None, dt: np.ndarray,
     gc = (g - first.bias).astype(g.dtype, copy=False)
     out = _passes(gc, feed.astype(a.dtype, copy=False), m, dt,
                   params.replace(bias_tau_motion=math.inf), frame, st0)
-    q = _to_up(out.quat, grav).astype(out.quat.dtype, copy=False)
+    q = _to_up(out.quat, grav, frame).astype(out.quat.dtype, copy=False)
     return FusionResult(quat=q, flags=first.flags, frame=frame,
                         bias=(first.bias + out.bias).astype(out.bias.dtype, copy=False),
                         gate=out.gate, mag_offset=out.mag_offset)
@@ -214,18 +214,19 @@ def gravity_in_sensor(q: FloatArray, a: FloatArray, dt: np.ndarray,
     return gravity, ok
 
 
-def _to_up(q: FloatArray, v: np.ndarray) -> FloatArray:
-    """``q`` turned about an earth-horizontal axis, the shortest arc, until the sensor-frame
-    vector ``v`` points up (no twist: the heading stays); rows where ``v`` or ``q`` is not
-    finite or ``v`` is zero are returned as they are."""
+def _to_up(q: FloatArray, v: np.ndarray, frame: Frame) -> FloatArray:
+    """``q`` (sensor to ``frame``) turned about an earth-horizontal axis, the shortest arc, until
+    the sensor-frame vector ``v`` points up in ``frame`` (no twist: the heading stays); rows
+    where ``v`` or ``q`` is not finite or ``v`` is zero are returned as they are."""
     q64 = np.asarray(q, dtype=np.float64)
+    up = quat.rotate(frame_rotation(Frame.NWU, frame), np.array([0.0, 0.0, 1.0]))  # NED: −z
     with np.errstate(invalid="ignore"):
         rows = np.isfinite(v).all(axis=1) & np.isfinite(q64).all(axis=1)
     u = quat.rotate(np.where(rows[:, None], q64, _IDENTITY), np.where(rows[:, None], v, 0.0))
     nu = np.sqrt(np.einsum("ij,ij->i", u, u))
-    # (|u| + u·z, u × z): the rotor from u to z (unnormalised); u = −z (half a turn) does not
-    # occur here: the estimate and the low-pass are never that far apart
-    r = np.stack([nu + u[:, 2], u[:, 1], -u[:, 0], np.zeros(len(u))], axis=1)
+    # (|u| + u·up, u × up): the rotor from u to up (unnormalised); u = −up (half a turn) does
+    # not occur here: the estimate and the low-pass are never that far apart
+    r = np.concatenate([(nu + u @ up)[:, None], np.cross(u, up)], axis=1)
     rows &= r[:, 0] > 1e-6 * nu
     turned = quat.normalize(quat.multiply(np.where(rows[:, None], r, _IDENTITY), q64))
     return np.where(rows[:, None], turned, q64)
