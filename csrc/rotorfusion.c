@@ -185,7 +185,7 @@ static RF_INLINE void rf_k_qmul(RF_REAL aw, RF_REAL ax, RF_REAL ay, RF_REAL az, 
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:371: Update the rest detector; True when the sensor has been still for long enough. */
+/* src/rotorfusion/filters/kernel.py:392: Update the rest detector; True when the sensor has been still for long enough. */
 static RF_INLINE int rf_k_detect_rest(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL gx, RF_REAL gy, RF_REAL gz, RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL dt)
 {
     RF_REAL k = 0;
@@ -224,7 +224,7 @@ static RF_INLINE int rf_k_detect_rest(RF_REAL *RF_RESTRICT st, const RF_REAL *RF
     return (st[RF_S_REST_T] >= cf[RF_C_REST_MIN_T]);
 }
 
-/* src/rotorfusion/filters/kernel.py:440: The earth-frame acc low-pass ``f = t + m`` started at gravity: ``t`` straight up with the reference norm, no memory of corrections ``m``, and ``t``'s low-passed vertical at g. */
+/* src/rotorfusion/filters/kernel.py:461: The earth-frame acc low-pass ``f = t + m`` started at gravity: ``t`` straight up with the reference norm, no memory of corrections ``m``, and ``t``'s low-passed vertical at g. */
 static RF_INLINE void rf_k_restart_acc_lowpass(RF_REAL *RF_RESTRICT st)
 {
     {
@@ -241,7 +241,7 @@ static RF_INLINE void rf_k_restart_acc_lowpass(RF_REAL *RF_RESTRICT st)
     st[RF_S_AVL] = st[RF_S_GNORM];
 }
 
-/* src/rotorfusion/filters/kernel.py:699: Turn the hard-iron fit's gyro frame by this step's gyro rotor: ``G ← G ⊗ r`` (renormalised). */
+/* src/rotorfusion/filters/kernel.py:709: Turn the hard-iron fit's gyro frame by this step's gyro rotor: ``G ← G ⊗ r`` (renormalised). */
 static RF_INLINE void rf_k_hard_iron_frame(RF_REAL *RF_RESTRICT st, RF_REAL rw, RF_REAL rx, RF_REAL ry, RF_REAL rz)
 {
     RF_REAL gw = 0;
@@ -264,7 +264,7 @@ static RF_INLINE int rf_k_below_scale(RF_REAL x, RF_REAL y, RF_REAL z, RF_REAL f
     return ((((x * x) + (y * y)) + (z * z)) < (full_scale * full_scale));
 }
 
-/* src/rotorfusion/filters/kernel.py:402: Scale the bias estimate back to the largest magnitude allowed. */
+/* src/rotorfusion/filters/kernel.py:423: Scale the bias estimate back to the largest magnitude allowed. */
 static RF_INLINE void rf_k_clip_bias(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf)
 {
     RF_REAL b2 = 0;
@@ -423,7 +423,7 @@ static RF_INLINE void rf_k_dcm_nwu(RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL m
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:708: Forget the field M of the hard-iron fit (keep h): after a gap G no longer matches it. */
+/* src/rotorfusion/filters/kernel.py:718: Forget the field M of the hard-iron fit (keep h): after a gap G no longer matches it. */
 static RF_INLINE void rf_k_hard_iron_restart(RF_REAL *RF_RESTRICT st)
 {
     st[(RF_S_HP + 3)] = st[(RF_S_HP + 4)] = st[(RF_S_HP + 5)] = RF_ZERO;
@@ -459,7 +459,7 @@ static RF_INLINE void rf_k_up_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_R
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:646: The weight of a correction during start-up: ``max(k, 1/n)`` at its n-th use, so that the first estimate is the mean of the first measurements; then ``k`` for ever. */
+/* src/rotorfusion/filters/kernel.py:656: The weight of a correction during start-up: ``max(k, 1/n)`` at its n-th use, so that the first estimate is the mean of the first measurements; then ``k`` for ever. */
 static RF_INLINE RF_REAL rf_k_startup_weight(RF_REAL *RF_RESTRICT st, int index, RF_REAL k)
 {
     RF_REAL n = 0;
@@ -473,7 +473,7 @@ static RF_INLINE RF_REAL rf_k_startup_weight(RF_REAL *RF_RESTRICT st, int index,
     return ((n > k) ? n : k);
 }
 
-/* src/rotorfusion/filters/kernel.py:356: The shortest arc ``(w, x, y, 0)`` from the NWU vector ``(en, ew, eu)`` of norm ``fn`` to up, ``(fn + eu, ew, −en, 0) / √(2 fn (fn + eu))``, and whether it exists (see :func:`swing_rotor`); the identity when it does not. */
+/* src/rotorfusion/filters/kernel.py:339: The shortest arc ``c = (w, x, y, 0)`` from the NWU vector ``(en, ew, eu)`` of norm ``fn`` to up, ``(fn + eu, ew, −en, 0) / √(2 fn (fn + eu))``, and whether it exists (a vector, not pointing down); the identity when it does not. */
 static RF_INLINE void rf_k_up_arc(RF_REAL en, RF_REAL ew, RF_REAL eu, RF_REAL fn, int isqrt, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2, int *rf_out3)
 {
     RF_REAL cw = 0;
@@ -512,64 +512,8 @@ static RF_INLINE void rf_k_west_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF
     return;
 }
 
-/* src/rotorfusion/stateful.py:27: (w, x, y, z) or its negative, whichever has a non-negative dot with the reference. */
-static RF_INLINE void rf_k_stateful_scalar(RF_REAL w, RF_REAL x, RF_REAL y, RF_REAL z, RF_REAL rw, RF_REAL rx, RF_REAL ry, RF_REAL rz, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2, RF_REAL *rf_out3)
-{
-    if (((((w * rw) + (x * rx)) + (y * ry)) + (z * rz)) < RF_R(0.0)) {
-        {
-            const RF_REAL rf_t0 = (-w);
-            const RF_REAL rf_t1 = (-x);
-            const RF_REAL rf_t2 = (-y);
-            const RF_REAL rf_t3 = (-z);
-            *rf_out0 = rf_t0;
-            *rf_out1 = rf_t1;
-            *rf_out2 = rf_t2;
-            *rf_out3 = rf_t3;
-        }
-        return;
-    }
-    *rf_out0 = w;
-    *rf_out1 = x;
-    *rf_out2 = y;
-    *rf_out3 = z;
-    return;
-}
-
-/* src/rotorfusion/filters/kernel.py:332: Vector part of p* ⊗ s: half the small rotation from p to s, in sensor coordinates. */
-static RF_INLINE void rf_k_error_vector(RF_REAL pw, RF_REAL px, RF_REAL py, RF_REAL pz, RF_REAL sw, RF_REAL sx, RF_REAL sy, RF_REAL sz, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
-{
-    RF_REAL ex = 0;
-    RF_REAL ey = 0;
-    RF_REAL ez = 0;
-    RF_REAL rf_unused = 0;
-    (void)rf_unused;
-    rf_k_qmul(pw, (-px), (-py), (-pz), sw, sx, sy, sz, &rf_unused, &ex, &ey, &ez);
-    *rf_out0 = ex;
-    *rf_out1 = ey;
-    *rf_out2 = ez;
-    return;
-}
-
-/* src/rotorfusion/filters/kernel.py:635: One term of the three-way blend: ``q + w (ŝ − p)`` with ``ŝ`` the rotor ``s`` made stateful against the prediction ``p`` (eqs. 3–4, 16), and the gated residual ``g · vec(p* ⊗ ŝ)`` that feeds the bias estimate. */
-static RF_INLINE void rf_k_pull_towards(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_REAL qz, RF_REAL pw, RF_REAL px, RF_REAL py, RF_REAL pz, RF_REAL sw, RF_REAL sx, RF_REAL sy, RF_REAL sz, RF_REAL g, RF_REAL w, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2, RF_REAL *rf_out3, RF_REAL *rf_out4, RF_REAL *rf_out5, RF_REAL *rf_out6)
-{
-    RF_REAL ex = 0;
-    RF_REAL ey = 0;
-    RF_REAL ez = 0;
-    rf_k_stateful_scalar(sw, sx, sy, sz, pw, px, py, pz, &sw, &sx, &sy, &sz);
-    rf_k_error_vector(pw, px, py, pz, sw, sx, sy, sz, &ex, &ey, &ez);
-    *rf_out0 = (qw + (w * (sw - pw)));
-    *rf_out1 = (qx + (w * (sx - px)));
-    *rf_out2 = (qy + (w * (sy - py)));
-    *rf_out3 = (qz + (w * (sz - pz)));
-    *rf_out4 = (g * ex);
-    *rf_out5 = (g * ey);
-    *rf_out6 = (g * ez);
-    return;
-}
-
-/* src/rotorfusion/filters/kernel.py:723: One scalar reading ``y = φ·θ`` into the hard-iron fit (unit weight); returns its residual. */
-static RF_INLINE RF_REAL rf_k_rls6(RF_REAL *RF_RESTRICT st, RF_REAL f0, RF_REAL f1, RF_REAL f2, RF_REAL f3, RF_REAL f4, RF_REAL f5, RF_REAL y)
+/* src/rotorfusion/filters/kernel.py:733: One scalar reading ``y = φ·θ`` into the hard-iron fit (unit weight); returns its residual. */
+static RF_INLINE RF_REAL rf_k_rls_axis(RF_REAL *RF_RESTRICT st, int j, int p0, int p1, int p2, int p3, int p4, int p5, RF_REAL f3, RF_REAL f4, RF_REAL f5, RF_REAL y)
 {
     RF_REAL k0 = 0;
     RF_REAL k1 = 0;
@@ -577,22 +521,24 @@ static RF_INLINE RF_REAL rf_k_rls6(RF_REAL *RF_RESTRICT st, RF_REAL f0, RF_REAL 
     RF_REAL k3 = 0;
     RF_REAL k4 = 0;
     RF_REAL k5 = 0;
+    RF_REAL kj = 0;
     RF_REAL den = 0;
     RF_REAL err = 0;
     RF_REAL e = 0;
     RF_REAL idn = 0;
     RF_REAL ka = 0;
-    k0 = ((((((st[(RF_S_HP + 0)] * f0) + (st[(RF_S_HP + 1)] * f1)) + (st[(RF_S_HP + 2)] * f2)) + (st[(RF_S_HP + 3)] * f3)) + (st[(RF_S_HP + 4)] * f4)) + (st[(RF_S_HP + 5)] * f5));
-    k1 = ((((((st[(RF_S_HP + 1)] * f0) + (st[(RF_S_HP + 6)] * f1)) + (st[(RF_S_HP + 7)] * f2)) + (st[(RF_S_HP + 8)] * f3)) + (st[(RF_S_HP + 9)] * f4)) + (st[(RF_S_HP + 10)] * f5));
-    k2 = ((((((st[(RF_S_HP + 2)] * f0) + (st[(RF_S_HP + 7)] * f1)) + (st[(RF_S_HP + 11)] * f2)) + (st[(RF_S_HP + 12)] * f3)) + (st[(RF_S_HP + 13)] * f4)) + (st[(RF_S_HP + 14)] * f5));
-    k3 = ((((((st[(RF_S_HP + 3)] * f0) + (st[(RF_S_HP + 8)] * f1)) + (st[(RF_S_HP + 12)] * f2)) + (st[(RF_S_HP + 15)] * f3)) + (st[(RF_S_HP + 16)] * f4)) + (st[(RF_S_HP + 17)] * f5));
-    k4 = ((((((st[(RF_S_HP + 4)] * f0) + (st[(RF_S_HP + 9)] * f1)) + (st[(RF_S_HP + 13)] * f2)) + (st[(RF_S_HP + 16)] * f3)) + (st[(RF_S_HP + 18)] * f4)) + (st[(RF_S_HP + 19)] * f5));
-    k5 = ((((((st[(RF_S_HP + 5)] * f0) + (st[(RF_S_HP + 10)] * f1)) + (st[(RF_S_HP + 14)] * f2)) + (st[(RF_S_HP + 17)] * f3)) + (st[(RF_S_HP + 19)] * f4)) + (st[(RF_S_HP + 20)] * f5));
-    den = ((((((RF_ONE + (f0 * k0)) + (f1 * k1)) + (f2 * k2)) + (f3 * k3)) + (f4 * k4)) + (f5 * k5));
+    k0 = (((st[(RF_S_HP + p0)] + (st[(RF_S_HP + 3)] * f3)) + (st[(RF_S_HP + 4)] * f4)) + (st[(RF_S_HP + 5)] * f5));
+    k1 = (((st[(RF_S_HP + p1)] + (st[(RF_S_HP + 8)] * f3)) + (st[(RF_S_HP + 9)] * f4)) + (st[(RF_S_HP + 10)] * f5));
+    k2 = (((st[(RF_S_HP + p2)] + (st[(RF_S_HP + 12)] * f3)) + (st[(RF_S_HP + 13)] * f4)) + (st[(RF_S_HP + 14)] * f5));
+    k3 = (((st[(RF_S_HP + p3)] + (st[(RF_S_HP + 15)] * f3)) + (st[(RF_S_HP + 16)] * f4)) + (st[(RF_S_HP + 17)] * f5));
+    k4 = (((st[(RF_S_HP + p4)] + (st[(RF_S_HP + 16)] * f3)) + (st[(RF_S_HP + 18)] * f4)) + (st[(RF_S_HP + 19)] * f5));
+    k5 = (((st[(RF_S_HP + p5)] + (st[(RF_S_HP + 17)] * f3)) + (st[(RF_S_HP + 19)] * f4)) + (st[(RF_S_HP + 20)] * f5));
+    kj = ((j == 0) ? k0 : ((j == 1) ? k1 : k2));
+    den = ((((RF_ONE + kj) + (f3 * k3)) + (f4 * k4)) + (f5 * k5));
     if (!(den >= RF_ONE)) {
         return RF_ZERO;
     }
-    err = (y - ((((((f0 * st[(RF_S_HX + 0)]) + (f1 * st[(RF_S_HX + 1)])) + (f2 * st[(RF_S_HX + 2)])) + (f3 * st[(RF_S_HX + 3)])) + (f4 * st[(RF_S_HX + 4)])) + (f5 * st[(RF_S_HX + 5)])));
+    err = (y - (((st[(RF_S_HX + j)] + (f3 * st[(RF_S_HX + 3)])) + (f4 * st[(RF_S_HX + 4)])) + (f5 * st[(RF_S_HX + 5)])));
     e = (err / den);
     st[(RF_S_HX + 0)] += (k0 * e);
     st[(RF_S_HX + 1)] += (k1 * e);
@@ -631,7 +577,7 @@ static RF_INLINE RF_REAL rf_k_rls6(RF_REAL *RF_RESTRICT st, RF_REAL f0, RF_REAL 
     return err;
 }
 
-/* src/rotorfusion/filters/kernel.py:785: Update the hard-iron fit with one field sample; returns the field to use, µT. */
+/* src/rotorfusion/filters/kernel.py:792: Update the hard-iron fit with one field sample; returns the field to use, µT. */
 static RF_INLINE void rf_k_hard_iron(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL mx, RF_REAL my, RF_REAL mz, RF_REAL dt, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
 {
     RF_REAL s0 = 0;
@@ -777,9 +723,9 @@ static RF_INLINE void rf_k_hard_iron(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_
     rf_k_north_in_sensor(gw, gx, gy, gz, &r00, &r01, &r02);
     rf_k_west_in_sensor(gw, gx, gy, gz, &r10, &r11, &r12);
     rf_k_up_in_sensor(gw, gx, gy, gz, &r20, &r21, &r22);
-    rf_k_rls6(st, RF_ONE, RF_ZERO, RF_ZERO, r00, r10, r20, x);
-    rf_k_rls6(st, RF_ZERO, RF_ONE, RF_ZERO, r01, r11, r21, y);
-    rf_k_rls6(st, RF_ZERO, RF_ZERO, RF_ONE, r02, r12, r22, z);
+    rf_k_rls_axis(st, 0, 0, 1, 2, 3, 4, 5, r00, r10, r20, x);
+    rf_k_rls_axis(st, 1, 1, 6, 7, 8, 9, 10, r01, r11, r21, y);
+    rf_k_rls_axis(st, 2, 2, 7, 11, 12, 13, 14, r02, r12, r22, z);
     hx = st[RF_S_HX];
     hy = st[RF_S_HY];
     hz = st[RF_S_HZ];
@@ -850,7 +796,7 @@ static RF_INLINE RF_REAL rf_k_gate(RF_REAL deviation, RF_REAL tolerance)
     return ((g > RF_ZERO) ? g : RF_ZERO);
 }
 
-/* src/rotorfusion/filters/kernel.py:658: The heading gate from the field's norm ``mn`` and dip sine ``dip``, in [0, 1]. */
+/* src/rotorfusion/filters/kernel.py:668: The heading gate from the field's norm ``mn`` and dip sine ``dip``, in [0, 1]. */
 static RF_INLINE RF_REAL rf_k_mag_gate(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL mn, RF_REAL dip, RF_REAL dt)
 {
     RF_REAL tol_n = 0;
@@ -913,7 +859,53 @@ static RF_INLINE RF_REAL rf_k_mag_gate(RF_REAL *RF_RESTRICT st, const RF_REAL *R
     return g;
 }
 
-/* src/rotorfusion/filters/kernel.py:414: The integral gain of the bias estimate in motion, 1/s². */
+/* src/rotorfusion/filters/kernel.py:362: The turn ``d = (w, 0, 0, z)`` about NWU up that takes the field's horizontal part ``(hn, hw)`` (north and west, seen from the prediction ``p``) to north, and whether it exists. */
+static RF_INLINE void rf_k_heading_arc(RF_REAL hn, RF_REAL hw, RF_REAL m2, int isqrt, RF_REAL *rf_out0, RF_REAL *rf_out1, int *rf_out2)
+{
+    RF_REAL h2 = 0;
+    RF_REAL h = 0;
+    RF_REAL dw = 0;
+    RF_REAL n2 = 0;
+    RF_REAL n = 0;
+    h2 = ((hn * hn) + (hw * hw));
+    if (isqrt == RF_ISQRT_EXACT) {
+        if (!((h2 > (RF_PARALLEL_EPS * m2)) && isfinite(h2))) {
+            *rf_out0 = RF_ONE;
+            *rf_out1 = RF_ZERO;
+            *rf_out2 = 0;
+            return;
+        }
+        h = RF_SQRT(h2);
+    } else {
+        if (!((RF_F32_MIN < h2 && h2 < RF_F32_MAX) && (h2 > (RF_PARALLEL_EPS * m2)))) {
+            *rf_out0 = RF_ONE;
+            *rf_out1 = RF_ZERO;
+            *rf_out2 = 0;
+            return;
+        }
+        h = (h2 * rf_k_inv_sqrt(h2, isqrt));
+    }
+    dw = ((hn >= RF_ZERO) ? (h + hn) : ((hw * hw) / (h - hn)));
+    n2 = ((RF_TWO * h) * dw);
+    if (!(n2 > RF_F32_MIN)) {
+        {
+            const RF_REAL rf_t0 = RF_ZERO;
+            const RF_REAL rf_t1 = ((hw > RF_ZERO) ? (-RF_ONE) : RF_ONE);
+            const int rf_t2 = 1;
+            *rf_out0 = rf_t0;
+            *rf_out1 = rf_t1;
+            *rf_out2 = rf_t2;
+        }
+        return;
+    }
+    n = rf_k_inv_sqrt(n2, isqrt);
+    *rf_out0 = (dw * n);
+    *rf_out1 = ((-hw) * n);
+    *rf_out2 = 1;
+    return;
+}
+
+/* src/rotorfusion/filters/kernel.py:435: The integral gain of the bias estimate in motion, 1/s². */
 static RF_INLINE RF_REAL rf_k_bias_gain(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL dt)
 {
     RF_REAL n = 0;
@@ -936,28 +928,7 @@ static RF_INLINE RF_REAL rf_k_bias_gain(RF_REAL *RF_RESTRICT st, const RF_REAL *
     return (RF_ONE / n);
 }
 
-/* src/rotorfusion/filters/kernel.py:339: The prediction p turned about an earth-horizontal axis until a measured up points up. */
-static RF_INLINE void rf_k_swing_rotor(RF_REAL pw, RF_REAL px, RF_REAL py, RF_REAL pz, RF_REAL en, RF_REAL ew, RF_REAL eu, RF_REAL fn, int isqrt, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2, RF_REAL *rf_out3, int *rf_out4)
-{
-    RF_REAL cw = 0;
-    RF_REAL cx = 0;
-    RF_REAL cy = 0;
-    int ok = 0;
-    RF_REAL sw = 0;
-    RF_REAL sx = 0;
-    RF_REAL sy = 0;
-    RF_REAL sz = 0;
-    rf_k_up_arc(en, ew, eu, fn, isqrt, &cw, &cx, &cy, &ok);
-    rf_k_qmul(cw, cx, cy, RF_ZERO, pw, px, py, pz, &sw, &sx, &sy, &sz);
-    *rf_out0 = sw;
-    *rf_out1 = sx;
-    *rf_out2 = sy;
-    *rf_out3 = sz;
-    *rf_out4 = ok;
-    return;
-}
-
-/* src/rotorfusion/filters/kernel.py:908: Separate, gated inclination and heading corrections: a three-way stateful blend. */
+/* src/rotorfusion/filters/kernel.py:915: Separate, gated inclination and heading corrections: a three-way stateful blend. */
 static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL pw, RF_REAL px, RF_REAL py, RF_REAL pz, RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL mx, RF_REAL my, RF_REAL mz, int acc_ok, int acc_feed, int mag_ok, RF_REAL dt, RF_REAL k, RF_REAL kh, int isqrt, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2, RF_REAL *rf_out3)
 {
     RF_REAL an = 0;
@@ -988,36 +959,32 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
     RF_REAL cx = 0;
     RF_REAL cy = 0;
     int ok = 0;
-    RF_REAL sw = 0;
-    RF_REAL sx = 0;
-    RF_REAL sy = 0;
-    RF_REAL sz = 0;
-    RF_REAL qw = 0;
-    RF_REAL qx = 0;
-    RF_REAL qy = 0;
-    RF_REAL qz = 0;
+    RF_REAL wi = 0;
+    RF_REAL lw = 0;
+    RF_REAL lx = 0;
+    RF_REAL ly = 0;
+    RF_REAL lz = 0;
     RF_REAL ex = 0;
     RF_REAL ey = 0;
     RF_REAL ez = 0;
-    RF_REAL wi = 0;
-    RF_REAL bx_lp = 0;
-    RF_REAL by_lp = 0;
-    RF_REAL bz_lp = 0;
     RF_REAL fx_lp = 0;
     RF_REAL fy_lp = 0;
     RF_REAL fz_lp = 0;
     RF_REAL gh = 0;
+    RF_REAL m2 = 0;
     RF_REAL mn = 0;
     RF_REAL dip = 0;
     RF_REAL ga = 0;
     RF_REAL gm = 0;
-    RF_REAL hw = 0;
-    RF_REAL hx = 0;
-    RF_REAL hy = 0;
-    RF_REAL hz = 0;
+    RF_REAL dw = 0;
+    RF_REAL dz = 0;
     int okh = 0;
     RF_REAL wh = 0;
     RF_REAL gb = 0;
+    RF_REAL qw = 0;
+    RF_REAL qx = 0;
+    RF_REAL qy = 0;
+    RF_REAL qz = 0;
     RF_REAL rw = 0;
     RF_REAL rx = 0;
     RF_REAL ry = 0;
@@ -1029,11 +996,9 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
     RF_REAL ky = 0;
     RF_REAL kz = 0;
     RF_REAL gv = 0;
-    RF_REAL rz = 0;
     int okr = 0;
     RF_REAL dx = 0;
     RF_REAL dy = 0;
-    RF_REAL dz = 0;
     RF_REAL kf = 0;
     RF_REAL kb = 0;
     RF_REAL rf_unused = 0;
@@ -1093,26 +1058,29 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
         fi = fn;
     }
     rf_k_up_arc(en, ew, eu, fi, isqrt, &cw, &cx, &cy, &ok);
-    rf_k_qmul(cw, cx, cy, RF_ZERO, pw, px, py, pz, &sw, &sx, &sy, &sz);
-    qw = pw;
-    qx = px;
-    qy = py;
-    qz = pz;
-    ex = RF_ZERO;
-    ey = RF_ZERO;
-    ez = RF_ZERO;
     wi = (gi * ki);
     if (starting) {
         wi = RF_ONE;
     }
+    lw = RF_ONE;
+    lx = RF_ZERO;
+    ly = RF_ZERO;
+    lz = RF_ZERO;
+    ex = RF_ZERO;
+    ey = RF_ZERO;
+    ez = RF_ZERO;
     if (ok && (gi > RF_ZERO)) {
-        rf_k_pull_towards(qw, qx, qy, qz, pw, px, py, pz, sw, sx, sy, sz, gi, wi, &qw, &qx, &qy, &qz, &ex, &ey, &ez);
+        lw += (wi * (cw - RF_ONE));
+        lx = (wi * cx);
+        ly = (wi * cy);
+        if (!RF_SWITCH_ACC_LP(cf)) {
+            ex = (gi * ((cx * vx) + (cy * wx)));
+            ey = (gi * ((cx * vy) + (cy * wy)));
+            ez = (gi * ((cx * vz) + (cy * wz)));
+        }
     } else {
         gi = RF_ZERO;
     }
-    bx_lp = ex;
-    by_lp = ey;
-    bz_lp = ez;
     fx_lp = fx;
     fy_lp = fy;
     fz_lp = fz;
@@ -1121,7 +1089,8 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
         rf_k_hard_iron(st, cf, mx, my, mz, dt, &mx, &my, &mz);
     }
     if (mag_ok && acc_ok) {
-        mn = RF_SQRT((((mx * mx) + (my * my)) + (mz * mz)));
+        m2 = (((mx * mx) + (my * my)) + (mz * mz));
+        mn = RF_SQRT(m2);
         if (mn > RF_ZERO) {
             dip = ((((fx * mx) + (fy * my)) + (fz * mz)) / (fn * mn));
             ga = rf_k_gate((an - st[RF_S_GNORM]), cf[RF_C_ACC_TOL]);
@@ -1130,7 +1099,7 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
             }
             gm = rf_k_mag_gate(st, cf, mn, dip, dt);
             gh = (ga * gm);
-            rf_k_triad_rotor(ux, uy, uz, mx, my, mz, 1, isqrt, &hw, &hx, &hy, &hz, &okh);
+            rf_k_heading_arc((((vx * mx) + (vy * my)) + (vz * mz)), (((wx * mx) + (wy * my)) + (wz * mz)), m2, isqrt, &dw, &dz, &okh);
             if (okh) {
                 wh = (gh * kh);
                 if ((gm > RF_HALF) && (st[RF_S_NH] > RF_ZERO)) {
@@ -1140,15 +1109,18 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
                 if (RF_SWITCH_HARD(cf) && (st[RF_S_HOK] == RF_ZERO) && (!((st[RF_S_HSEEN] >= RF_HARD_IRON_MIN_TURN) && (st[RF_S_HVR] < (RF_HARD_IRON_MIN_SPREAD * RF_HARD_IRON_MIN_SPREAD))))) {
                     gb = RF_ZERO;
                 }
-                rf_k_pull_towards(qw, qx, qy, qz, pw, px, py, pz, hw, hx, hy, hz, gb, wh, &qw, &qx, &qy, &qz, &fx, &fy, &fz);
-                ex += fx;
-                ey += fy;
-                ez += fz;
+                lw += (wh * (dw - RF_ONE));
+                lz = (wh * dz);
+                gb *= dz;
+                ex += (gb * ux);
+                ey += (gb * uy);
+                ez += (gb * uz);
             } else {
                 gh = (-RF_ONE);
             }
         }
     }
+    rf_k_qmul(lw, lx, ly, lz, pw, px, py, pz, &qw, &qx, &qy, &qz);
     if (RF_SWITCH_ACC_LP(cf) && (gi > RF_ZERO)) {
         rw = ((RF_ONE - wi) + (wi * cw));
         rx = (wi * cx);
@@ -1179,20 +1151,16 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
     }
     if (RF_SWITCH_BIAS_KI(cf)) {
         if (RF_SWITCH_ACC_LP(cf)) {
-            ex = (ex - bx_lp);
-            ey = (ey - by_lp);
-            ez = (ez - bz_lp);
             if (acc_ok) {
-                rf_k_swing_rotor(pw, px, py, pz, (((vx * ax) + (vy * ay)) + (vz * az)), (((wx * ax) + (wy * ay)) + (wz * az)), (((ux * ax) + (uy * ay)) + (uz * az)), an, isqrt, &rw, &rx, &ry, &rz, &okr);
+                rf_k_up_arc((((vx * ax) + (vy * ay)) + (vz * az)), (((wx * ax) + (wy * ay)) + (wz * az)), (((ux * ax) + (uy * ay)) + (uz * az)), an, isqrt, &rf_unused, &rx, &ry, &okr);
                 if (okr) {
                     dx = (ax - fx_lp);
                     dy = (ay - fy_lp);
                     dz = (az - fz_lp);
                     ga = rf_k_gate(RF_SQRT((((dx * dx) + (dy * dy)) + (dz * dz))), cf[RF_C_ACC_TOL]);
-                    rf_k_pull_towards(pw, px, py, pz, pw, px, py, pz, rw, rx, ry, rz, ga, RF_ZERO, &rf_unused, &rf_unused, &rf_unused, &rf_unused, &fx, &fy, &fz);
-                    ex += fx;
-                    ey += fy;
-                    ez += fz;
+                    ex += (ga * ((rx * vx) + (ry * wx)));
+                    ey += (ga * ((rx * vy) + (ry * wy)));
+                    ez += (ga * ((rx * vz) + (ry * wz)));
                 }
             }
         }
@@ -1244,7 +1212,45 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:449: Advance the state ``st`` (in place) by one sample; returns the sample's flags. */
+/* src/rotorfusion/stateful.py:27: (w, x, y, z) or its negative, whichever has a non-negative dot with the reference. */
+static RF_INLINE void rf_k_stateful_scalar(RF_REAL w, RF_REAL x, RF_REAL y, RF_REAL z, RF_REAL rw, RF_REAL rx, RF_REAL ry, RF_REAL rz, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2, RF_REAL *rf_out3)
+{
+    if (((((w * rw) + (x * rx)) + (y * ry)) + (z * rz)) < RF_R(0.0)) {
+        {
+            const RF_REAL rf_t0 = (-w);
+            const RF_REAL rf_t1 = (-x);
+            const RF_REAL rf_t2 = (-y);
+            const RF_REAL rf_t3 = (-z);
+            *rf_out0 = rf_t0;
+            *rf_out1 = rf_t1;
+            *rf_out2 = rf_t2;
+            *rf_out3 = rf_t3;
+        }
+        return;
+    }
+    *rf_out0 = w;
+    *rf_out1 = x;
+    *rf_out2 = y;
+    *rf_out3 = z;
+    return;
+}
+
+/* src/rotorfusion/filters/kernel.py:332: Vector part of p* ⊗ s: half the small rotation from p to s, in sensor coordinates. */
+static RF_INLINE void rf_k_error_vector(RF_REAL pw, RF_REAL px, RF_REAL py, RF_REAL pz, RF_REAL sw, RF_REAL sx, RF_REAL sy, RF_REAL sz, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
+{
+    RF_REAL ex = 0;
+    RF_REAL ey = 0;
+    RF_REAL ez = 0;
+    RF_REAL rf_unused = 0;
+    (void)rf_unused;
+    rf_k_qmul(pw, (-px), (-py), (-pz), sw, sx, sy, sz, &rf_unused, &ex, &ey, &ez);
+    *rf_out0 = ex;
+    *rf_out1 = ey;
+    *rf_out2 = ez;
+    return;
+}
+
+/* src/rotorfusion/filters/kernel.py:470: Advance the state ``st`` (in place) by one sample; returns the sample's flags. */
 static RF_INLINE int rf_k_step(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL gx, RF_REAL gy, RF_REAL gz, RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL mx, RF_REAL my, RF_REAL mz, RF_REAL dt, RF_REAL k, RF_REAL kh)
 {
     int flags = 0;
@@ -1501,7 +1507,7 @@ static RF_INLINE int rf_k_step(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRI
     return flags;
 }
 
-/* src/rotorfusion/filters/kernel.py:1124: out_q[i] = (NWU → frame) ⊗ q, or NaN before initialisation. */
+/* src/rotorfusion/filters/kernel.py:1137: out_q[i] = (NWU → frame) ⊗ q, or NaN before initialisation. */
 static RF_INLINE void rf_k_write_output(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, int flags, RF_REAL *RF_RESTRICT out_q, int i)
 {
     RF_REAL qw = 0;

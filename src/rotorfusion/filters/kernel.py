@@ -18,7 +18,7 @@ from .. import _scalar
 from .._jit import kernel, numba, stack_copy
 from .._scalar import HALF, ONE, ONE_HALF, SIXTH, TWO, ZERO
 from ..stateful import stateful_scalar
-from ..vectors.dcm import dcm_nwu, triad_rotor
+from ..vectors.dcm import PARALLEL_EPS, dcm_nwu
 
 # state vector
 S_QW, S_QX, S_QY, S_QZ = 0, 1, 2, 3  # orientation, sensor-to-NWU
@@ -115,7 +115,7 @@ MAG_CANDIDATE_LP = 1.0
 
 #: The heading gate on the acceleration (``acc_tol``) never falls below this.
 HEADING_ACC_FLOOR = 0.25
-#: A measured up of :func:`swing_rotor` within about 0.08° of pointing down has no shortest arc.
+#: A measured up of :func:`up_arc` within about 0.08° of pointing down has no shortest arc.
 SWING_EPS = 1e-6
 
 #: The hard-iron fit takes one field reading per this interval, s (50 Hz).
@@ -336,27 +336,18 @@ def error_vector(pw, px, py, pz, sw, sx, sy, sz):  # type: ignore[no-untyped-def
 
 
 @kernel
-def swing_rotor(pw, px, py, pz, en, ew, eu, fn, isqrt):  # type: ignore[no-untyped-def]
-    """The prediction p turned about an earth-horizontal axis until a measured up points up.
-
-    ``(en, ew, eu)`` is the measured up (the acc, or its low-pass) seen from p in NWU, of norm
-    ``fn``; the result is ``c ⊗ p`` with ``c`` the shortest arc from it to NWU up,
-    ``(fn + eu, ew, −en, 0) / √(2 fn (fn + eu))``, and whether it exists (a vector, not pointing
-    down). It differs from p only in inclination: no twist about the vertical. (The TRIAD rotor of
-    the vector with p's north as second vector twists by the square of the tilt it corrects; a
-    pull of a fraction of it each sample towards a low-pass swinging by ±20° under seconds of
-    10 g accumulated that twist into the heading.)
-    """
-    cw, cx, cy, ok = up_arc(en, ew, eu, fn, isqrt)
-    sw, sx, sy, sz = _scalar.qmul(cw, cx, cy, ZERO, pw, px, py, pz)
-    return sw, sx, sy, sz, ok
-
-
-@kernel
 def up_arc(en, ew, eu, fn, isqrt):  # type: ignore[no-untyped-def]
-    """The shortest arc ``(w, x, y, 0)`` from the NWU vector ``(en, ew, eu)`` of norm ``fn`` to up,
-    ``(fn + eu, ew, −en, 0) / √(2 fn (fn + eu))``, and whether it exists (see :func:`swing_rotor`);
-    the identity when it does not."""
+    """The shortest arc ``c = (w, x, y, 0)`` from the NWU vector ``(en, ew, eu)`` of norm ``fn`` to
+    up, ``(fn + eu, ew, −en, 0) / √(2 fn (fn + eu))``, and whether it exists (a vector, not
+    pointing down); the identity when it does not.
+
+    With ``(en, ew, eu)`` a measured up seen from the prediction ``p``, ``c ⊗ p`` is ``p`` turned
+    about an earth-horizontal axis until that up points up: it differs from ``p`` only in
+    inclination, with no twist about the vertical. (The TRIAD rotor of the vector with p's north
+    as second vector twists by the square of the tilt it corrects; a pull of a fraction of it each
+    sample towards a low-pass swinging by ±20° under seconds of 10 g accumulated that twist into
+    the heading.) ``w > 0``, so ``c ⊗ p`` is already stateful against ``p``: ``⟨c ⊗ p, p⟩ = w``.
+    """
     cw = fn + eu
     n2 = TWO * fn * cw
     if not (fn > ZERO and cw > SWING_EPS * fn and np.isfinite(n2)):
@@ -365,6 +356,36 @@ def up_arc(en, ew, eu, fn, isqrt):  # type: ignore[no-untyped-def]
         return ONE + ZERO * fn, ZERO * fn, ZERO * fn, False  # the bit trick's range
     n = _scalar.inv_sqrt(n2, isqrt)
     return cw * n, ew * n, -en * n, True
+
+
+@kernel
+def heading_arc(hn, hw, m2, isqrt):  # type: ignore[no-untyped-def]
+    """The turn ``d = (w, 0, 0, z)`` about NWU up that takes the field's horizontal part
+    ``(hn, hw)`` (north and west, seen from the prediction ``p``) to north, and whether it exists.
+
+    ``d ⊗ p`` is the TRIAD rotor of eqs. (5)–(10) with p's up as first vector and the field
+    ``m`` (``|m|² = m2``) as second (:func:`triad_rotor`): the same up, north along the field's
+    horizontal part; it differs from ``p`` only in heading. ``d`` is the shortest arc
+    ``(h + hn, 0, 0, −hw) / √(2 h (h + hn))`` with ``h = |(hn, hw)|``, ``w ≥ 0`` (so ``d ⊗ p`` is
+    stateful against ``p``), and ``h + hn`` formed as ``hw² / (h − hn)`` where it would cancel.
+    Like TRIAD it rejects a field within ``PARALLEL_EPS`` of the vertical (``h² ≤ PARALLEL_EPS
+    m2``) and, with a fast inverse square root, squares outside float32's normal range.
+    """
+    h2 = hn * hn + hw * hw
+    if isqrt == _scalar.ISQRT_EXACT:
+        if not (h2 > PARALLEL_EPS * m2 and np.isfinite(h2)):
+            return ONE, ZERO, False
+        h = np.sqrt(h2)
+    else:  # (no square root but the fast inverse one)
+        if not (_scalar.F32_MIN < h2 < _scalar.F32_MAX and h2 > PARALLEL_EPS * m2):
+            return ONE, ZERO, False
+        h = h2 * _scalar.inv_sqrt(h2, isqrt)
+    dw = h + hn if hn >= ZERO else hw * hw / (h - hn)
+    n2 = TWO * h * dw
+    if not n2 > _scalar.F32_MIN:  # the field points south: a half turn
+        return ZERO, -ONE if hw > ZERO else ONE, True
+    n = _scalar.inv_sqrt(n2, isqrt)
+    return dw * n, -hw * n, True
 
 
 @kernel
@@ -632,17 +653,6 @@ def step(st, cf, gx, gy, gz, ax, ay, az, mx, my, mz, dt, k, kh):  # type: ignore
 
 
 @kernel
-def pull_towards(qw, qx, qy, qz, pw, px, py, pz, sw, sx, sy, sz, g, w):  # type: ignore[no-untyped-def]
-    """One term of the three-way blend: ``q + w (ŝ − p)`` with ``ŝ`` the rotor ``s`` made
-    stateful against the prediction ``p`` (eqs. 3–4, 16), and the gated residual
-    ``g · vec(p* ⊗ ŝ)`` that feeds the bias estimate."""
-    sw, sx, sy, sz = stateful_scalar(sw, sx, sy, sz, pw, px, py, pz)
-    ex, ey, ez = error_vector(pw, px, py, pz, sw, sx, sy, sz)
-    return (qw + w * (sw - pw), qx + w * (sx - px), qy + w * (sy - py), qz + w * (sz - pz),
-            g * ex, g * ey, g * ez)
-
-
-@kernel
 def startup_weight(st, index, k):  # type: ignore[no-untyped-def]
     """The weight of a correction during start-up: ``max(k, 1/n)`` at its n-th use, so that
     the first estimate is the mean of the first measurements; then ``k`` for ever."""
@@ -720,29 +730,26 @@ def hard_iron_restart(st):  # type: ignore[no-untyped-def]
 
 
 @kernel
-def rls6(st, f0, f1, f2, f3, f4, f5, y):  # type: ignore[no-untyped-def]
+def rls_axis(st, j, p0, p1, p2, p3, p4, p5, f3, f4, f5, y):  # type: ignore[no-untyped-def]
     """One scalar reading ``y = φ·θ`` into the hard-iron fit (unit weight); returns its residual.
 
     ``θ = st[S_HX:S_HX + 6]`` (h, then M), ``P = st[S_HP:S_HP + 21]`` (the upper triangle of
-    the 6×6 matrix, row by row). The forgetting is applied once per reading by :func:`hard_iron`.
+    the 6×6 matrix, row by row). The reading is one axis ``j`` (0, 1, 2) of ``m = h + Gᵀ M``, so
+    ``φ = (e_j, f3, f4, f5)``: ``P φ`` is column ``j`` of P (its entries ``p0 … p5`` in
+    ``st[S_HP:]``, the caller's constants) plus three products per row, instead of six. The
+    forgetting is applied once per reading by :func:`hard_iron`.
     """
-    k0 = (st[S_HP + 0] * f0 + st[S_HP + 1] * f1 + st[S_HP + 2] * f2 + st[S_HP + 3] * f3
-        + st[S_HP + 4] * f4 + st[S_HP + 5] * f5)
-    k1 = (st[S_HP + 1] * f0 + st[S_HP + 6] * f1 + st[S_HP + 7] * f2 + st[S_HP + 8] * f3
-        + st[S_HP + 9] * f4 + st[S_HP + 10] * f5)
-    k2 = (st[S_HP + 2] * f0 + st[S_HP + 7] * f1 + st[S_HP + 11] * f2 + st[S_HP + 12] * f3
-        + st[S_HP + 13] * f4 + st[S_HP + 14] * f5)
-    k3 = (st[S_HP + 3] * f0 + st[S_HP + 8] * f1 + st[S_HP + 12] * f2 + st[S_HP + 15] * f3
-        + st[S_HP + 16] * f4 + st[S_HP + 17] * f5)
-    k4 = (st[S_HP + 4] * f0 + st[S_HP + 9] * f1 + st[S_HP + 13] * f2 + st[S_HP + 16] * f3
-        + st[S_HP + 18] * f4 + st[S_HP + 19] * f5)
-    k5 = (st[S_HP + 5] * f0 + st[S_HP + 10] * f1 + st[S_HP + 14] * f2 + st[S_HP + 17] * f3
-        + st[S_HP + 19] * f4 + st[S_HP + 20] * f5)
-    den = ONE + f0 * k0 + f1 * k1 + f2 * k2 + f3 * k3 + f4 * k4 + f5 * k5
+    k0 = st[S_HP + p0] + st[S_HP + 3] * f3 + st[S_HP + 4] * f4 + st[S_HP + 5] * f5
+    k1 = st[S_HP + p1] + st[S_HP + 8] * f3 + st[S_HP + 9] * f4 + st[S_HP + 10] * f5
+    k2 = st[S_HP + p2] + st[S_HP + 12] * f3 + st[S_HP + 13] * f4 + st[S_HP + 14] * f5
+    k3 = st[S_HP + p3] + st[S_HP + 15] * f3 + st[S_HP + 16] * f4 + st[S_HP + 17] * f5
+    k4 = st[S_HP + p4] + st[S_HP + 16] * f3 + st[S_HP + 18] * f4 + st[S_HP + 19] * f5
+    k5 = st[S_HP + p5] + st[S_HP + 17] * f3 + st[S_HP + 19] * f4 + st[S_HP + 20] * f5
+    kj = k0 if j == 0 else (k1 if j == 1 else k2)
+    den = ONE + kj + f3 * k3 + f4 * k4 + f5 * k5
     if not den >= ONE:  # P lost its positive definiteness (rounding): leave the fit alone
         return ZERO
-    err = y - (f0 * st[S_HX + 0] + f1 * st[S_HX + 1] + f2 * st[S_HX + 2] + f3 * st[S_HX + 3]
-        + f4 * st[S_HX + 4] + f5 * st[S_HX + 5])
+    err = y - (st[S_HX + j] + f3 * st[S_HX + 3] + f4 * st[S_HX + 4] + f5 * st[S_HX + 5])
     e = err / den
     st[S_HX + 0] += k0 * e
     st[S_HX + 1] += k1 * e
@@ -789,7 +796,7 @@ def hard_iron(st, cf, mx, my, mz, dt):  # type: ignore[no-untyped-def]
     gyro follows. With ``G`` the attitude the bias-corrected gyro alone integrates
     (:func:`hard_iron_frame`), every reading is ``m = Gᵀ M + h``: three equations linear in
     ``θ = (h, M)`` (an isotropic scale only changes ``|M|``). Recursive least squares
-    (:func:`rls6`, one reading per ``HARD_IRON_PERIOD``) with forgetting ``1 − dt·cf[C_HARD]``
+    (:func:`rls_axis`, one reading per ``HARD_IRON_PERIOD``) with forgetting ``1 − dt·cf[C_HARD]``
     (not past the prior, so a long still spell cannot wind the matrix up), starting from
     ``h = 0``. Any rotation informs ``h`` across its axis, so a few seconds of ordinary motion fix
     it (a fit of the sphere ``|m − h| = r`` needs turns about several axes, and far longer); the
@@ -857,9 +864,9 @@ def hard_iron(st, cf, mx, my, mz, dt):  # type: ignore[no-untyped-def]
     r00, r01, r02 = north_in_sensor(gw, gx, gy, gz)
     r10, r11, r12 = west_in_sensor(gw, gx, gy, gz)
     r20, r21, r22 = up_in_sensor(gw, gx, gy, gz)
-    rls6(st, ONE, ZERO, ZERO, r00, r10, r20, x)
-    rls6(st, ZERO, ONE, ZERO, r01, r11, r21, y)
-    rls6(st, ZERO, ZERO, ONE, r02, r12, r22, z)
+    rls_axis(st, 0, 0, 1, 2, 3, 4, 5, r00, r10, r20, x)  # (P's column j: see rls_axis)
+    rls_axis(st, 1, 1, 6, 7, 8, 9, 10, r01, r11, r21, y)
+    rls_axis(st, 2, 2, 7, 11, 12, 13, 14, r02, r12, r22, z)
     # is the corrected field steadier than the raw one? Compare the squared spreads of the norms
     # (|m − h| against |M|, |m| against its mean), averaged over the last turns: only rotation
     # tells a hard iron from the earth field, and a norm does not depend on when in a turn the
@@ -909,17 +916,20 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
                      acc_feed, mag_ok, dt, k, kh, isqrt):  # type: ignore[no-untyped-def]
     """Separate, gated inclination and heading corrections: a three-way stateful blend.
 
-    ``s_i`` (:func:`swing_rotor` of the acc seen from ``p``) differs from the prediction ``p``
-    only in inclination and ``s_h = dcm(up of p, mag)`` (:func:`triad_rotor`) only in heading;
-    both are made
-    stateful against ``p`` and ``q = p + g_i k (s_i − p) + g_h kh (s_h − p)`` (eq. (16) with two
-    measured rotors). With the earth-frame low-pass ``s_i`` comes from the low-passed acc ``f``
+    ``s_i = c ⊗ p`` (:func:`up_arc` of the acc seen from ``p``) differs from the prediction ``p``
+    only in inclination and ``s_h = d ⊗ p`` (:func:`heading_arc`, the TRIAD rotor of p's up and the
+    field) only in heading; both arcs have a non-negative scalar part, so both rotors are stateful
+    against ``p`` (eq. (3): ``⟨c ⊗ p, p⟩ = c_w``), and eq. (16) with two measured rotors,
+    ``q = p + g_i k (s_i − p) + g_h kh (s_h − p)``, is one product,
+    ``q = (1 + g_i k (c − 1) + g_h kh (d − 1)) ⊗ p``. With the earth-frame low-pass ``c`` comes
+    from the low-passed acc ``f``
     (kept as ``t + m``: the acc averaged in the frame the gyro follows and the corrections'
     memory; its tilt read as the one whose sine is the horizontal part over g) and ``g_i`` is 1
     (without it, ``g_i`` falls with ``| |acc| − g |``); ``g_h`` falls with the
     acceleration (to a floor), |mag| and the dip against their references. The corrections start
     as the mean of the first samples (:func:`startup_weight`); the field may first pass the
-    hard-iron fit (:func:`hard_iron`). The residuals drive the gyro bias estimate in motion.
+    hard-iron fit (:func:`hard_iron`). The residuals ``vec(p* ⊗ s) = p*`` ⊗ ``vec(c or d)`` ⊗
+    ``p``, half the small rotations in sensor coordinates, drive the gyro bias estimate in motion.
     """
     an = np.sqrt(ax * ax + ay * ay + az * az)
     # the rows of the rotation matrix of p: north, west and up of the prediction in the sensor
@@ -975,9 +985,6 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
         eu = ux * ax + uy * ay + uz * az
         fi = fn
     cw, cx, cy, ok = up_arc(en, ew, eu, fi, isqrt)  # the inclination rotor c ⊗ p
-    sw, sx, sy, sz = _scalar.qmul(cw, cx, cy, ZERO, pw, px, py, pz)
-    qw, qx, qy, qz = pw, px, py, pz
-    ex, ey, ez = ZERO, ZERO, ZERO
     # During start-up (the first tau seconds) the inclination is set to the low-pass's (weight
     # 1): the mean of the acc seen in the frame the gyro follows, as vqf starts. Afterwards the
     # low-pass f = t + m acts as if it stayed in the earth frame of the prediction: it still
@@ -987,18 +994,25 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
     wi = gi * ki
     if starting:
         wi = ONE
+    lw, lx, ly, lz = ONE, ZERO, ZERO, ZERO  # the blend's left factor L: q = L ⊗ p
+    ex, ey, ez = ZERO, ZERO, ZERO  # the residuals the bias takes
     if ok and gi > ZERO:
-        qw, qx, qy, qz, ex, ey, ez = pull_towards(qw, qx, qy, qz, pw, px, py, pz,
-                                                  sw, sx, sy, sz, gi, wi)
+        lw += wi * (cw - ONE)
+        lx = wi * cx
+        ly = wi * cy
+        if not switch(cf, C_ACC_LP):  # (with the low-pass the bias reads the raw acc, below)
+            ex = gi * (cx * vx + cy * wx)  # p* ⊗ (0, cx, cy, 0) ⊗ p: c's axis in the sensor
+            ey = gi * (cx * vy + cy * wy)
+            ez = gi * (cx * vz + cy * wz)
     else:
         gi = ZERO
-    bx_lp, by_lp, bz_lp = ex, ey, ez  # the inclination's part of the residuals
     fx_lp, fy_lp, fz_lp = fx, fy, fz  # the low-passed acc in the sensor frame
     gh = -ONE  # "no heading rotor"
     if mag_ok and switch(cf, C_HARD):
         mx, my, mz = hard_iron(st, cf, mx, my, mz, dt)
     if mag_ok and acc_ok:
-        mn = np.sqrt(mx * mx + my * my + mz * mz)
+        m2 = mx * mx + my * my + mz * mz
+        mn = np.sqrt(m2)
         if mn > ZERO:
             # the dip against the low-passed acc, seen from the prediction: linear accelerations
             # average out there, and an error of the predicted inclination does not enter
@@ -1011,7 +1025,8 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
                 ga = HEADING_ACC_FLOOR
             gm = mag_gate(st, cf, mn, dip, dt)
             gh = ga * gm
-            hw, hx, hy, hz, okh = triad_rotor(ux, uy, uz, mx, my, mz, True, isqrt)
+            dw, dz, okh = heading_arc(vx * mx + vy * my + vz * mz, wx * mx + wy * my + wz * mz,
+                                      m2, isqrt)
             if okh:
                 wh = gh * kh
                 if gm > HALF and st[S_NH] > ZERO:  # start-up: the mean of the fields gm accepts,
@@ -1027,13 +1042,15 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
                         st[S_HSEEN] >= HARD_IRON_MIN_TURN
                         and st[S_HVR] < HARD_IRON_MIN_SPREAD * HARD_IRON_MIN_SPREAD):
                     gb = ZERO
-                qw, qx, qy, qz, fx, fy, fz = pull_towards(qw, qx, qy, qz, pw, px, py, pz,
-                                                          hw, hx, hy, hz, gb, wh)
-                ex += fx
-                ey += fy
-                ez += fz
+                lw += wh * (dw - ONE)
+                lz = wh * dz
+                gb *= dz  # p* ⊗ (0, 0, 0, dz) ⊗ p: d's axis, p's up, in the sensor
+                ex += gb * ux
+                ey += gb * uy
+                ez += gb * uz
             else:
                 gh = -ONE
+    qw, qx, qy, qz = _scalar.qmul(lw, lx, ly, lz, pw, px, py, pz)
     if switch(cf, C_ACC_LP) and gi > ZERO:
         # t is turned with the inclination correction (it still reads t from the corrected
         # attitude: the acc averaged in the frame the gyro follows). A low-pass left in the earth
@@ -1071,19 +1088,15 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
             # direction in the sensor frame no longer matches the drift, so the estimate walked
             # away over hours. The raw acc gives it now, where it agrees with its low-pass
             # (elsewhere a linear acceleration, even one that hardly changes |acc|)
-            ex, ey, ez = ex - bx_lp, ey - by_lp, ez - bz_lp
             if acc_ok:
-                rw, rx, ry, rz, okr = swing_rotor(pw, px, py, pz, vx * ax + vy * ay + vz * az,
-                                                  wx * ax + wy * ay + wz * az,
-                                                  ux * ax + uy * ay + uz * az, an, isqrt)
+                _, rx, ry, okr = up_arc(vx * ax + vy * ay + vz * az, wx * ax + wy * ay + wz * az,
+                                        ux * ax + uy * ay + uz * az, an, isqrt)
                 if okr:
                     dx, dy, dz = ax - fx_lp, ay - fy_lp, az - fz_lp
                     ga = gate(np.sqrt(dx * dx + dy * dy + dz * dz), cf[C_ACC_TOL])
-                    _, _, _, _, fx, fy, fz = pull_towards(pw, px, py, pz, pw, px, py, pz,
-                                                          rw, rx, ry, rz, ga, ZERO)
-                    ex += fx
-                    ey += fy
-                    ez += fz
+                    ex += ga * (rx * vx + ry * wx)  # (the arc's axis in the sensor, as above)
+                    ey += ga * (rx * vy + ry * wy)
+                    ez += ga * (rx * vz + ry * wz)
         # the earth-frame error follows the bias through the rotation, θ' ≈ R δb − θ/τ, so
         # θ ≈ τ Φ δb with Φ the low-pass of R over the corrections' time constant: a regression
         # of δb on θ, whose gradient Φᵀ θ is in phase with δb whatever the rotation. The part of
