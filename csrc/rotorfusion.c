@@ -68,7 +68,7 @@
 #define RF_HARD_IRON_MIN_SPREAD RF_R(0.04)
 #define RF_HARD_IRON_MIN_TURN RF_R(6.283185307179586)
 #define RF_HARD_IRON_P0 RF_R(1.0)
-#define RF_HARD_IRON_PERIOD RF_R(0.02)
+#define RF_HARD_IRON_PERIOD RF_R(0.1)
 #define RF_HARD_IRON_SPREAD_RAD RF_R(12.0)
 #define RF_HEADING_ACC_FLOOR RF_R(0.25)
 #define RF_ISQRT_EXACT 0
@@ -136,7 +136,7 @@ static RF_INLINE float rf_bits_f32(int32_t i)
 //------------------------------------------------------------------------------
 // The kernel functions (generated; callees first)
 
-/* src/rotorfusion/filters/kernel.py:269: The rotor of a body rotation by ``2h`` rad (``h = ω dt / 2``), eqs. (11)–(12). */
+/* src/rotorfusion/filters/kernel.py:273: The rotor of a body rotation by ``2h`` rad (``h = ω dt / 2``), eqs. (11)–(12). */
 static RF_INLINE void rf_k_gyro_rotor(RF_REAL hx, RF_REAL hy, RF_REAL hz, int order, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2, RF_REAL *rf_out3)
 {
     RF_REAL h2 = 0;
@@ -185,7 +185,7 @@ static RF_INLINE void rf_k_qmul(RF_REAL aw, RF_REAL ax, RF_REAL ay, RF_REAL az, 
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:392: Update the rest detector; True when the sensor has been still for long enough. */
+/* src/rotorfusion/filters/kernel.py:395: Update the rest detector; True when the sensor has been still for long enough. */
 static RF_INLINE int rf_k_detect_rest(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL gx, RF_REAL gy, RF_REAL gz, RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL dt)
 {
     RF_REAL k = 0;
@@ -224,7 +224,7 @@ static RF_INLINE int rf_k_detect_rest(RF_REAL *RF_RESTRICT st, const RF_REAL *RF
     return (st[RF_S_REST_T] >= cf[RF_C_REST_MIN_T]);
 }
 
-/* src/rotorfusion/filters/kernel.py:461: The earth-frame acc low-pass ``f = t + m`` started at gravity: ``t`` straight up with the reference norm, no memory of corrections ``m``, and ``t``'s low-passed vertical at g. */
+/* src/rotorfusion/filters/kernel.py:464: The earth-frame acc low-pass ``f = t + m`` started at gravity: ``t`` straight up with the reference norm, no memory of corrections ``m``, and ``t``'s low-passed vertical at g. */
 static RF_INLINE void rf_k_restart_acc_lowpass(RF_REAL *RF_RESTRICT st)
 {
     {
@@ -241,7 +241,7 @@ static RF_INLINE void rf_k_restart_acc_lowpass(RF_REAL *RF_RESTRICT st)
     st[RF_S_AVL] = st[RF_S_GNORM];
 }
 
-/* src/rotorfusion/filters/kernel.py:709: Turn the hard-iron fit's gyro frame by this step's gyro rotor: ``G ← G ⊗ r`` (renormalised). */
+/* src/rotorfusion/filters/kernel.py:712: Turn the hard-iron fit's gyro frame by this step's gyro rotor: ``G ← G ⊗ r`` (renormalised). */
 static RF_INLINE void rf_k_hard_iron_frame(RF_REAL *RF_RESTRICT st, RF_REAL rw, RF_REAL rx, RF_REAL ry, RF_REAL rz)
 {
     RF_REAL gw = 0;
@@ -258,13 +258,13 @@ static RF_INLINE void rf_k_hard_iron_frame(RF_REAL *RF_RESTRICT st, RF_REAL rw, 
     st[RF_S_HTURN] += (RF_TWO * RF_SQRT((((rx * rx) + (ry * ry)) + (rz * rz))));
 }
 
-/* src/rotorfusion/filters/kernel.py:256: Whether ``|x|, |y|, |z|`` are all below ``full_scale``, in one test that is sufficient. */
+/* src/rotorfusion/filters/kernel.py:260: Whether ``|x|, |y|, |z|`` are all below ``full_scale``, in one test that is sufficient. */
 static RF_INLINE int rf_k_below_scale(RF_REAL x, RF_REAL y, RF_REAL z, RF_REAL full_scale)
 {
     return ((((x * x) + (y * y)) + (z * z)) < (full_scale * full_scale));
 }
 
-/* src/rotorfusion/filters/kernel.py:423: Scale the bias estimate back to the largest magnitude allowed. */
+/* src/rotorfusion/filters/kernel.py:426: Scale the bias estimate back to the largest magnitude allowed. */
 static RF_INLINE void rf_k_clip_bias(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf)
 {
     RF_REAL b2 = 0;
@@ -423,7 +423,7 @@ static RF_INLINE void rf_k_dcm_nwu(RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL m
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:718: Forget the field M of the hard-iron fit (keep h): after a gap G no longer matches it. */
+/* src/rotorfusion/filters/kernel.py:721: Forget the field M of the hard-iron fit (keep h): after a gap G no longer matches it. */
 static RF_INLINE void rf_k_hard_iron_restart(RF_REAL *RF_RESTRICT st)
 {
     st[(RF_S_HP + 3)] = st[(RF_S_HP + 4)] = st[(RF_S_HP + 5)] = RF_ZERO;
@@ -441,7 +441,7 @@ static RF_INLINE void rf_k_hard_iron_restart(RF_REAL *RF_RESTRICT st)
     st[RF_S_HMZ] = RF_ZERO;
 }
 
-/* src/rotorfusion/filters/kernel.py:293: NWU north (x axis) in sensor coordinates: the first row of the rotation matrix of q. */
+/* src/rotorfusion/filters/kernel.py:297: NWU north (x axis) in sensor coordinates: the first row of the rotation matrix of q. */
 static RF_INLINE void rf_k_north_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_REAL qz, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
 {
     *rf_out0 = (RF_ONE - (((qy * qy) + (qz * qz)) * RF_TWO));
@@ -450,7 +450,7 @@ static RF_INLINE void rf_k_north_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, R
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:313: NWU up (z axis) in sensor coordinates: the last row of the rotation matrix of q. */
+/* src/rotorfusion/filters/kernel.py:317: NWU up (z axis) in sensor coordinates: the last row of the rotation matrix of q. */
 static RF_INLINE void rf_k_up_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_REAL qz, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
 {
     *rf_out0 = (((qx * qz) - (qw * qy)) * RF_TWO);
@@ -459,7 +459,7 @@ static RF_INLINE void rf_k_up_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_R
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:656: The weight of a correction during start-up: ``max(k, 1/n)`` at its n-th use, so that the first estimate is the mean of the first measurements; then ``k`` for ever. */
+/* src/rotorfusion/filters/kernel.py:659: The weight of a correction during start-up: ``max(k, 1/n)`` at its n-th use, so that the first estimate is the mean of the first measurements; then ``k`` for ever. */
 static RF_INLINE RF_REAL rf_k_startup_weight(RF_REAL *RF_RESTRICT st, int index, RF_REAL k)
 {
     RF_REAL n = 0;
@@ -473,7 +473,7 @@ static RF_INLINE RF_REAL rf_k_startup_weight(RF_REAL *RF_RESTRICT st, int index,
     return ((n > k) ? n : k);
 }
 
-/* src/rotorfusion/filters/kernel.py:339: The shortest arc ``c = (w, x, y, 0)`` from the NWU vector ``(en, ew, eu)`` of norm ``fn`` to up, ``(fn + eu, ew, −en, 0) / √(2 fn (fn + eu))``, and whether it exists (a vector, not pointing down); the identity when it does not. */
+/* src/rotorfusion/filters/kernel.py:342: The shortest arc ``c = (w, x, y, 0)`` from the NWU vector ``(en, ew, eu)`` of norm ``fn`` to up, ``(fn + eu, ew, −en, 0) / √(2 fn (fn + eu))``, and whether it exists (a vector, not pointing down); the identity when it does not. */
 static RF_INLINE void rf_k_up_arc(RF_REAL en, RF_REAL ew, RF_REAL eu, RF_REAL fn, int isqrt, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2, int *rf_out3)
 {
     RF_REAL cw = 0;
@@ -503,7 +503,7 @@ static RF_INLINE void rf_k_up_arc(RF_REAL en, RF_REAL ew, RF_REAL eu, RF_REAL fn
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:303: NWU west (y axis) in sensor coordinates: the second row of the rotation matrix of q. */
+/* src/rotorfusion/filters/kernel.py:307: NWU west (y axis) in sensor coordinates: the second row of the rotation matrix of q. */
 static RF_INLINE void rf_k_west_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_REAL qz, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
 {
     *rf_out0 = (((qx * qy) + (qw * qz)) * RF_TWO);
@@ -512,7 +512,7 @@ static RF_INLINE void rf_k_west_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:733: One scalar reading ``y = φ·θ`` into the hard-iron fit (unit weight); returns its residual. */
+/* src/rotorfusion/filters/kernel.py:736: One scalar reading ``y = φ·θ`` into the hard-iron fit (unit weight); returns its residual. */
 static RF_INLINE RF_REAL rf_k_rls_axis(RF_REAL *RF_RESTRICT st, int j, int p0, int p1, int p2, int p3, int p4, int p5, RF_REAL f3, RF_REAL f4, RF_REAL f5, RF_REAL y)
 {
     RF_REAL k0 = 0;
@@ -577,7 +577,7 @@ static RF_INLINE RF_REAL rf_k_rls_axis(RF_REAL *RF_RESTRICT st, int j, int p0, i
     return err;
 }
 
-/* src/rotorfusion/filters/kernel.py:792: Update the hard-iron fit with one field sample; returns the field to use, µT. */
+/* src/rotorfusion/filters/kernel.py:795: Update the hard-iron fit with one field sample; returns the field to use, µT. */
 static RF_INLINE void rf_k_hard_iron(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL mx, RF_REAL my, RF_REAL mz, RF_REAL dt, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
 {
     RF_REAL s0 = 0;
@@ -785,18 +785,15 @@ static RF_INLINE void rf_k_hard_iron(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:323: 1 − |deviation|/tolerance clipped to [0, 1]; always 1 when tolerance is 0 (no gate). */
-static RF_INLINE RF_REAL rf_k_gate(RF_REAL deviation, RF_REAL tolerance)
+/* src/rotorfusion/filters/kernel.py:327: ``1 − |deviation| / tolerance`` clipped to [0, 1], from ``1 / tolerance`` (a ``C_*_ITOL`` coefficient): always 1 for a finite deviation when that is 0 (no gate). */
+static RF_INLINE RF_REAL rf_k_gate(RF_REAL deviation, RF_REAL inverse_tolerance)
 {
     RF_REAL g = 0;
-    if (tolerance == RF_ZERO) {
-        return RF_ONE;
-    }
-    g = (RF_ONE - (RF_FABS(deviation) / tolerance));
+    g = (RF_ONE - (RF_FABS(deviation) * inverse_tolerance));
     return ((g > RF_ZERO) ? g : RF_ZERO);
 }
 
-/* src/rotorfusion/filters/kernel.py:668: The heading gate from the field's norm ``mn`` and dip sine ``dip``, in [0, 1]. */
+/* src/rotorfusion/filters/kernel.py:671: The heading gate from the field's norm ``mn`` and dip sine ``dip``, in [0, 1]. */
 static RF_INLINE RF_REAL rf_k_mag_gate(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL mn, RF_REAL dip, RF_REAL dt)
 {
     RF_REAL tol_n = 0;
@@ -804,8 +801,8 @@ static RF_INLINE RF_REAL rf_k_mag_gate(RF_REAL *RF_RESTRICT st, const RF_REAL *R
     RF_REAL kc = 0;
     RF_REAL g = 0;
     RF_REAL km = 0;
-    tol_n = cf[RF_C_MAG_TOL];
-    tol_d = cf[RF_C_DIP_TOL];
+    tol_n = cf[RF_C_MAG_ITOL];
+    tol_d = cf[RF_C_DIP_ITOL];
     if (st[RF_S_MCN] == RF_ZERO) {
         st[RF_S_MCN] = mn;
         st[RF_S_MCD] = dip;
@@ -859,7 +856,7 @@ static RF_INLINE RF_REAL rf_k_mag_gate(RF_REAL *RF_RESTRICT st, const RF_REAL *R
     return g;
 }
 
-/* src/rotorfusion/filters/kernel.py:362: The turn ``d = (w, 0, 0, z)`` about NWU up that takes the field's horizontal part ``(hn, hw)`` (north and west, seen from the prediction ``p``) to north, and whether it exists. */
+/* src/rotorfusion/filters/kernel.py:365: The turn ``d = (w, 0, 0, z)`` about NWU up that takes the field's horizontal part ``(hn, hw)`` (north and west, seen from the prediction ``p``) to north, and whether it exists. */
 static RF_INLINE void rf_k_heading_arc(RF_REAL hn, RF_REAL hw, RF_REAL m2, int isqrt, RF_REAL *rf_out0, RF_REAL *rf_out1, int *rf_out2)
 {
     RF_REAL h2 = 0;
@@ -905,7 +902,7 @@ static RF_INLINE void rf_k_heading_arc(RF_REAL hn, RF_REAL hw, RF_REAL m2, int i
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:435: The integral gain of the bias estimate in motion, 1/s². */
+/* src/rotorfusion/filters/kernel.py:438: The integral gain of the bias estimate in motion, 1/s². */
 static RF_INLINE RF_REAL rf_k_bias_gain(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL dt)
 {
     RF_REAL n = 0;
@@ -928,7 +925,7 @@ static RF_INLINE RF_REAL rf_k_bias_gain(RF_REAL *RF_RESTRICT st, const RF_REAL *
     return (RF_ONE / n);
 }
 
-/* src/rotorfusion/filters/kernel.py:915: Separate, gated inclination and heading corrections: a three-way stateful blend. */
+/* src/rotorfusion/filters/kernel.py:918: Separate, gated inclination and heading corrections: a three-way stateful blend. */
 static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL pw, RF_REAL px, RF_REAL py, RF_REAL pz, RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL mx, RF_REAL my, RF_REAL mz, int acc_ok, int acc_feed, int mag_ok, RF_REAL dt, RF_REAL k, RF_REAL kh, int isqrt, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2, RF_REAL *rf_out3)
 {
     RF_REAL an = 0;
@@ -1050,7 +1047,7 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
         fy = ay;
         fz = az;
         fn = an;
-        gi = (acc_ok ? rf_k_gate((an - st[RF_S_GNORM]), cf[RF_C_ACC_TOL]) : RF_ZERO);
+        gi = (acc_ok ? rf_k_gate((an - st[RF_S_GNORM]), cf[RF_C_ACC_ITOL]) : RF_ZERO);
         rf_k_west_in_sensor(pw, px, py, pz, &wx, &wy, &wz);
         en = (((vx * ax) + (vy * ay)) + (vz * az));
         ew = (((wx * ax) + (wy * ay)) + (wz * az));
@@ -1093,7 +1090,7 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
         mn = RF_SQRT(m2);
         if (mn > RF_ZERO) {
             dip = ((((fx * mx) + (fy * my)) + (fz * mz)) / (fn * mn));
-            ga = rf_k_gate((an - st[RF_S_GNORM]), cf[RF_C_ACC_TOL]);
+            ga = rf_k_gate((an - st[RF_S_GNORM]), cf[RF_C_ACC_ITOL]);
             if (ga < RF_HEADING_ACC_FLOOR) {
                 ga = RF_HEADING_ACC_FLOOR;
             }
@@ -1157,7 +1154,7 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
                     dx = (ax - fx_lp);
                     dy = (ay - fy_lp);
                     dz = (az - fz_lp);
-                    ga = rf_k_gate(RF_SQRT((((dx * dx) + (dy * dy)) + (dz * dz))), cf[RF_C_ACC_TOL]);
+                    ga = rf_k_gate(RF_SQRT((((dx * dx) + (dy * dy)) + (dz * dz))), cf[RF_C_ACC_ITOL]);
                     ex += (ga * ((rx * vx) + (ry * wx)));
                     ey += (ga * ((rx * vy) + (ry * wy)));
                     ez += (ga * ((rx * vz) + (ry * wz)));
@@ -1235,7 +1232,7 @@ static RF_INLINE void rf_k_stateful_scalar(RF_REAL w, RF_REAL x, RF_REAL y, RF_R
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:332: Vector part of p* ⊗ s: half the small rotation from p to s, in sensor coordinates. */
+/* src/rotorfusion/filters/kernel.py:335: Vector part of p* ⊗ s: half the small rotation from p to s, in sensor coordinates. */
 static RF_INLINE void rf_k_error_vector(RF_REAL pw, RF_REAL px, RF_REAL py, RF_REAL pz, RF_REAL sw, RF_REAL sx, RF_REAL sy, RF_REAL sz, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
 {
     RF_REAL ex = 0;
@@ -1250,7 +1247,7 @@ static RF_INLINE void rf_k_error_vector(RF_REAL pw, RF_REAL px, RF_REAL py, RF_R
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:470: Advance the state ``st`` (in place) by one sample; returns the sample's flags. */
+/* src/rotorfusion/filters/kernel.py:473: Advance the state ``st`` (in place) by one sample; returns the sample's flags. */
 static RF_INLINE int rf_k_step(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL gx, RF_REAL gy, RF_REAL gz, RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL mx, RF_REAL my, RF_REAL mz, RF_REAL dt, RF_REAL k, RF_REAL kh)
 {
     int flags = 0;
@@ -1507,7 +1504,7 @@ static RF_INLINE int rf_k_step(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRI
     return flags;
 }
 
-/* src/rotorfusion/filters/kernel.py:1137: out_q[i] = (NWU → frame) ⊗ q, or NaN before initialisation. */
+/* src/rotorfusion/filters/kernel.py:1140: out_q[i] = (NWU → frame) ⊗ q, or NaN before initialisation. */
 static RF_INLINE void rf_k_write_output(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, int flags, RF_REAL *RF_RESTRICT out_q, int i)
 {
     RF_REAL qw = 0;
@@ -1682,9 +1679,9 @@ RF_API void rf_coefficients(const rf_params *params, rf_frame frame, int has_mag
     c[RF_C_BIAS_REST] = 1.0 / p->bias_tau_rest;
     c[RF_C_BIAS_KI] = 1.0 / (p->bias_tau_motion * p->bias_tau_motion);
     c[RF_C_BIAS_CLIP] = p->bias_clip_dps * RF_DEG;
-    c[RF_C_ACC_TOL] = p->acc_tol;
-    c[RF_C_MAG_TOL] = p->mag_norm_tol;
-    c[RF_C_DIP_TOL] = p->dip_tol;
+    c[RF_C_ACC_ITOL] = p->acc_tol == 0.0 ? 0.0 : 1.0 / p->acc_tol;
+    c[RF_C_MAG_ITOL] = p->mag_norm_tol == 0.0 ? 0.0 : 1.0 / p->mag_norm_tol;
+    c[RF_C_DIP_ITOL] = p->dip_tol == 0.0 ? 0.0 : 1.0 / p->dip_tol;
     c[RF_C_MAG_REF_LP] = 1.0 / p->mag_ref_tau;
     c[RF_C_MAG_REJ_T] = p->mag_reject_s;
     c[RF_C_ACC_LP] = p->acc_lp_tau == 0.0 ? 0.0 : 1.0 / p->acc_lp_tau;

@@ -78,9 +78,10 @@ def _coefficients_cached(params: FilterParams, frame: Frame, has_mag: bool) -> n
     cf[K.C_BIAS_REST] = 1.0 / params.bias_tau_rest
     cf[K.C_BIAS_KI] = 1.0 / params.bias_tau_motion**2
     cf[K.C_BIAS_CLIP] = np.radians(params.bias_clip_dps)
-    cf[K.C_ACC_TOL] = params.acc_tol
-    cf[K.C_MAG_TOL] = params.mag_norm_tol
-    cf[K.C_DIP_TOL] = params.dip_tol
+    # the gates take 1 / tolerance (a product per gate instead of a test and a division)
+    cf[K.C_ACC_ITOL] = 0.0 if params.acc_tol == 0 else 1.0 / params.acc_tol
+    cf[K.C_MAG_ITOL] = 0.0 if params.mag_norm_tol == 0 else 1.0 / params.mag_norm_tol
+    cf[K.C_DIP_ITOL] = 0.0 if params.dip_tol == 0 else 1.0 / params.dip_tol
     cf[K.C_MAG_REF_LP] = 1.0 / params.mag_ref_tau
     cf[K.C_MAG_REJ_T] = params.mag_reject_s
     cf[K.C_ACC_LP] = 0.0 if params.acc_lp_tau == 0 else 1.0 / params.acc_lp_tau

@@ -80,9 +80,9 @@ C_REST_MIN_T = 13  # time still before rest is declared, s
 C_BIAS_REST = 14  # 1 / time constant of the bias update at rest, 1/s
 C_BIAS_KI = 15  # integral gain of the bias update in motion, 1/s
 C_BIAS_CLIP = 16  # largest bias magnitude, rad/s
-C_ACC_TOL = 17  # | |acc| − g | that closes the inclination gate, m/s² (0: no gate)
-C_MAG_TOL = 18  # relative deviation of |mag| that closes the heading gate (0: no gate)
-C_DIP_TOL = 19  # deviation of the dip sine that closes the heading gate (0: no gate)
+C_ACC_ITOL = 17  # 1 / the | |acc| − g | that closes the inclination gate, s²/m (0: no gate)
+C_MAG_ITOL = 18  # 1 / the relative deviation of |mag| that closes the heading gate (0: no gate)
+C_DIP_ITOL = 19  # 1 / the deviation of the dip sine that closes the heading gate (0: no gate)
 C_MAG_REF_LP = 20  # 1 / time constant of the magnetic reference, 1/s
 C_MAG_REJ_T = 21  # after this long rejected, the current field becomes the reference, s
 C_ACC_LP = 22  # 1 / time constant of the earth-frame acc low-pass, 1/s (0: off)
@@ -118,8 +118,12 @@ HEADING_ACC_FLOOR = 0.25
 #: A measured up of :func:`up_arc` within about 0.08° of pointing down has no shortest arc.
 SWING_EPS = 1e-6
 
-#: The hard-iron fit takes one field reading per this interval, s (50 Hz).
-HARD_IRON_PERIOD = 0.02
+#: The hard-iron fit takes one field reading per this interval, s (10 Hz): the hard iron is
+#: constant and each reading is an equation of its own (no derivative), so more readings add
+#: little; the thresholds on the fit's variance scale with it (``HARD_IRON_EXCITED``), so the
+#: decisions do not depend on it (0.02 s and 0.05 s gave the same accuracy on BROAD, calibrated
+#: and uncalibrated, at 2–5× the cost).
+HARD_IRON_PERIOD = 0.1
 
 #: Prior variance of the hard-iron fit's parameters, in units of the first field norm (squared).
 HARD_IRON_P0 = 1.0
@@ -320,11 +324,10 @@ def up_in_sensor(qw, qx, qy, qz):  # type: ignore[no-untyped-def]
 
 
 @kernel
-def gate(deviation, tolerance):  # type: ignore[no-untyped-def]
-    """1 − |deviation|/tolerance clipped to [0, 1]; always 1 when tolerance is 0 (no gate)."""
-    if tolerance == ZERO:
-        return ONE
-    g = ONE - abs(deviation) / tolerance
+def gate(deviation, inverse_tolerance):  # type: ignore[no-untyped-def]
+    """``1 − |deviation| / tolerance`` clipped to [0, 1], from ``1 / tolerance`` (a ``C_*_ITOL``
+    coefficient): always 1 for a finite deviation when that is 0 (no gate)."""
+    g = ONE - abs(deviation) * inverse_tolerance
     return g if g > ZERO else ZERO
 
 
@@ -673,7 +676,7 @@ def mag_gate(st, cf, mn, dip, dt):  # type: ignore[no-untyped-def]
     while the reference is rejected, for ``cf[C_MAG_REJ_T]`` (a lasting change of the field,
     after which the heading converges again as at start-up).
     """
-    tol_n, tol_d = cf[C_MAG_TOL], cf[C_DIP_TOL]
+    tol_n, tol_d = cf[C_MAG_ITOL], cf[C_DIP_ITOL]
     if st[S_MCN] == ZERO:
         st[S_MCN], st[S_MCD], st[S_MCT] = mn, dip, ZERO
     elif (gate(mn / st[S_MCN] - ONE, tol_n) > ZERO and gate(dip - st[S_MCD], tol_d) > ZERO):
@@ -978,7 +981,7 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
                 fi = np.sqrt(h2)
     else:
         fx, fy, fz, fn = ax, ay, az, an
-        gi = gate(an - st[S_GNORM], cf[C_ACC_TOL]) if acc_ok else ZERO
+        gi = gate(an - st[S_GNORM], cf[C_ACC_ITOL]) if acc_ok else ZERO
         wx, wy, wz = west_in_sensor(pw, px, py, pz)
         en = vx * ax + vy * ay + vz * az
         ew = wx * ax + wy * ay + wz * az
@@ -1020,7 +1023,7 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
             # while the acc is far from g the predicted up may be off, and the heading rotor
             # with it (a tilt error δ turns the magnetic heading by about δ·tan(dip)): trust it
             # less, but never stop correcting the heading for long accelerations
-            ga = gate(an - st[S_GNORM], cf[C_ACC_TOL])
+            ga = gate(an - st[S_GNORM], cf[C_ACC_ITOL])
             if ga < HEADING_ACC_FLOOR:
                 ga = HEADING_ACC_FLOOR
             gm = mag_gate(st, cf, mn, dip, dt)
@@ -1093,7 +1096,7 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
                                         ux * ax + uy * ay + uz * az, an, isqrt)
                 if okr:
                     dx, dy, dz = ax - fx_lp, ay - fy_lp, az - fz_lp
-                    ga = gate(np.sqrt(dx * dx + dy * dy + dz * dz), cf[C_ACC_TOL])
+                    ga = gate(np.sqrt(dx * dx + dy * dy + dz * dz), cf[C_ACC_ITOL])
                     ex += ga * (rx * vx + ry * wx)  # (the arc's axis in the sensor, as above)
                     ey += ga * (rx * vy + ry * wy)
                     ez += ga * (rx * vz + ry * wz)
