@@ -56,6 +56,7 @@
 #endif
 
 /* module constants of the kernels */
+#define RF_BIAS_PERIOD RF_R(0.02)
 #define RF_F32_MAX RF_R(3.4028235e+38)
 #define RF_F32_MIN RF_R(1.1754944e-38)
 #define RF_FEED_PLAUSIBLE RF_R(32.0)
@@ -136,7 +137,7 @@ static RF_INLINE float rf_bits_f32(int32_t i)
 //------------------------------------------------------------------------------
 // The kernel functions (generated; callees first)
 
-/* src/rotorfusion/filters/kernel.py:273: The rotor of a body rotation by ``2h`` rad (``h = ω dt / 2``), eqs. (11)–(12). */
+/* src/rotorfusion/filters/kernel.py:281: The rotor of a body rotation by ``2h`` rad (``h = ω dt / 2``), eqs. (11)–(12). */
 static RF_INLINE void rf_k_gyro_rotor(RF_REAL hx, RF_REAL hy, RF_REAL hz, int order, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2, RF_REAL *rf_out3)
 {
     RF_REAL h2 = 0;
@@ -185,7 +186,7 @@ static RF_INLINE void rf_k_qmul(RF_REAL aw, RF_REAL ax, RF_REAL ay, RF_REAL az, 
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:395: Update the rest detector; True when the sensor has been still for long enough. */
+/* src/rotorfusion/filters/kernel.py:403: Update the rest detector; True when the sensor has been still for long enough. */
 static RF_INLINE int rf_k_detect_rest(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL gx, RF_REAL gy, RF_REAL gz, RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL dt)
 {
     RF_REAL k = 0;
@@ -224,7 +225,7 @@ static RF_INLINE int rf_k_detect_rest(RF_REAL *RF_RESTRICT st, const RF_REAL *RF
     return (st[RF_S_REST_T] >= cf[RF_C_REST_MIN_T]);
 }
 
-/* src/rotorfusion/filters/kernel.py:464: The earth-frame acc low-pass ``f = t + m`` started at gravity: ``t`` straight up with the reference norm, no memory of corrections ``m``, and ``t``'s low-passed vertical at g. */
+/* src/rotorfusion/filters/kernel.py:472: The earth-frame acc low-pass ``f = t + m`` started at gravity: ``t`` straight up with the reference norm, no memory of corrections ``m``, and ``t``'s low-passed vertical at g. */
 static RF_INLINE void rf_k_restart_acc_lowpass(RF_REAL *RF_RESTRICT st)
 {
     {
@@ -241,7 +242,7 @@ static RF_INLINE void rf_k_restart_acc_lowpass(RF_REAL *RF_RESTRICT st)
     st[RF_S_AVL] = st[RF_S_GNORM];
 }
 
-/* src/rotorfusion/filters/kernel.py:712: Turn the hard-iron fit's gyro frame by this step's gyro rotor: ``G ← G ⊗ r`` (renormalised). */
+/* src/rotorfusion/filters/kernel.py:720: Turn the hard-iron fit's gyro frame by this step's gyro rotor: ``G ← G ⊗ r`` (renormalised). */
 static RF_INLINE void rf_k_hard_iron_frame(RF_REAL *RF_RESTRICT st, RF_REAL rw, RF_REAL rx, RF_REAL ry, RF_REAL rz)
 {
     RF_REAL gw = 0;
@@ -258,13 +259,13 @@ static RF_INLINE void rf_k_hard_iron_frame(RF_REAL *RF_RESTRICT st, RF_REAL rw, 
     st[RF_S_HTURN] += (RF_TWO * RF_SQRT((((rx * rx) + (ry * ry)) + (rz * rz))));
 }
 
-/* src/rotorfusion/filters/kernel.py:260: Whether ``|x|, |y|, |z|`` are all below ``full_scale``, in one test that is sufficient. */
+/* src/rotorfusion/filters/kernel.py:268: Whether ``|x|, |y|, |z|`` are all below ``full_scale``, in one test that is sufficient. */
 static RF_INLINE int rf_k_below_scale(RF_REAL x, RF_REAL y, RF_REAL z, RF_REAL full_scale)
 {
     return ((((x * x) + (y * y)) + (z * z)) < (full_scale * full_scale));
 }
 
-/* src/rotorfusion/filters/kernel.py:426: Scale the bias estimate back to the largest magnitude allowed. */
+/* src/rotorfusion/filters/kernel.py:434: Scale the bias estimate back to the largest magnitude allowed. */
 static RF_INLINE void rf_k_clip_bias(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf)
 {
     RF_REAL b2 = 0;
@@ -423,7 +424,7 @@ static RF_INLINE void rf_k_dcm_nwu(RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL m
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:721: Forget the field M of the hard-iron fit (keep h): after a gap G no longer matches it. */
+/* src/rotorfusion/filters/kernel.py:729: Forget the field M of the hard-iron fit (keep h): after a gap G no longer matches it. */
 static RF_INLINE void rf_k_hard_iron_restart(RF_REAL *RF_RESTRICT st)
 {
     st[(RF_S_HP + 3)] = st[(RF_S_HP + 4)] = st[(RF_S_HP + 5)] = RF_ZERO;
@@ -441,7 +442,7 @@ static RF_INLINE void rf_k_hard_iron_restart(RF_REAL *RF_RESTRICT st)
     st[RF_S_HMZ] = RF_ZERO;
 }
 
-/* src/rotorfusion/filters/kernel.py:297: NWU north (x axis) in sensor coordinates: the first row of the rotation matrix of q. */
+/* src/rotorfusion/filters/kernel.py:305: NWU north (x axis) in sensor coordinates: the first row of the rotation matrix of q. */
 static RF_INLINE void rf_k_north_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_REAL qz, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
 {
     *rf_out0 = (RF_ONE - (((qy * qy) + (qz * qz)) * RF_TWO));
@@ -450,7 +451,7 @@ static RF_INLINE void rf_k_north_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, R
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:317: NWU up (z axis) in sensor coordinates: the last row of the rotation matrix of q. */
+/* src/rotorfusion/filters/kernel.py:325: NWU up (z axis) in sensor coordinates: the last row of the rotation matrix of q. */
 static RF_INLINE void rf_k_up_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_REAL qz, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
 {
     *rf_out0 = (((qx * qz) - (qw * qy)) * RF_TWO);
@@ -459,7 +460,7 @@ static RF_INLINE void rf_k_up_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_R
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:659: The weight of a correction during start-up: ``max(k, 1/n)`` at its n-th use, so that the first estimate is the mean of the first measurements; then ``k`` for ever. */
+/* src/rotorfusion/filters/kernel.py:667: The weight of a correction during start-up: ``max(k, 1/n)`` at its n-th use, so that the first estimate is the mean of the first measurements; then ``k`` for ever. */
 static RF_INLINE RF_REAL rf_k_startup_weight(RF_REAL *RF_RESTRICT st, int index, RF_REAL k)
 {
     RF_REAL n = 0;
@@ -473,7 +474,7 @@ static RF_INLINE RF_REAL rf_k_startup_weight(RF_REAL *RF_RESTRICT st, int index,
     return ((n > k) ? n : k);
 }
 
-/* src/rotorfusion/filters/kernel.py:342: The shortest arc ``c = (w, x, y, 0)`` from the NWU vector ``(en, ew, eu)`` of norm ``fn`` to up, ``(fn + eu, ew, −en, 0) / √(2 fn (fn + eu))``, and whether it exists (a vector, not pointing down); the identity when it does not. */
+/* src/rotorfusion/filters/kernel.py:350: The shortest arc ``c = (w, x, y, 0)`` from the NWU vector ``(en, ew, eu)`` of norm ``fn`` to up, ``(fn + eu, ew, −en, 0) / √(2 fn (fn + eu))``, and whether it exists (a vector, not pointing down); the identity when it does not. */
 static RF_INLINE void rf_k_up_arc(RF_REAL en, RF_REAL ew, RF_REAL eu, RF_REAL fn, int isqrt, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2, int *rf_out3)
 {
     RF_REAL cw = 0;
@@ -503,7 +504,7 @@ static RF_INLINE void rf_k_up_arc(RF_REAL en, RF_REAL ew, RF_REAL eu, RF_REAL fn
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:307: NWU west (y axis) in sensor coordinates: the second row of the rotation matrix of q. */
+/* src/rotorfusion/filters/kernel.py:315: NWU west (y axis) in sensor coordinates: the second row of the rotation matrix of q. */
 static RF_INLINE void rf_k_west_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_REAL qz, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
 {
     *rf_out0 = (((qx * qy) + (qw * qz)) * RF_TWO);
@@ -512,7 +513,7 @@ static RF_INLINE void rf_k_west_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:736: One scalar reading ``y = φ·θ`` into the hard-iron fit (unit weight); returns its residual. */
+/* src/rotorfusion/filters/kernel.py:744: One scalar reading ``y = φ·θ`` into the hard-iron fit (unit weight); returns its residual. */
 static RF_INLINE RF_REAL rf_k_rls_axis(RF_REAL *RF_RESTRICT st, int j, int p0, int p1, int p2, int p3, int p4, int p5, RF_REAL f3, RF_REAL f4, RF_REAL f5, RF_REAL y)
 {
     RF_REAL k0 = 0;
@@ -577,7 +578,7 @@ static RF_INLINE RF_REAL rf_k_rls_axis(RF_REAL *RF_RESTRICT st, int j, int p0, i
     return err;
 }
 
-/* src/rotorfusion/filters/kernel.py:795: Update the hard-iron fit with one field sample; returns the field to use, µT. */
+/* src/rotorfusion/filters/kernel.py:803: Update the hard-iron fit with one field sample; returns the field to use, µT. */
 static RF_INLINE void rf_k_hard_iron(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL mx, RF_REAL my, RF_REAL mz, RF_REAL dt, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
 {
     RF_REAL s0 = 0;
@@ -638,7 +639,7 @@ static RF_INLINE void rf_k_hard_iron(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_
         return;
     }
     st[RF_S_HDT] += dt;
-    if (st[RF_S_HDT] < RF_HARD_IRON_PERIOD) {
+    if ((st[RF_S_HDT] + (RF_HALF * dt)) < RF_HARD_IRON_PERIOD) {
         if (st[RF_S_HOK] == RF_ZERO) {
             {
                 const RF_REAL rf_t0 = mx;
@@ -785,7 +786,7 @@ static RF_INLINE void rf_k_hard_iron(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:327: ``1 − |deviation| / tolerance`` clipped to [0, 1], from ``1 / tolerance`` (a ``C_*_ITOL`` coefficient): always 1 for a finite deviation when that is 0 (no gate). */
+/* src/rotorfusion/filters/kernel.py:335: ``1 − |deviation| / tolerance`` clipped to [0, 1], from ``1 / tolerance`` (a ``C_*_ITOL`` coefficient): always 1 for a finite deviation when that is 0 (no gate). */
 static RF_INLINE RF_REAL rf_k_gate(RF_REAL deviation, RF_REAL inverse_tolerance)
 {
     RF_REAL g = 0;
@@ -793,7 +794,7 @@ static RF_INLINE RF_REAL rf_k_gate(RF_REAL deviation, RF_REAL inverse_tolerance)
     return ((g > RF_ZERO) ? g : RF_ZERO);
 }
 
-/* src/rotorfusion/filters/kernel.py:671: The heading gate from the field's norm ``mn`` and dip sine ``dip``, in [0, 1]. */
+/* src/rotorfusion/filters/kernel.py:679: The heading gate from the field's norm ``mn`` and dip sine ``dip``, in [0, 1]. */
 static RF_INLINE RF_REAL rf_k_mag_gate(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL mn, RF_REAL dip, RF_REAL dt)
 {
     RF_REAL tol_n = 0;
@@ -856,7 +857,7 @@ static RF_INLINE RF_REAL rf_k_mag_gate(RF_REAL *RF_RESTRICT st, const RF_REAL *R
     return g;
 }
 
-/* src/rotorfusion/filters/kernel.py:365: The turn ``d = (w, 0, 0, z)`` about NWU up that takes the field's horizontal part ``(hn, hw)`` (north and west, seen from the prediction ``p``) to north, and whether it exists. */
+/* src/rotorfusion/filters/kernel.py:373: The turn ``d = (w, 0, 0, z)`` about NWU up that takes the field's horizontal part ``(hn, hw)`` (north and west, seen from the prediction ``p``) to north, and whether it exists. */
 static RF_INLINE void rf_k_heading_arc(RF_REAL hn, RF_REAL hw, RF_REAL m2, int isqrt, RF_REAL *rf_out0, RF_REAL *rf_out1, int *rf_out2)
 {
     RF_REAL h2 = 0;
@@ -902,7 +903,7 @@ static RF_INLINE void rf_k_heading_arc(RF_REAL hn, RF_REAL hw, RF_REAL m2, int i
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:438: The integral gain of the bias estimate in motion, 1/s². */
+/* src/rotorfusion/filters/kernel.py:446: The integral gain of the bias estimate in motion, 1/s². */
 static RF_INLINE RF_REAL rf_k_bias_gain(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL dt)
 {
     RF_REAL n = 0;
@@ -925,7 +926,7 @@ static RF_INLINE RF_REAL rf_k_bias_gain(RF_REAL *RF_RESTRICT st, const RF_REAL *
     return (RF_ONE / n);
 }
 
-/* src/rotorfusion/filters/kernel.py:918: Separate, gated inclination and heading corrections: a three-way stateful blend. */
+/* src/rotorfusion/filters/kernel.py:927: Separate, gated inclination and heading corrections: a three-way stateful blend. */
 static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL pw, RF_REAL px, RF_REAL py, RF_REAL pz, RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL mx, RF_REAL my, RF_REAL mz, int acc_ok, int acc_feed, int mag_ok, RF_REAL dt, RF_REAL k, RF_REAL kh, int isqrt, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2, RF_REAL *rf_out3)
 {
     RF_REAL an = 0;
@@ -996,6 +997,7 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
     int okr = 0;
     RF_REAL dx = 0;
     RF_REAL dy = 0;
+    RF_REAL tb = 0;
     RF_REAL kf = 0;
     RF_REAL kb = 0;
     RF_REAL rf_unused = 0;
@@ -1161,38 +1163,50 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
                 }
             }
         }
-        if (st[RF_S_BN] == RF_ZERO) {
-            st[(RF_S_BF + 0)] = vx;
-            st[(RF_S_BF + 1)] = vy;
-            st[(RF_S_BF + 2)] = vz;
-            st[(RF_S_BF + 3)] = wx;
-            st[(RF_S_BF + 4)] = wy;
-            st[(RF_S_BF + 5)] = wz;
-            st[(RF_S_BF + 6)] = ux;
-            st[(RF_S_BF + 7)] = uy;
-            st[(RF_S_BF + 8)] = uz;
+        st[RF_S_BEX] += (dt * (((vx * ex) + (vy * ey)) + (vz * ez)));
+        st[RF_S_BEY] += (dt * (((wx * ex) + (wy * ey)) + (wz * ez)));
+        st[RF_S_BEZ] += (dt * (((ux * ex) + (uy * ey)) + (uz * ez)));
+        st[RF_S_BDT] += dt;
+        if ((st[RF_S_BDT] + (RF_HALF * dt)) >= RF_BIAS_PERIOD) {
+            tb = st[RF_S_BDT];
+            if (st[RF_S_BN] == RF_ZERO) {
+                st[(RF_S_BF + 0)] = vx;
+                st[(RF_S_BF + 1)] = vy;
+                st[(RF_S_BF + 2)] = vz;
+                st[(RF_S_BF + 3)] = wx;
+                st[(RF_S_BF + 4)] = wy;
+                st[(RF_S_BF + 5)] = wz;
+                st[(RF_S_BF + 6)] = ux;
+                st[(RF_S_BF + 7)] = uy;
+                st[(RF_S_BF + 8)] = uz;
+            }
+            kf = (tb * cf[RF_C_BIAS_LP]);
+            if (kf > RF_ONE) {
+                kf = RF_ONE;
+            }
+            st[(RF_S_BF + 0)] += (kf * (vx - st[(RF_S_BF + 0)]));
+            st[(RF_S_BF + 1)] += (kf * (vy - st[(RF_S_BF + 1)]));
+            st[(RF_S_BF + 2)] += (kf * (vz - st[(RF_S_BF + 2)]));
+            st[(RF_S_BF + 3)] += (kf * (wx - st[(RF_S_BF + 3)]));
+            st[(RF_S_BF + 4)] += (kf * (wy - st[(RF_S_BF + 4)]));
+            st[(RF_S_BF + 5)] += (kf * (wz - st[(RF_S_BF + 5)]));
+            st[(RF_S_BF + 6)] += (kf * (ux - st[(RF_S_BF + 6)]));
+            st[(RF_S_BF + 7)] += (kf * (uy - st[(RF_S_BF + 7)]));
+            st[(RF_S_BF + 8)] += (kf * (uz - st[(RF_S_BF + 8)]));
+            en = st[RF_S_BEX];
+            ew = st[RF_S_BEY];
+            eu = st[RF_S_BEZ];
+            ex = (((st[(RF_S_BF + 0)] * en) + (st[(RF_S_BF + 3)] * ew)) + (st[(RF_S_BF + 6)] * eu));
+            ey = (((st[(RF_S_BF + 1)] * en) + (st[(RF_S_BF + 4)] * ew)) + (st[(RF_S_BF + 7)] * eu));
+            ez = (((st[(RF_S_BF + 2)] * en) + (st[(RF_S_BF + 5)] * ew)) + (st[(RF_S_BF + 8)] * eu));
+            kb = (RF_TWO * rf_k_bias_gain(st, cf, tb));
+            st[RF_S_BX] -= (kb * ex);
+            st[RF_S_BY] -= (kb * ey);
+            st[RF_S_BZ] -= (kb * ez);
+            rf_k_clip_bias(st, cf);
+            st[RF_S_BEX] = st[RF_S_BEY] = st[RF_S_BEZ] = RF_ZERO;
+            st[RF_S_BDT] = RF_ZERO;
         }
-        kf = (dt * cf[RF_C_BIAS_LP]);
-        st[(RF_S_BF + 0)] += (kf * (vx - st[(RF_S_BF + 0)]));
-        st[(RF_S_BF + 1)] += (kf * (vy - st[(RF_S_BF + 1)]));
-        st[(RF_S_BF + 2)] += (kf * (vz - st[(RF_S_BF + 2)]));
-        st[(RF_S_BF + 3)] += (kf * (wx - st[(RF_S_BF + 3)]));
-        st[(RF_S_BF + 4)] += (kf * (wy - st[(RF_S_BF + 4)]));
-        st[(RF_S_BF + 5)] += (kf * (wz - st[(RF_S_BF + 5)]));
-        st[(RF_S_BF + 6)] += (kf * (ux - st[(RF_S_BF + 6)]));
-        st[(RF_S_BF + 7)] += (kf * (uy - st[(RF_S_BF + 7)]));
-        st[(RF_S_BF + 8)] += (kf * (uz - st[(RF_S_BF + 8)]));
-        en = (((vx * ex) + (vy * ey)) + (vz * ez));
-        ew = (((wx * ex) + (wy * ey)) + (wz * ez));
-        eu = (((ux * ex) + (uy * ey)) + (uz * ez));
-        ex = (((st[(RF_S_BF + 0)] * en) + (st[(RF_S_BF + 3)] * ew)) + (st[(RF_S_BF + 6)] * eu));
-        ey = (((st[(RF_S_BF + 1)] * en) + (st[(RF_S_BF + 4)] * ew)) + (st[(RF_S_BF + 7)] * eu));
-        ez = (((st[(RF_S_BF + 2)] * en) + (st[(RF_S_BF + 5)] * ew)) + (st[(RF_S_BF + 8)] * eu));
-        kb = ((RF_TWO * dt) * rf_k_bias_gain(st, cf, dt));
-        st[RF_S_BX] -= (kb * ex);
-        st[RF_S_BY] -= (kb * ey);
-        st[RF_S_BZ] -= (kb * ez);
-        rf_k_clip_bias(st, cf);
     }
     st[RF_S_GATE_I] = gi;
     st[RF_S_GATE_H] = gh;
@@ -1232,7 +1246,7 @@ static RF_INLINE void rf_k_stateful_scalar(RF_REAL w, RF_REAL x, RF_REAL y, RF_R
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:335: Vector part of p* ⊗ s: half the small rotation from p to s, in sensor coordinates. */
+/* src/rotorfusion/filters/kernel.py:343: Vector part of p* ⊗ s: half the small rotation from p to s, in sensor coordinates. */
 static RF_INLINE void rf_k_error_vector(RF_REAL pw, RF_REAL px, RF_REAL py, RF_REAL pz, RF_REAL sw, RF_REAL sx, RF_REAL sy, RF_REAL sz, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
 {
     RF_REAL ex = 0;
@@ -1247,7 +1261,7 @@ static RF_INLINE void rf_k_error_vector(RF_REAL pw, RF_REAL px, RF_REAL py, RF_R
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:473: Advance the state ``st`` (in place) by one sample; returns the sample's flags. */
+/* src/rotorfusion/filters/kernel.py:481: Advance the state ``st`` (in place) by one sample; returns the sample's flags. */
 static RF_INLINE int rf_k_step(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL gx, RF_REAL gy, RF_REAL gz, RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL mx, RF_REAL my, RF_REAL mz, RF_REAL dt, RF_REAL k, RF_REAL kh)
 {
     int flags = 0;
@@ -1504,7 +1518,7 @@ static RF_INLINE int rf_k_step(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRI
     return flags;
 }
 
-/* src/rotorfusion/filters/kernel.py:1140: out_q[i] = (NWU → frame) ⊗ q, or NaN before initialisation. */
+/* src/rotorfusion/filters/kernel.py:1158: out_q[i] = (NWU → frame) ⊗ q, or NaN before initialisation. */
 static RF_INLINE void rf_k_write_output(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, int flags, RF_REAL *RF_RESTRICT out_q, int i)
 {
     RF_REAL qw = 0;

@@ -14,6 +14,7 @@ from rotorfusion import quaternion as quat
 from rotorfusion import simulate as sim
 from rotorfusion._jit import rebuild
 from rotorfusion.filters import kernel as K
+from rotorfusion.filters.stream import STATE_VERSION
 
 FRAMES = ["ENU", "NED", "NWU"]
 
@@ -488,7 +489,8 @@ def test_rotor_filter_argument_errors():
 
 
 @pytest.mark.parametrize("bad", [
-    {"version": 1}, {"version": 6, "quat_nwu": [1, 0, 0, 0], "gyr_bias": [0, 0, 0], "initialized": True},
+    {"version": 1},
+    {"version": STATE_VERSION + 1, "quat_nwu": [1, 0, 0, 0], "gyr_bias": [0, 0, 0], "initialized": True},
     {"version": 1, "quat_nwu": [1, 0, 0], "gyr_bias": [0, 0, 0], "initialized": True},
     {"version": 1, "quat_nwu": [1, 0, 0, float("nan")], "gyr_bias": [0, 0, 0], "initialized": True},
     {"version": 1, "quat_nwu": [1, 0, 0, 0], "gyr_bias": [0, 0, 0], "initialized": "yes"},
@@ -661,13 +663,15 @@ def test_fuse_equals_update_on_bad_samples(name):
     assert np.array_equal(np.array(flags), batch.flags)
 
 
-def test_version_1_state_keeps_orientation_and_bias():
+@pytest.mark.parametrize(("version", "n_internal"), [(1, 25), (5, 85)])
+def test_older_state_keeps_orientation_and_bias(version, n_internal):
     f = rf.RotorFilter(rate=100.0)
     q_nwu, bias = [0.6, 0.0, 0.8, 0.0], [0.01, -0.02, 0.005]
-    old = {"version": 1, "quat_nwu": q_nwu, "gyr_bias": bias, "initialized": True,
-           "internal": [0.0] * 25}  # the old layout's length: not used
+    old = {"version": version, "quat_nwu": q_nwu, "gyr_bias": bias, "initialized": True,
+           "internal": [0.5] * n_internal}  # the old layout (its length): not used
     f.set_state(old)
-    assert f.state["version"] == 5
+    assert f.state["version"] == STATE_VERSION
+    assert len(f.state["internal"]) == K.NSTATE
     np.testing.assert_array_equal(f.state["quat_nwu"], q_nwu)
     np.testing.assert_array_equal(f.state["gyr_bias"], bias)
 

@@ -59,7 +59,9 @@ S_BN = 71  # 1 / the gain of the bias in motion, s² (0: nothing observed yet; �
 S_BF = 72  # Φ: the sensor-to-NWU rotation matrix low-passed (row by row), 72 … 80
 S_AMX, S_AMY, S_AMZ = 81, 82, 83  # m, the corrections' memory of the acc low-pass (NWU), m/s²
 S_AVL = 84  # the vertical of t low-passed over tau, m/s²: the gravity the corrections turn
-NSTATE = 85
+S_BEX, S_BEY, S_BEZ = 85, 86, 87  # the residuals R e (NWU) summed over dt since the bias's update, s
+S_BDT = 88  # the time since the bias in motion was last updated, s
+NSTATE = 89
 
 #: After this long implausible, the current acc (mag) norm becomes the reference, s: a first
 #: sample that was a glitch cannot lock the corrections out for ever.
@@ -124,6 +126,12 @@ SWING_EPS = 1e-6
 #: decisions do not depend on it (0.02 s and 0.05 s gave the same accuracy on BROAD, calibrated
 #: and uncalibrated, at 2–5× the cost).
 HARD_IRON_PERIOD = 0.1
+
+#: The bias in motion is updated once per this interval, s (50 Hz), from the residuals summed
+#: over it: the bias changes over tens of seconds, and the sum keeps every sample's residual (a
+#: boxcar, no aliasing of what the residuals hold); only the low-pass Φ of the attitude reads the
+#: attitude at that rate, which aliases rotations above 25 Hz (of vibration amplitude, not motion).
+BIAS_PERIOD = 0.02
 
 #: Prior variance of the hard-iron fit's parameters, in units of the first field norm (squared).
 HARD_IRON_P0 = 1.0
@@ -822,7 +830,8 @@ def hard_iron(st, cf, mx, my, mz, dt):  # type: ignore[no-untyped-def]
     # the fit takes a reading every HARD_IRON_PERIOD: the hard iron is constant and the field
     # moves only as fast as the sensor turns, so more readings cost time and add little
     st[S_HDT] += dt
-    if st[S_HDT] < HARD_IRON_PERIOD:
+    if st[S_HDT] + HALF * dt < HARD_IRON_PERIOD:  # (at the sample nearest the period's end:
+        # a sum of steps that should reach it exactly may fall an ulp short)
         if st[S_HOK] == ZERO:
             return mx, my, mz
         s0 = st[S_HS]
@@ -1105,32 +1114,41 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
         # of δb on θ, whose gradient Φᵀ θ is in phase with δb whatever the rotation. The part of
         # δb across a fast rotation averages out of Φ, so its late answer is not fed back (fed
         # back as it is, it made the estimate circle away under a steady rotation); in slow
-        # motion Φ ≈ R and Φᵀ θ is the residual itself (v, w, u: the rows of p, as above)
-        if st[S_BN] == ZERO:  # the first use: Φ starts at the attitude
-            st[S_BF + 0], st[S_BF + 1], st[S_BF + 2] = vx, vy, vz
-            st[S_BF + 3], st[S_BF + 4], st[S_BF + 5] = wx, wy, wz
-            st[S_BF + 6], st[S_BF + 7], st[S_BF + 8] = ux, uy, uz
-        kf = dt * cf[C_BIAS_LP]
-        st[S_BF + 0] += kf * (vx - st[S_BF + 0])
-        st[S_BF + 1] += kf * (vy - st[S_BF + 1])
-        st[S_BF + 2] += kf * (vz - st[S_BF + 2])
-        st[S_BF + 3] += kf * (wx - st[S_BF + 3])
-        st[S_BF + 4] += kf * (wy - st[S_BF + 4])
-        st[S_BF + 5] += kf * (wz - st[S_BF + 5])
-        st[S_BF + 6] += kf * (ux - st[S_BF + 6])
-        st[S_BF + 7] += kf * (uy - st[S_BF + 7])
-        st[S_BF + 8] += kf * (uz - st[S_BF + 8])
-        en = vx * ex + vy * ey + vz * ez  # the residual in the earth frame, R e
-        ew = wx * ex + wy * ey + wz * ez
-        eu = ux * ex + uy * ey + uz * ez
-        ex = st[S_BF + 0] * en + st[S_BF + 3] * ew + st[S_BF + 6] * eu  # Φᵀ R e
-        ey = st[S_BF + 1] * en + st[S_BF + 4] * ew + st[S_BF + 7] * eu
-        ez = st[S_BF + 2] * en + st[S_BF + 5] * ew + st[S_BF + 8] * eu
-        kb = TWO * dt * bias_gain(st, cf, dt)
-        st[S_BX] -= kb * ex
-        st[S_BY] -= kb * ey
-        st[S_BZ] -= kb * ez
-        clip_bias(st, cf)
+        # motion Φ ≈ R and Φᵀ θ is the residual itself (v, w, u: the rows of p, as above).
+        # The residuals R e are summed every sample, and the bias moves once per BIAS_PERIOD
+        st[S_BEX] += dt * (vx * ex + vy * ey + vz * ez)  # the residual in the earth frame, R e
+        st[S_BEY] += dt * (wx * ex + wy * ey + wz * ez)
+        st[S_BEZ] += dt * (ux * ex + uy * ey + uz * ez)
+        st[S_BDT] += dt
+        if st[S_BDT] + HALF * dt >= BIAS_PERIOD:  # (the sample nearest the end, as hard_iron)
+            tb = st[S_BDT]
+            if st[S_BN] == ZERO:  # the first use: Φ starts at the attitude
+                st[S_BF + 0], st[S_BF + 1], st[S_BF + 2] = vx, vy, vz
+                st[S_BF + 3], st[S_BF + 4], st[S_BF + 5] = wx, wy, wz
+                st[S_BF + 6], st[S_BF + 7], st[S_BF + 8] = ux, uy, uz
+            kf = tb * cf[C_BIAS_LP]
+            if kf > ONE:
+                kf = ONE
+            st[S_BF + 0] += kf * (vx - st[S_BF + 0])
+            st[S_BF + 1] += kf * (vy - st[S_BF + 1])
+            st[S_BF + 2] += kf * (vz - st[S_BF + 2])
+            st[S_BF + 3] += kf * (wx - st[S_BF + 3])
+            st[S_BF + 4] += kf * (wy - st[S_BF + 4])
+            st[S_BF + 5] += kf * (wz - st[S_BF + 5])
+            st[S_BF + 6] += kf * (ux - st[S_BF + 6])
+            st[S_BF + 7] += kf * (uy - st[S_BF + 7])
+            st[S_BF + 8] += kf * (uz - st[S_BF + 8])
+            en, ew, eu = st[S_BEX], st[S_BEY], st[S_BEZ]
+            ex = st[S_BF + 0] * en + st[S_BF + 3] * ew + st[S_BF + 6] * eu  # Φᵀ Σ R e dt
+            ey = st[S_BF + 1] * en + st[S_BF + 4] * ew + st[S_BF + 7] * eu
+            ez = st[S_BF + 2] * en + st[S_BF + 5] * ew + st[S_BF + 8] * eu
+            kb = TWO * bias_gain(st, cf, tb)
+            st[S_BX] -= kb * ex
+            st[S_BY] -= kb * ey
+            st[S_BZ] -= kb * ez
+            clip_bias(st, cf)
+            st[S_BEX] = st[S_BEY] = st[S_BEZ] = ZERO
+            st[S_BDT] = ZERO
     st[S_GATE_I] = gi
     st[S_GATE_H] = gh
     return qw, qx, qy, qz
