@@ -13,6 +13,7 @@ from scipy.spatial.transform import Rotation
 
 import rotorfusion as rf
 from rotorfusion import metrics
+from rotorfusion import quaternion as quat
 from rotorfusion import simulate as S
 from rotorfusion.filters import kernel as K
 
@@ -211,6 +212,33 @@ def test_hard_iron_found_soon_after_a_still_start() -> None:
         e = _errors(res.quat, sim.quat).total_deg[int(10 * RATE):]
         errs.append(np.sqrt(np.mean(e**2)))
     assert np.mean(errs) < 3.0
+
+
+def test_hard_iron_applied_while_turning_about_one_axis() -> None:
+    # 40 s of turns about the vertical only (the sensor tilted 20°), then motion about every
+    # axis: turns about one axis fix h across it, and h along it (hidden, taken up by the field
+    # M of the fit) does not turn the field's horizontal part while the sensor turns about that
+    # axis, so the estimate is applied then (before: only once every direction was fixed, here
+    # not before the motion about every axis); it is complete once that motion fixes the rest
+    t = np.arange(int(50 * RATE)) / RATE
+    yaw = S.rotation_about([0.0, 0.0, 1.0],
+                           np.where(t < 10.0, 0.0, np.radians(40.0) * (t - 10.0)
+                                    + 0.6 * np.sin(0.7 * (t - 10.0))))
+    q = quat.multiply(yaw, np.broadcast_to(S.rotation_about([1.0, 0.0, 0.0], np.radians(20.0)),
+                                           yaw.shape))
+    q = np.concatenate([q, S.random_motion(60.0, RATE, max_rate_dps=90.0, seed=4, q0=q[-1])[1:]])
+    sim, mag = _uncalibrated(q, seed=5)
+    res = rf.fuse(sim.gyr, sim.acc, mag, rate=RATE)
+    e = _errors(res.quat, sim.quat).total_deg
+    turning = slice(int(25 * RATE), int(50 * RATE))  # still about the vertical only
+    assert np.sqrt(np.mean(e[turning] ** 2)) < 1.0
+    np.testing.assert_allclose(res.mag_offset, HARD_IRON_UT, atol=1.0)
+    assert np.sqrt(np.mean(e[int(70 * RATE):] ** 2)) < 1.0
+    # the hidden component is not the one found: across the axis h is right before the motion
+    part = rf.fuse(sim.gyr[: len(t)], sim.acc[: len(t)], mag[: len(t)], rate=RATE).mag_offset
+    axis = quat.rotate(quat.conjugate(q[len(t) - 1]), np.array([0.0, 0.0, 1.0]))  # in the sensor
+    across = (part - HARD_IRON_UT) - np.dot(part - HARD_IRON_UT, axis) * axis
+    assert np.linalg.norm(across) < 1.0
 
 
 def test_hard_iron_kept_across_a_gap() -> None:

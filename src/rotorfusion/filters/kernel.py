@@ -50,7 +50,7 @@ S_HX, S_HY, S_HZ = 33, 34, 35  # θ: hard iron h / S_HS …
 S_HMX, S_HMY, S_HMZ = 36, 37, 38  # … and the field M / S_HS in the gyro frame
 S_HP = 39  # the 6×6 matrix P of the fit, upper triangle row by row: 39 … 59
 S_HVR, S_HVC, S_HMR = 60, 61, 62  # averaged squared spread of |m| raw and corrected; mean |m|
-S_HOK = 63  # 1 while the corrected field is steadier than the raw one (the estimate is applied)
+S_HOK = 63  # the estimate is applied (the corrected field steadier than the raw one): 1, or 2 once h is fixed in every direction; else 0
 S_HGW, S_HGX, S_HGY, S_HGZ = 64, 65, 66, 67  # G: the gyro-only attitude of the fit
 S_HTURN = 68  # the angle the gyro frame turned since the fit's last update, rad
 S_HSEEN = 69  # the angle turned since the estimate was last switched (capped), rad
@@ -141,8 +141,9 @@ HARD_IRON_P0 = 1.0
 #: stand still while the sensor does).
 HARD_IRON_SPREAD_RAD = 12.0
 
-#: The hard-iron estimate is applied once the variance of each offset component is below this
-#: many fit intervals (in seconds) times the first field norm squared …
+#: The hard-iron estimate is applied once the variance of the offset along two principal
+#: directions is below this many fit intervals (in seconds) times the first field norm squared
+#: (complete, ``st[S_HOK]`` 2, once that of each component is) …
 HARD_IRON_EXCITED = 3.0
 
 #: … the sensor has turned by this much since the estimate was last switched, rad (the first
@@ -812,12 +813,15 @@ def hard_iron(st, cf, mx, my, mz, dt):  # type: ignore[no-untyped-def]
     ``h = 0``. Any rotation informs ``h`` across its axis, so a few seconds of ordinary motion fix
     it (a fit of the sphere ``|m − h| = r`` needs turns about several axes, and far longer); the
     gyro's drift over the fit's memory is its error. The estimate is applied once its variance
-    is small, the sensor has turned ``HARD_IRON_MIN_TURN`` since the last switch, the raw norm
+    is small in two directions (turns about one axis fix h across it; along it h stays at 0 and
+    does not turn the heading while the sensor turns about that axis), the sensor has turned ``HARD_IRON_MIN_TURN`` since the last switch, the raw norm
     varies by more than ``HARD_IRON_MIN_SPREAD`` and the corrected norm by less than half as much
     (spreads averaged over the last ``HARD_IRON_SPREAD_RAD`` of rotation); it is dropped when the
     corrected norm's spread grows past ``HARD_IRON_KEEP`` of the raw one's. Each switch makes the
     heading learn its magnetic reference anew: at once from an estimate just applied (the fit has
-    shown the corrected field steady), from the first steady field after a drop.
+    shown the corrected field steady), from the first steady field after a drop; so does the
+    moment h is fixed in every direction (``st[S_HOK]`` 1 → 2: the hidden component may move it by
+    a good part of the field).
     """
     if st[S_HS] == ZERO:  # first sample: the scale of the fit, h = 0, M = this field, G = 1
         st[S_HS] = np.sqrt(mx * mx + my * my + mz * mz)
@@ -898,7 +902,15 @@ def hard_iron(st, cf, mx, my, mz, dt):  # type: ignore[no-untyped-def]
     # applied once the motion seen fixes h (its variance small) and it makes the norm clearly
     # steadier; dropped when it no longer does
     pmax = HARD_IRON_EXCITED * dth
-    excited = st[S_HP] < pmax and st[S_HP + 6] < pmax and st[S_HP + 11] < pmax
+    # two directions of h fixed: a rotation about one axis shows h across it, and h along it
+    # stays at the prior's 0 (taken up by M), where it does not turn the field's horizontal part
+    # while the sensor turns about that axis. With λ1 ≤ λ2 ≤ λ3 the variances along the
+    # principal directions of P's h block, c2 / trace ≈ λ1 + λ2 when λ3 is large (c2 the sum of
+    # its principal 2×2 minors), and λ when all three are λ
+    p00, p01, p02, p11, p12, p22 = (st[S_HP], st[S_HP + 1], st[S_HP + 2], st[S_HP + 6],
+                                    st[S_HP + 7], st[S_HP + 11])
+    c2 = p00 * p11 - p01 * p01 + p00 * p22 - p02 * p02 + p11 * p22 - p12 * p12
+    excited = c2 < pmax * (p00 + p11 + p22)
     if st[S_HSEEN] < HARD_IRON_MIN_TURN:
         st[S_HSEEN] += st[S_HTURN]
         excited = False
@@ -908,6 +920,11 @@ def hard_iron(st, cf, mx, my, mz, dt):  # type: ignore[no-untyped-def]
                       and st[S_HVR] > HARD_IRON_MIN_SPREAD * HARD_IRON_MIN_SPREAD) else ZERO
     else:
         use = ONE if st[S_HVC] < HARD_IRON_KEEP * st[S_HVR] else ZERO
+    # 2 once every direction of h is fixed too: the component the first axis hid may move the
+    # estimate by a good part of the field then, a change of field like a switch
+    if use != ZERO and (st[S_HOK] == TWO or (st[S_HP] < pmax and st[S_HP + 6] < pmax
+                                             and st[S_HP + 11] < pmax)):
+        use = TWO
     if use != st[S_HOK]:  # another field from now on: learn its reference, converge again
         st[S_HOK] = use
         st[S_HSEEN] = ZERO
