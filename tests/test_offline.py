@@ -225,3 +225,30 @@ def test_offline_result_is_the_same_orientation_in_every_earth_frame(frame):
     other = rf.fuse(s.gyr, s.acc, s.mag, rate=RATE, offline=True, frame=frame)
     back = rf.conventions.change_frame(other.quat, frame, "ENU")
     assert np.degrees(rf.quaternion.angle_between(back, enu.quat)).max() < 1e-9
+
+
+def _variance_by_recursion(gate: np.ndarray, kh: np.ndarray, p0: float) -> np.ndarray:
+    out, p = np.empty(len(gate)), p0
+    for i, (g, k) in enumerate(zip(np.nan_to_num(gate), kh, strict=True)):
+        p = (1.0 - k * g) ** 2 * p + 1.0
+        out[i] = p
+    return out
+
+
+@pytest.mark.parametrize("block", [1, 7, 1024])
+def test_heading_variance_is_the_recursion_in_closed_form(block):
+    rng = np.random.default_rng(2)
+    n = 3000
+    gate = rng.uniform(0.0, 1.0, n) * (rng.uniform(size=n) > 0.4)
+    gate[::97] = np.nan  # no heading rotor: no correction
+    kh = rng.uniform(1e-4, 0.05, n)
+    out = offline.heading_variance(gate, kh, p0=12.5, block=block)
+    np.testing.assert_allclose(out, _variance_by_recursion(gate, kh, 12.5), rtol=1e-12)
+
+
+def test_heading_variance_grows_without_corrections_and_settles_with_them():
+    n = 5000
+    closed = offline.heading_variance(np.zeros(n), np.full(n, 0.01), p0=3.0)
+    np.testing.assert_allclose(closed, 3.0 + np.arange(1, n + 1), rtol=1e-12)
+    open_ = offline.heading_variance(np.ones(n), np.full(n, 0.01), p0=1e6)
+    assert abs(open_[-1] - 1.0 / (1.0 - 0.99**2)) < 1e-9 * open_[-1]  # forgets p0, settles

@@ -5,8 +5,15 @@ then the same passes again with a zero-phase estimate of gravity in place of the
 2. A backward pass over the time-reversed recording (gyro negated, so the bias is negated too),
    started from that final state: it knows the bias from the first sample on.
 3. A second forward pass started from the backward pass's bias and orientation at sample 0.
-4. The estimate is the normalised mean of passes 2 and 3, the backward rotor first made
-   stateful against the forward one (eqs. 3–4) so that the mean never mixes hemispheres.
+4. The estimate is the normalised weighted mean of passes 2 and 3, the backward rotor first
+   made stateful against the forward one (eqs. 3–4) so that the mean never mixes hemispheres.
+   As in a two-filter smoother each pass is weighted by the other's heading variance
+   (:func:`heading_variance`, from the pass's own heading gates and gain: it grows by the
+   gyro's drift every sample and shrinks as the pass corrects its heading), so that where a
+   pass has gone long without a usable field (a magnet near the sensor, seconds of hard
+   acceleration) in its own direction of time, the other counts more. (BROAD developer trials:
+   1.99° → 1.85° mean total RMSE; the backward pass alone was 2–3× worse than the forward one
+   on the fast-translation and magnet trials.)
 
 With the earth-frame low-pass on (``FilterParams.acc_lp_tau > 0``, the defaults), steps 1–4 run
 twice. The filter's low-pass is causal and lives in the frame of its own prediction, so seconds
@@ -58,12 +65,12 @@ from .._validation import FloatArray
 from ..conventions import Frame, frame_rotation
 from ..stateful import stateful_sign
 from . import kernel as K
-from .coefficients import initial_state
+from .coefficients import initial_state, measurement_weight
 from .engine import run_pass
 from .params import FilterParams
 from .result import FusionResult
 
-__all__ = ["gravity_in_sensor", "gyro_frame", "smooth"]
+__all__ = ["gravity_in_sensor", "gyro_frame", "heading_variance", "smooth"]
 
 _SIGNED = [K.S_BX, K.S_BY, K.S_BZ, K.S_GLX, K.S_GLY, K.S_GLZ]  # state entries odd in the gyro
 
@@ -116,7 +123,7 @@ def _passes(g: FloatArray, a: FloatArray, m: FloatArray | None, dt: np.ndarray,
     if n < 2:
         return run_pass(g, a, m, dt, params, frame, st0.copy())
     st = st0.copy()
-    run_pass(g, a, m, dt, params, frame, st)  # pass 1: only its final state is used
+    first = run_pass(g, a, m, dt, params, frame, st)  # pass 1: its final state is used
     # pass 2 (backward): reversed sample j is original sample i = n-1-j; it integrates the rate
     # of the interval (i, i+1] backwards, -g[i+1] over dt[i+1]
     stb = _reverse_state(st)
@@ -129,11 +136,47 @@ def _passes(g: FloatArray, a: FloatArray, m: FloatArray | None, dt: np.ndarray,
     st2 = _reverse_state(stb)
     fwd = run_pass(g, a, m, dt, params, frame, st2)
     qb = back.quat[::-1]
-    q = quat.normalize(fwd.quat + stateful_sign(qb, fwd.quat))
+    # each pass weighted by the other's heading variance (a two-filter smoother): the pass that
+    # corrected its heading more recently, in its own direction of time, counts more. Each pass
+    # starts with the variance of the state it starts from
+    kh = np.broadcast_to(measurement_weight(params, dt)[..., 1], (n,))
+    var_1 = heading_variance(first.gate[:, 1], kh)
+    var_b = heading_variance(back.gate[:, 1],
+                             np.broadcast_to(measurement_weight(params, dtb)[..., 1], (n,)),
+                             p0=var_1[-1])
+    var_f = heading_variance(fwd.gate[:, 1], kh, p0=var_b[-1])
+    w = var_b[::-1] / (var_f + var_b[::-1])
+    q = quat.normalize(w[:, None] * fwd.quat + (1.0 - w)[:, None] * stateful_sign(qb, fwd.quat))
     bias = 0.5 * (fwd.bias - back.bias[::-1])
     gate = 0.5 * (fwd.gate + back.gate[::-1])
     return FusionResult(quat=q, flags=fwd.flags, frame=frame, bias=bias, gate=gate,
                         mag_offset=fwd.mag_offset)
+
+
+def heading_variance(gate: np.ndarray, kh: np.ndarray, p0: float = 0.0,
+                     block: int = 1024) -> np.ndarray:
+    """The variance of a pass's heading error, (N,), in units of what one sample of drift adds.
+
+    ``gate`` (N,) the pass's heading gate (:attr:`FusionResult.gate` ``[:, 1]``, NaN counts as
+    0), ``kh`` (N,) its heading weight per sample (:func:`measurement_weight`): the filter moves
+    its heading a fraction ``kh · gate`` of the way to the magnetometer's each sample, and the
+    gyro's drift adds the same variance every sample, so from ``p0`` before the first sample
+    (the variance of the state the pass starts from) ``P ← (1 − kh · gate)² P + 1``. A pass
+    that has not corrected its heading for a while has a large ``P``; the unit cancels in the
+    weights of :func:`smooth` (``block``: see below). Solved block by block in
+    closed form, ``P_i = a_i ⋯ a_s P_(s−1) + Σ_k a_i ⋯ a_(k+1)``, from the cumulative sums of
+    ``log a`` (``a`` no smaller than ``exp(−0.5)``, i.e. a correction of at most 22 % per
+    sample, so that the sums stay in range over a block).
+    """
+    g = np.nan_to_num(np.asarray(gate, dtype=np.float64), nan=0.0)
+    la = np.maximum(2.0 * np.log1p(-np.clip(kh * g, 0.0, 0.5)), -0.5)
+    out = np.empty(g.shape[0])
+    p = float(p0)
+    for s in range(0, g.shape[0], block):
+        cl = np.cumsum(la[s:s + block])  # log a_s ⋯ a_i, from 0 down to at least −0.5·block
+        out[s:s + block] = np.exp(cl) * (p + np.cumsum(np.exp(-cl)))
+        p = float(out[min(s + block, g.shape[0]) - 1])
+    return out
 
 
 def gyro_frame(g: FloatArray, a: FloatArray, bias: np.ndarray, dt: np.ndarray,
