@@ -569,13 +569,15 @@ def _targets(fl: dict[str, Any], fusion: float | None) -> list[str]:
                   "Not met (defaults): what is left is the kernel's arithmetic, not switch reads "
                   "or checks. By function (not-inlined build, below; each figure includes its "
                   f"call overhead): defaults {top('rotorfusion_default', 6)}; paper preset "
-                  f"{top('rotorfusion_paper', 5)}. In the defaults the extensions alone (the "
-                  "split inclination/heading corrections with their gates and start-up weights, "
-                  "the online hard-iron fit, rest detection and the bias regression) are more "
-                  "than 2× Fusion. Reaching that target needs a cheaper default filter (e.g. a "
-                  "preset without the hard-iron fit), a change of `filters/kernel.py`, not of "
-                  "the generator. `python tools/mcu_lines.py NAME` (e.g. `rotorfusion_default`) "
-                  "gives a build's instructions by source line."]
+                  f"{top('rotorfusion_paper', 5)}. The defaults' corrections are already one "
+                  "product (both arcs and the residuals formed from p's rows, no TRIAD), the "
+                  "hard-iron fit reads the field at 10 Hz and the bias in motion moves at 50 Hz "
+                  "from summed residuals; what remains is spread thinly over the features "
+                  "themselves (the earth-frame low-pass and its turn, the gates and magnetic "
+                  "references, rest detection, the bias residuals, the hard-iron frame), none of "
+                  "them over ~70 instructions. Reaching the target needs a cheaper default "
+                  "filter — fewer features — not tighter code. `python tools/mcu_lines.py NAME` "
+                  "(e.g. `rotorfusion_default`) gives a build's instructions by source line."]
     return lines
 
 
