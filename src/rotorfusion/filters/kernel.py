@@ -50,7 +50,8 @@ S_HX, S_HY, S_HZ = 33, 34, 35  # θ: hard iron h / S_HS …
 S_HMX, S_HMY, S_HMZ = 36, 37, 38  # … and the field M / S_HS in the gyro frame
 S_HP = 39  # the 6×6 matrix P of the fit, upper triangle row by row: 39 … 59
 S_HVR, S_HVC, S_HMR = 60, 61, 62  # averaged squared spread of |m| raw and corrected; mean |m|
-S_HOK = 63  # the estimate is applied (the corrected field steadier than the raw one): 1, or 2 once h is fixed in every direction; else 0
+S_HOK = 63  # 1 while the estimate is applied (corrected field steadier than raw), 2 once h is
+# fixed in every direction too, else 0
 S_HGW, S_HGX, S_HGY, S_HGZ = 64, 65, 66, 67  # G: the gyro-only attitude of the fit
 S_HTURN = 68  # the angle the gyro frame turned since the fit's last update, rad
 S_HSEEN = 69  # the angle turned since the estimate was last switched (capped), rad
@@ -812,16 +813,16 @@ def hard_iron(st, cf, mx, my, mz, dt):  # type: ignore[no-untyped-def]
     (not past the prior, so a long still spell cannot wind the matrix up), starting from
     ``h = 0``. Any rotation informs ``h`` across its axis, so a few seconds of ordinary motion fix
     it (a fit of the sphere ``|m − h| = r`` needs turns about several axes, and far longer); the
-    gyro's drift over the fit's memory is its error. The estimate is applied once its variance
-    is small in two directions (turns about one axis fix h across it; along it h stays at 0 and
-    does not turn the heading while the sensor turns about that axis), the sensor has turned ``HARD_IRON_MIN_TURN`` since the last switch, the raw norm
-    varies by more than ``HARD_IRON_MIN_SPREAD`` and the corrected norm by less than half as much
-    (spreads averaged over the last ``HARD_IRON_SPREAD_RAD`` of rotation); it is dropped when the
-    corrected norm's spread grows past ``HARD_IRON_KEEP`` of the raw one's. Each switch makes the
-    heading learn its magnetic reference anew: at once from an estimate just applied (the fit has
-    shown the corrected field steady), from the first steady field after a drop; so does the
-    moment h is fixed in every direction (``st[S_HOK]`` 1 → 2: the hidden component may move it by
-    a good part of the field).
+    gyro's drift over the fit's memory is its error. The estimate is applied once its variance is
+    small in two directions (turns about one axis fix h across it; along it h stays at 0 and does
+    not turn the heading while the sensor turns about that axis), the sensor has turned
+    ``HARD_IRON_MIN_TURN`` since the last switch, the raw norm varies by more than
+    ``HARD_IRON_MIN_SPREAD`` and the corrected norm by less than half as much (spreads averaged over
+    the last ``HARD_IRON_SPREAD_RAD`` of rotation); it is dropped when the corrected norm's spread
+    grows past ``HARD_IRON_KEEP`` of the raw one's. Each switch makes the heading learn its magnetic
+    reference anew: at once from an estimate just applied (the fit has shown the corrected field
+    steady), from the first steady field after a drop; so does the moment h is fixed in every
+    direction (``st[S_HOK]`` 1 → 2: the hidden component may move it by a good part of the field).
     """
     if st[S_HS] == ZERO:  # first sample: the scale of the fit, h = 0, M = this field, G = 1
         st[S_HS] = np.sqrt(mx * mx + my * my + mz * mz)
