@@ -439,3 +439,39 @@ def test_magnetic_reference_does_not_follow_a_disturbance():
     res = rf.fuse(g, a, m, rate=100.0, params=rf.FilterParams(mag_norm_tol=0.1, dip_tol=0.1))
     np.testing.assert_allclose(res.gate[1000:2000, 1], 0.0, atol=1e-12)
     np.testing.assert_allclose(res.gate[2000:, 1], 1.0, atol=1e-9)
+
+
+def _qmul(a, b):
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return np.array([aw * bw - ax * bx - ay * by - az * bz, aw * bx + ax * bw + ay * bz - az * by,
+                     aw * by - ax * bz + ay * bw + az * bx, aw * bz + ax * by - ay * bx + az * bw])
+
+
+@pytest.mark.parametrize("isqrt", ["exact", "quake"])
+def test_heading_arc_gives_the_triad_rotor_of_the_predicted_up_and_the_field(isqrt):
+    """``d ⊗ p`` from the field's horizontal part seen from ``p`` is TRIAD's rotor of p's up and
+    the field (what the heading correction used before), for any heading error up to a half
+    turn, and ``d`` has ``w ≥ 0``: stateful against ``p`` without a test."""
+    from rotorfusion import _scalar
+    from rotorfusion.vectors.dcm import triad_rotor
+
+    code = {"exact": _scalar.ISQRT_EXACT, "quake": _scalar.ISQRT_QUAKE}[isqrt]
+    tol = 1e-12 if isqrt == "exact" else 5e-3  # (the bit trick's 1.8e-3, before Newton)
+    rng = np.random.default_rng(5)
+    p_rot = Rotation.random(300, random_state=6)
+    for i, rot in enumerate(p_rot):
+        x, y, z, w = rot.as_quat()
+        p = np.array([w, x, y, z])
+        m = rng.normal(size=3) * 40.0
+        if i % 50 == 0:  # the field pointing (almost) south of p's north: near a half turn
+            m = -rot.inv().apply([1.0, 0.0, 0.0]) * 30.0 + rot.inv().apply([0, 1e-7, 20.0])
+        north, west, up = (rot.inv().apply(e) for e in np.eye(3))  # p's rows, sensor coordinates
+        dw, dz, ok = K.heading_arc.py_func(north @ m, west @ m, m @ m, code)
+        assert ok
+        assert dw >= 0.0
+        s = _qmul([dw, 0.0, 0.0, dz], p)
+        t = np.array(triad_rotor.py_func(*up, *m, True, code)[:4])
+        assert abs(abs(s @ t) - 1.0) < tol, (i, s, t)
+    # a field along p's up has no heading: rejected as TRIAD rejects it
+    assert not K.heading_arc.py_func(0.0, 0.0, 2500.0, _scalar.ISQRT_EXACT)[2]

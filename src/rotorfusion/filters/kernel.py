@@ -958,8 +958,9 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
     (without it, ``g_i`` falls with ``| |acc| − g |``); ``g_h`` falls with the
     acceleration (to a floor), |mag| and the dip against their references. The corrections start
     as the mean of the first samples (:func:`startup_weight`); the field may first pass the
-    hard-iron fit (:func:`hard_iron`). The residuals ``vec(p* ⊗ s) = p*`` ⊗ ``vec(c or d)`` ⊗
-    ``p``, half the small rotations in sensor coordinates, drive the gyro bias estimate in motion.
+    hard-iron fit (:func:`hard_iron`). The residuals ``vec(p* ⊗ c ⊗ p)`` and ``vec(p* ⊗ d ⊗ p)``
+    (the arcs' axes turned into sensor coordinates: half the small rotations) drive the gyro
+    bias estimate in motion.
     """
     an = np.sqrt(ax * ax + ay * ay + az * az)
     # the rows of the rotation matrix of p: north, west and up of the prediction in the sensor
