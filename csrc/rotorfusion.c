@@ -42,6 +42,16 @@
 #define RF_SIN sinf
 #endif
 #endif
+/* x / sqrt(y) and 1 / sqrt(y), as the kernels write them: by default that quotient of the
+ * correctly rounded root, to the bit what the Python kernel computes. A build may define its own
+ * (the C engine's float32 builds for the presets: a reciprocal square root estimate refined by a
+ * Newton step, as numba's float32 kernels compile it; src/rotorfusion/_engine_spec.h). */
+#ifndef RF_RSQRT
+#define RF_RSQRT(y) (RF_ONE / RF_SQRT(y))
+#endif
+#ifndef RF_DIV_SQRT
+#define RF_DIV_SQRT(x, y) ((x) / RF_SQRT(y))
+#endif
 #define RF_NAN ((RF_REAL)NAN)
 #define RF_INF ((RF_REAL)INFINITY)
 
@@ -273,7 +283,7 @@ static RF_INLINE void rf_k_clip_bias(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_
     b2 = (((st[RF_S_BX] * st[RF_S_BX]) + (st[RF_S_BY] * st[RF_S_BY])) + (st[RF_S_BZ] * st[RF_S_BZ]));
     lim = cf[RF_C_BIAS_CLIP];
     if (b2 > (lim * lim)) {
-        k = (lim / RF_SQRT(b2));
+        k = RF_DIV_SQRT(lim, b2);
         st[RF_S_BX] *= k;
         st[RF_S_BY] *= k;
         st[RF_S_BZ] *= k;
@@ -309,7 +319,7 @@ static RF_INLINE RF_REAL rf_k_inv_sqrt(RF_REAL x, int method)
     if (method == RF_ISQRT_MOROZ) {
         return rf_k_fast_inv_sqrt_moroz(x);
     }
-    return (RF_ONE / RF_SQRT(x));
+    return RF_RSQRT(x);
 }
 
 /* src/rotorfusion/vectors/dcm.py:95: Eqs. (6)–(10): the rotor of ``R = [m' c a]`` from the column of M with the largest D. */
@@ -1487,7 +1497,7 @@ static RF_INLINE int rf_k_step(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRI
     }
     n2 = ((((qw * qw) + (qx * qx)) + (qy * qy)) + (qz * qz));
     if (isqrt == RF_ISQRT_EXACT) {
-        n = (RF_ONE / RF_SQRT(n2));
+        n = RF_RSQRT(n2);
     } else if (RF_FABS((n2 - RF_ONE)) < RF_RENORM_NEWTON) {
         n = (RF_ONE_HALF - (RF_HALF * n2));
     } else {

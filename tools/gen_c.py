@@ -346,6 +346,14 @@ class Translator:
             op = ops.get(type(e.op))
             if op is None:
                 raise GenError(f"{f.where(e)}: operator of {ast.unparse(e)!r}")
+            if op == "/" and self._is_sqrt(f, e.right) \
+                    and self._expr_type(f, e.left) in (REAL, None):
+                # x / sqrt(y): RF_DIV_SQRT / RF_RSQRT (the template: that quotient, unless a
+                # build defines its own, e.g. the C engine's float32 preset builds)
+                y = self.expr(f, e.right.args[0])  # type: ignore[attr-defined]
+                if isinstance(e.left, ast.Name) and self.expr(f, e.left) == "RF_ONE":
+                    return f"RF_RSQRT({y})"
+                return f"RF_DIV_SQRT({self.expr(f, e.left)}, {y})"
             a, b = self._operand(f, e.left, e.right), self._operand(f, e.right, e.left)
             if op == "/" and _RANK[self._expr_type(f, e.left) or REAL] < _RANK[F32] \
                     and _RANK[self._expr_type(f, e.right) or REAL] < _RANK[F32]:
@@ -380,6 +388,13 @@ class Translator:
         if isinstance(e, ast.Call):
             return self.call(f, e, outs=None)
         raise GenError(f"{f.where(e)}: cannot translate {ast.unparse(e)!r}")
+
+    def _is_sqrt(self, f: Func, e: ast.expr) -> bool:
+        """Whether ``e`` is ``np.sqrt(y)`` of an ``RF_REAL`` ``y``."""
+        return (isinstance(e, ast.Call) and isinstance(e.func, ast.Attribute)
+                and e.func.attr == "sqrt" and len(e.args) == 1
+                and self._resolve(f, e.func) is np.sqrt
+                and self._expr_type(f, e.args[0]) in (REAL, None))
 
     def _operand(self, f: Func, e: ast.expr, other: ast.expr) -> str:
         """An operand, with an explicit cast where a float32 meets an RF_REAL (no silent

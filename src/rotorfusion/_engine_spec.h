@@ -29,3 +29,32 @@
 #ifndef RF_CLONES
 #define RF_CLONES
 #endif
+
+/* The float32 builds: 1 / sqrt(y) and x / sqrt(y) (RF_RSQRT, RF_DIV_SQRT of rotorfusion.c) by
+ * the CPU's reciprocal square root estimate (rsqrtss, 12 bits) and one Newton step (to ~1e-7
+ * relative, a few float32 units in the last place), instead of a square root and a division:
+ * what numba's float32 kernels compile those to ('afn', _jit.FASTMATH), all in float32. Only
+ * for a y whose float32 is normal (FLT_MIN <= y <= FLT_MAX): zero, subnormal, infinite,
+ * negative and NaN arguments take the IEEE quotient, so that 1/sqrt(0) stays inf and a NaN
+ * stays NaN. The estimate's bits are the CPU's (Intel and AMD differ in them): these builds
+ * may differ between CPUs in the last bits, as numba's do; the generic float32 build (and
+ * every float64 build) takes the correctly rounded quotient. About 5 % of the float32 step. */
+#if !defined(RF_DOUBLE) && defined(__SSE__) && (defined(__GNUC__) || defined(__clang__))
+#include <immintrin.h>
+#include <math.h>
+#include <stdint.h>
+#include <string.h>
+/* x / sqrt(y); x 1 for 1 / sqrt(y) (the product with 1 is folded away) */
+static inline __attribute__((always_inline)) float rf_engine_div_sqrt(float x, float y)
+{
+    uint32_t b;
+    memcpy(&b, &y, sizeof b);
+    if (b - 0x00800000u < 0x7f000000u) { /* 0x00800000 (FLT_MIN) <= b <= 0x7f7fffff (FLT_MAX) */
+        const float r = _mm_cvtss_f32(_mm_rsqrt_ss(_mm_set_ss(y)));
+        return x * (r * (1.5f - 0.5f * ((y * r) * r)));
+    }
+    return x / sqrtf(y);
+}
+#define RF_RSQRT(y) rf_engine_div_sqrt(1.0f, (y))
+#define RF_DIV_SQRT(x, y) rf_engine_div_sqrt((x), (y))
+#endif
