@@ -12,14 +12,15 @@
 #define RF_CLONES /* _engine_spec.h: the target_clones of a specialised build */
 #endif
 
-/* kernel.run: the step over n samples. dt has ndt entries (1: constant), k nk rows (k, kh);
- * mag NULL or with a row per sample (read only when cf[C_HAS_MAG]); out_bias, out_gate NULL to
- * skip them. The state and the coefficients live in local copies during the loop (the caller's
- * arrays are aligned for RF_REAL, all that rf_state / rf_coef need). */
-RF_CLONES void ENGINE(rf_run)(RF_REAL *state, const RF_REAL *coef, ptrdiff_t n, const RF_REAL *gyr,
-                    const RF_REAL *acc, const RF_REAL *mag, const RF_REAL *dt, ptrdiff_t ndt,
-                    const RF_REAL *k, ptrdiff_t nk, RF_REAL *out_q, uint8_t *out_flags,
-                    RF_REAL *out_bias, RF_REAL *out_gate)
+/* The loop of rf_run below for one case of its per-call constants: with has_mag, var_dt, var_k,
+ * diag compile-time constants (rf_run's calls), each copy of the loop has no per-sample test or
+ * select of them (numba's LLVM unswitches its loop the same way; GCC's -O2 does not). */
+static RF_INLINE void ENGINE(rf_loop)(RF_REAL *state, const RF_REAL *coef, ptrdiff_t n,
+                                      const RF_REAL *gyr, const RF_REAL *acc, const RF_REAL *mag,
+                                      const RF_REAL *dt, const RF_REAL *k, RF_REAL *out_q,
+                                      uint8_t *out_flags, RF_REAL *out_bias, RF_REAL *out_gate,
+                                      const int has_mag, const int var_dt, const int var_k,
+                                      const int diag)
 {
     /* Whole-struct copies, not memcpy into arrays: a memcpy of more than a few words stays a
      * call on the arrays' addresses, which keeps them in memory; a struct assignment lets GCC
@@ -29,20 +30,18 @@ RF_CLONES void ENGINE(rf_run)(RF_REAL *state, const RF_REAL *coef, ptrdiff_t n, 
     rf_coef cfv;
     RF_REAL *const st = stv.s;
     const RF_REAL *const cf = cfv.c;
-    const RF_REAL zero[3] = {RF_R(0.0), RF_R(0.0), RF_R(0.0)};
-    const int has_mag = coef[RF_C_HAS_MAG] != RF_R(0.0) && mag != NULL;
     ptrdiff_t i;
     stv = *(const rf_state *)state;
     cfv = *(const rf_coef *)coef;
     for (i = 0; i < n; i++) {
         const RF_REAL *g = gyr + 3 * i, *a = acc + 3 * i;
-        const RF_REAL *m = has_mag ? mag + 3 * i : (mag != NULL ? mag : zero);
-        const RF_REAL *kk = k + 2 * (nk > 1 ? i : 0);
+        const RF_REAL *m = has_mag ? mag + 3 * i : mag;
+        const RF_REAL *kk = var_k ? k + 2 * i : k;
         const int flags = rf_k_step(st, cf, g[0], g[1], g[2], a[0], a[1], a[2], m[0], m[1], m[2],
-                                    dt[ndt > 1 ? i : 0], kk[0], kk[1]);
+                                    dt[var_dt ? i : 0], kk[0], kk[1]);
         out_flags[i] = (uint8_t)flags;
         rf_k_write_output(st, cf, flags, out_q + 4 * i, 0);
-        if (out_bias != NULL) {
+        if (diag) {
             out_bias[3 * i] = st[RF_S_BX];
             out_bias[3 * i + 1] = st[RF_S_BY];
             out_bias[3 * i + 2] = st[RF_S_BZ];
@@ -51,6 +50,35 @@ RF_CLONES void ENGINE(rf_run)(RF_REAL *state, const RF_REAL *coef, ptrdiff_t n, 
         }
     }
     *(rf_state *)state = stv;
+}
+
+/* kernel.run: the step over n samples. dt has ndt entries (1: constant), k nk rows (k, kh);
+ * mag NULL or with a row per sample (read only when cf[C_HAS_MAG]); out_bias, out_gate NULL to
+ * skip them. The state and the coefficients live in local copies during the loop (the caller's
+ * arrays are aligned for RF_REAL, all that rf_state / rf_coef need). fuse's cases (a constant
+ * time step and weights, the diagnostics kept, with or without magnetometer) get loops of their
+ * own; every other case runs the loop that tests its constants at each sample. */
+RF_CLONES void ENGINE(rf_run)(RF_REAL *state, const RF_REAL *coef, ptrdiff_t n, const RF_REAL *gyr,
+                    const RF_REAL *acc, const RF_REAL *mag, const RF_REAL *dt, ptrdiff_t ndt,
+                    const RF_REAL *k, ptrdiff_t nk, RF_REAL *out_q, uint8_t *out_flags,
+                    RF_REAL *out_bias, RF_REAL *out_gate)
+{
+    static const RF_REAL zero[3] = {RF_R(0.0), RF_R(0.0), RF_R(0.0)};
+    const int has_mag = coef[RF_C_HAS_MAG] != RF_R(0.0) && mag != NULL;
+    const int diag = out_bias != NULL;
+    const RF_REAL *const m = has_mag || mag != NULL ? mag : zero;
+    if (ndt == 1 && nk == 1 && diag) {
+        if (has_mag) {
+            ENGINE(rf_loop)(state, coef, n, gyr, acc, m, dt, k, out_q, out_flags, out_bias,
+                            out_gate, 1, 0, 0, 1);
+        } else {
+            ENGINE(rf_loop)(state, coef, n, gyr, acc, m, dt, k, out_q, out_flags, out_bias,
+                            out_gate, 0, 0, 0, 1);
+        }
+    } else {
+        ENGINE(rf_loop)(state, coef, n, gyr, acc, m, dt, k, out_q, out_flags, out_bias,
+                        out_gate, has_mag, ndt > 1, nk > 1, diag);
+    }
 }
 
 #ifndef RF_SPEC
