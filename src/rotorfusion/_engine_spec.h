@@ -16,11 +16,17 @@
  * rarely (a double's last bit crossing a float32 rounding boundary, ~1e-9 per cast), move the
  * argument by a float32 step and the result by ~1e-7, as in the numba kernels (the C-vs-numba
  * tests allow 1e-5 there); on the tests' data the paper build still equals the generic one to
- * 1e-12. Without it the paper preset ran 1.26x numba's time on this CPU. */
+ * 1e-12. Without it the paper preset ran 1.26x numba's time on this CPU.
+ *
+ * And they assume no floating-point trap (GCC's -fno-trapping-math; LLVM's default, which
+ * numba's kernels get): nothing here traps on or reads the exception flags, so GCC may hoist
+ * and if-convert floating-point operations. No result changes by it (the generic build keeps
+ * GCC's default). Measured on the float64 step: paper preset 48.4 -> 43.7 ns/sample,
+ * FilterParams() 200 -> 195 (float32: within 1 %). */
 #if defined(__clang__)
 #pragma STDC FP_CONTRACT ON
 #elif defined(__GNUC__)
-#pragma GCC optimize("fp-contract=fast")
+#pragma GCC optimize("fp-contract=fast", "no-trapping-math")
 #endif
 #if defined(__GNUC__) && !defined(__clang__) && __GNUC__ >= 11 && defined(__x86_64__) && \
     defined(__linux__)
