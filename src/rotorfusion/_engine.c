@@ -122,6 +122,49 @@ check(PyObject *obj, const char *name, int typenum, int ndim, const npy_intp *di
 
 #define DIMS(...) ((const npy_intp[]){__VA_ARGS__})
 
+#if defined(__linux__)
+#include <sys/mman.h>
+#include <unistd.h>
+#endif
+
+/* Fault in the pages of an output array before the loop writes it: one madvise
+ * (MADV_POPULATE_WRITE, Linux 5.14+) instead of a page fault per 4 KiB page inside the loop
+ * (fuse's outputs are fresh np.empty arrays, new memory from the kernel for large ones:
+ * ~30-50 ns a sample of the loop's time on this machine's VM). Only the whole pages inside
+ * the array, and only for arrays of 16 pages or more; nothing is written, and an error (an
+ * older kernel, a mapping that cannot be populated) leaves the loop to fault them in as before. */
+static void
+prefault(void *data, size_t nbytes)
+{
+#if defined(__linux__) && defined(MADV_POPULATE_WRITE)
+    static uintptr_t page;
+    if (page == 0) {
+        const long p = sysconf(_SC_PAGESIZE);
+        page = p > 0 ? (uintptr_t)p : 4096;
+    }
+    const uintptr_t lo = ((uintptr_t)data + page - 1) & ~(page - 1);
+    const uintptr_t hi = ((uintptr_t)data + nbytes) & ~(page - 1);
+    if (hi >= lo + 16 * page) {
+        (void)madvise((void *)lo, hi - lo, MADV_POPULATE_WRITE);
+    }
+#else
+    (void)data;
+    (void)nbytes;
+#endif
+}
+
+static void
+prefault_outputs(PyArrayObject *oq, PyArrayObject *of, PyArrayObject *ob, PyArrayObject *og,
+                 int diag)
+{
+    prefault(PyArray_DATA(oq), (size_t)PyArray_NBYTES(oq));
+    prefault(PyArray_DATA(of), (size_t)PyArray_NBYTES(of));
+    if (diag) {
+        prefault(PyArray_DATA(ob), (size_t)PyArray_NBYTES(ob));
+        prefault(PyArray_DATA(og), (size_t)PyArray_NBYTES(og));
+    }
+}
+
 static PyObject *
 engine_run(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
 {
@@ -181,6 +224,7 @@ engine_run(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
     if (t == NPY_DOUBLE) {
         const run64_fn run = b < 0 ? rf_run64 : BUILDS[b].run64;
         Py_BEGIN_ALLOW_THREADS
+        prefault_outputs(oq, of, ob, og, diag);
         run(PyArray_DATA(st), PyArray_DATA(cf), n, PyArray_DATA(gyr), PyArray_DATA(acc),
                  pm, PyArray_DATA(dt), ndt, PyArray_DATA(k), nk, PyArray_DATA(oq),
                  PyArray_DATA(of), diag ? PyArray_DATA(ob) : NULL, diag ? PyArray_DATA(og) : NULL);
@@ -188,6 +232,7 @@ engine_run(PyObject *self, PyObject *const *args, Py_ssize_t nargs)
     } else {
         const run32_fn run = b < 0 ? rf_run32 : BUILDS[b].run32;
         Py_BEGIN_ALLOW_THREADS
+        prefault_outputs(oq, of, ob, og, diag);
         run(PyArray_DATA(st), PyArray_DATA(cf), n, PyArray_DATA(gyr), PyArray_DATA(acc),
                  pm, PyArray_DATA(dt), ndt, PyArray_DATA(k), nk, PyArray_DATA(oq),
                  PyArray_DATA(of), diag ? PyArray_DATA(ob) : NULL, diag ? PyArray_DATA(og) : NULL);
