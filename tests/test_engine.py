@@ -3,6 +3,11 @@ pure-Python twin of the kernel, to the bit) and against the numba kernels."""
 
 from __future__ import annotations
 
+import platform
+import re
+import shutil
+import subprocess
+
 import numpy as np
 import pytest
 
@@ -166,6 +171,34 @@ def test_c_engine_float32_close_to_float64(params, tol):
     q32 = _run(engine.run, s.gyr, s.acc, s.mag, dt, params, Frame.ENU, np.float32)[0]
     err = np.degrees(rf.quaternion.angle_between(q32.astype(np.float64), q64))
     assert np.nanmax(err) < tol
+
+
+# double-precision arithmetic and conversions (x86-64 mnemonics, SSE and AVX forms)
+_DOUBLE_OP = re.compile(r"\bv?(?:(?:add|sub|mul|div|sqrt|min|max|u?comi|cmp\w*)sd|f\w*sd|"
+                        r"cvt\w*sd\w*)\b")
+
+
+def test_c_float32_loops_have_no_double_arithmetic():
+    """The float32 builds are float32 throughout: the disassembly of every float32 loop and
+    step (each target clone) has no double-precision instruction (no promotion through a
+    double literal, sqrt for sqrtf, a conversion in the loop)."""
+    objdump = shutil.which("objdump")
+    if objdump is None or platform.machine() != "x86_64":
+        pytest.skip("needs objdump on x86-64")
+    from rotorfusion import _engine
+
+    text = subprocess.run([objdump, "-d", "--no-show-raw-insn", _engine.__file__],
+                          capture_output=True, text=True, check=True).stdout
+    funcs = dict(re.findall(r"^[0-9a-f]+ <((?:rf_run32|rf_step_raw32)[^>@]*)>:\n(.*?)\n\n", text,
+                            re.M | re.S))
+    assert any(f.startswith("rf_run32_default") for f in funcs), sorted(funcs)
+    assert "rf_run32" in funcs
+    assert "rf_step_raw32" in funcs
+    funcs = {k: v for k, v in funcs.items() if not k.endswith(".resolver")}  # target_clones
+    for name, body in funcs.items():
+        assert re.search(r"\bv?(?:add|mul)ss\b", body), name
+        found = sorted({m.group(0) for m in _DOUBLE_OP.finditer(body)})
+        assert not found, (name, found)
 
 
 def test_c_engine_checks_its_arguments():
