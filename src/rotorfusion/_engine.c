@@ -131,8 +131,9 @@ check(PyObject *obj, const char *name, int typenum, int ndim, const npy_intp *di
  * (MADV_POPULATE_WRITE, Linux 5.14+) instead of a page fault per 4 KiB page inside the loop
  * (fuse's outputs are fresh np.empty arrays, new memory from the kernel for large ones:
  * ~30-50 ns a sample of the loop's time on this machine's VM). Only the whole pages inside
- * the array, and only for arrays of 16 pages or more; nothing is written, and an error (an
- * older kernel, a mapping that cannot be populated) leaves the loop to fault them in as before. */
+ * the array, only for arrays of 16 pages or more, and not where its first and last pages are
+ * resident already; nothing is written, and an error (an older kernel, a mapping that cannot
+ * be populated) leaves the loop to fault them in as before. */
 static void
 prefault(void *data, size_t nbytes)
 {
@@ -144,7 +145,12 @@ prefault(void *data, size_t nbytes)
     }
     const uintptr_t lo = ((uintptr_t)data + page - 1) & ~(page - 1);
     const uintptr_t hi = ((uintptr_t)data + nbytes) & ~(page - 1);
-    if (hi >= lo + 16 * page) {
+    unsigned char first = 0, last = 0;
+    /* already there (memory reused from the heap: populating it again walks every page for
+     * nothing, ~4 ns a sample): the first and the last page resident (mincore) */
+    if (hi >= lo + 16 * page &&
+        !(mincore((void *)lo, 1, &first) == 0 && (first & 1) &&
+          mincore((void *)(hi - page), 1, &last) == 0 && (last & 1))) {
         (void)madvise((void *)lo, hi - lo, MADV_POPULATE_WRITE);
     }
 #else
