@@ -29,6 +29,14 @@ Besides the throughput table:
   float64 (``rotorfusion.metrics``).
 
 The machine has other users: the medians are what to compare, the spread shows the noise.
+
+Memory: glibc hands out arrays above its mmap threshold as fresh mappings, which page-fault in
+the timed loop, and whether a method's output arrays are fresh or reused heap memory then
+depends on which method ran before it (measured: the C engine's float32 case 172 ns/sample in
+reused memory, 201 in fresh; numba's 164 and 192). So that every method is timed alike,
+:func:`same_memory_for_all` raises the mmap and trim thresholds at the start (glibc only;
+elsewhere the report says it could not): all of them then reuse the heap, as in a loop over
+recordings.
 """
 
 from __future__ import annotations
@@ -425,7 +433,8 @@ def markdown(res: dict[str, Any]) -> str:
         f"{res['trial_rate']:.1f} Hz). {res['repeats']} rounds after a warm-up; every method "
         "runs once per round, in turn. Median and min–max over the rounds, ns per sample; the "
         "last column divides vqf's `updateBatch` median by the row's median. Load average "
-        f"at the start and end: {res['load_start']} / {res['load_end']}.", "",
+        f"at the start and end: {res['load_start']} / {res['load_end']}. Memory: "
+        f"{res.get('allocator', 'not recorded')}.", "",
         "| method | ns/sample (median) | min – max | vs `VQF.updateBatch` |",
         "|---|---:|---:|---:|",
     ]
@@ -479,6 +488,23 @@ def _load() -> str:
         return "unknown"
 
 
+def same_memory_for_all() -> str:
+    """Let freed arrays stay in the heap for every method (see the module docstring); returns
+    what was done, for the report."""
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL("libc.so.6")
+        # M_TRIM_THRESHOLD (-1), M_MMAP_THRESHOLD (-3): 32 MiB is the largest mmap threshold
+        # glibc takes; the trial's arrays are far below it
+        ok = libc.mallopt(-1, 1 << 30) == 1 and libc.mallopt(-3, 32 << 20) == 1
+    except (OSError, AttributeError):
+        ok = False
+    return ("glibc's mmap threshold 32 MiB and trim threshold 1 GiB: every method's arrays come "
+            "from reused heap memory" if ok else "the allocator's thresholds could not be set "
+            "(not glibc): methods may differ in page faults of fresh output arrays")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n", 1)[0])
     ap.add_argument("broad_dir", nargs="?", type=Path, default=BROAD_DIR)
@@ -491,6 +517,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"BROAD trials not found in {args.broad_dir}", file=sys.stderr)
         return 1
     t_start, load_start = time.perf_counter(), _load()
+    memory_note = same_memory_for_all()
     trials = load_trials(args.broad_dir)
     rec = next(t for t in trials if t.name == TRIAL)
     thr = measure_all(timed_cases(rec), args.repeats)
@@ -509,7 +536,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "machine": machine_info(), "trial": rec.name, "trial_samples": len(rec.gyr),
         "trial_rate": float(rec.rate), "repeats": args.repeats, "load_start": load_start,
         "load_end": _load(), "throughput": thr, "ratios": r, "startup": start, "memory": mem,
-        "float32": f32, "targets": targets(values),
+        "float32": f32, "targets": targets(values), "allocator": memory_note,
         "seconds_total": time.perf_counter() - t_start,
     }
     RESULTS.mkdir(parents=True, exist_ok=True)
