@@ -252,3 +252,20 @@ def test_heading_variance_grows_without_corrections_and_settles_with_them():
     np.testing.assert_allclose(closed, 3.0 + np.arange(1, n + 1), rtol=1e-12)
     open_ = offline.heading_variance(np.ones(n), np.full(n, 0.01), p0=1e6)
     assert abs(open_[-1] - 1.0 / (1.0 - 0.99**2)) < 1e-9 * open_[-1]  # forgets p0, settles
+
+
+@pytest.mark.parametrize("seed", [5, 6])
+def test_offline_learns_a_bias_on_when_the_recording_never_rests(seed):
+    # with no rest the first round's bias comes from motion alone; the second round (gravity
+    # from the zero-phase mean) used to drop the bias integral, keeping that estimate's error
+    # (0.4-1.7 °/s per axis, 3.0-3.7° RMS here); it goes on learning it now
+    rate = 100.0
+    q = sim.random_motion(300.0, rate, max_rate_dps=100.0, seed=100 + seed)
+    bias = np.radians([3.0, -4.0, 5.0])
+    s = sim.imu_from_trajectory(q, rate, noise=sim.SensorNoise.mpu9250(rate, bias_dps=np.degrees(bias)),
+                                seed=seed)
+    res = rf.fuse(s.gyr, s.acc, s.mag, rate=rate, offline=True)
+    assert not (res.flags & K.FLAG_REST).any()
+    e = rf.metrics.sample_errors(res.quat, s.quat).total_deg[int(10 * rate):]
+    assert np.sqrt(np.mean(e**2)) < 2.0
+    assert np.degrees(np.abs(res.bias[-1] - bias)).max() < 0.5

@@ -30,11 +30,13 @@ does in its gyro-integrated frame):
    ``γ ≈ T* E* E g T``: gravity in the sensor frame. The linear accelerations, whose integral
    is a bounded velocity, average out over the whole kernel, before and after each sample; a
    linear drift of ``E`` passes exactly (the kernel is symmetric).
-7. Steps 1–4 again, with the gyro less that bias (no bias integral in motion: it came from the
-   passes over the real acc; the rest detector still runs, learning the gravity norm of the
-   gates and any bias left at rest) and each usable acc replaced by ``γ`` scaled to the
-   reading's norm: the kernel's tests on ``|acc|`` (plausibility, the heading's acceleration
-   gate, rest) see what they saw, only the direction that sets the inclination is new.
+7. Steps 1–4 again, with the gyro less that bias (no bias integral in motion if the first round
+   saw a rest: the bias was then measured there; without any rest it came from motion alone,
+   and the second round goes on learning it, as the first did; the rest detector still runs,
+   learning the gravity norm of the gates and any bias left at rest) and each usable acc
+   replaced by ``γ`` scaled to the reading's norm: the kernel's tests on ``|acc|``
+   (plausibility, the heading's acceleration gate, rest) see what they saw, only the direction
+   that sets the inclination is new.
 8. The result turned about an earth-horizontal axis until ``γ`` points up (no twist, the
    heading kept): the passes' own low-pass of ``γ`` would only add lag. Where ``γ`` is not
    defined (no usable acc within the kernel's reach) step 7's orientation stays.
@@ -108,8 +110,10 @@ def smooth(g: FloatArray, a: FloatArray, m: FloatArray | None, dt: np.ndarray,
     rows = usable & np.isfinite(scale)
     feed[rows] = grav[rows] * scale[rows, None]  # the direction of gravity, the norm read
     gc = (g - first.bias).astype(g.dtype, copy=False)
+    # a bias measured at rest is kept; one the first round learned in motion alone is learned on
+    rested = bool((first.flags & K.FLAG_REST).any())
     out = _passes(gc, feed.astype(a.dtype, copy=False), m, dt,
-                  params.replace(bias_tau_motion=math.inf), frame, st0)
+                  params.replace(bias_tau_motion=math.inf) if rested else params, frame, st0)
     q = _to_up(out.quat, grav, frame).astype(out.quat.dtype, copy=False)
     return FusionResult(quat=q, flags=first.flags, frame=frame,
                         bias=(first.bias + out.bias).astype(out.bias.dtype, copy=False),
