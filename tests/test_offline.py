@@ -269,3 +269,22 @@ def test_offline_learns_a_bias_on_when_the_recording_never_rests(seed):
     e = rf.metrics.sample_errors(res.quat, s.quat).total_deg[int(10 * rate):]
     assert np.sqrt(np.mean(e**2)) < 2.0
     assert np.degrees(np.abs(res.bias[-1] - bias)).max() < 0.5
+
+
+def test_one_blended_correction_takes_the_plain_mean_of_the_passes():
+    # with tau_heading=None (the paper's one blend) the kernel reports no heading gate, and both
+    # passes correct their heading alike every sample: no pass is weighted over the other
+    s = _bursts(0, duration=30.0)
+    params = rf.FilterParams.paper()
+    dt, frame = np.array([1.0 / RATE]), rf.Frame.ENU
+    st = initial_state(None, frame)
+    offline.run_pass(s.gyr, s.acc, s.mag, dt, params, frame, st)
+    stb = offline._reverse_state(st)
+    gb = np.empty_like(s.gyr)
+    gb[1:], gb[0] = -s.gyr[:0:-1], stb[K.S_BX:K.S_BZ + 1]
+    back = offline.run_pass(gb, s.acc[::-1], s.mag[::-1], dt, params, frame, stb)
+    fwd = offline.run_pass(s.gyr, s.acc, s.mag, dt, params, frame, offline._reverse_state(stb))
+    qb = back.quat[::-1] * np.sign(np.sum(back.quat[::-1] * fwd.quat, axis=1))[:, None]
+    mean = (fwd.quat + qb) / np.linalg.norm(fwd.quat + qb, axis=1)[:, None]
+    res = rf.fuse(s.gyr, s.acc, s.mag, rate=RATE, offline=True, params=params)
+    np.testing.assert_allclose(res.quat, mean, atol=1e-12)

@@ -13,7 +13,9 @@ then the same passes again with a zero-phase estimate of gravity in place of the
    pass has gone long without a usable field (a magnet near the sensor, seconds of hard
    acceleration) in its own direction of time, the other counts more. (BROAD developer trials:
    1.99° → 1.85° mean total RMSE; the backward pass alone was 2–3× worse than the forward one
-   on the fast-translation and magnet trials.)
+   on the fast-translation and magnet trials.) With one blended correction
+   (``tau_heading=None``, the paper's filter) both passes correct alike every sample and the
+   mean is the plain one.
 
 With the earth-frame low-pass on (``FilterParams.acc_lp_tau > 0``, the defaults), steps 1–4 run
 twice. The filter's low-pass is causal and lives in the frame of its own prediction, so seconds
@@ -140,17 +142,21 @@ def _passes(g: FloatArray, a: FloatArray, m: FloatArray | None, dt: np.ndarray,
     st2 = _reverse_state(stb)
     fwd = run_pass(g, a, m, dt, params, frame, st2)
     qb = back.quat[::-1]
-    # each pass weighted by the other's heading variance (a two-filter smoother): the pass that
-    # corrected its heading more recently, in its own direction of time, counts more. Each pass
-    # starts with the variance of the state it starts from
-    kh = np.broadcast_to(measurement_weight(params, dt)[..., 1], (n,))
-    var_1 = heading_variance(first.gate[:, 1], kh)
-    var_b = heading_variance(back.gate[:, 1],
-                             np.broadcast_to(measurement_weight(params, dtb)[..., 1], (n,)),
-                             p0=var_1[-1])
-    var_f = heading_variance(fwd.gate[:, 1], kh, p0=var_b[-1])
-    w = var_b[::-1] / (var_f + var_b[::-1])
-    q = quat.normalize(w[:, None] * fwd.quat + (1.0 - w)[:, None] * stateful_sign(qb, fwd.quat))
+    if params.tau_heading is None:  # one blended correction (eq. 16), no heading gate: the
+        q = quat.normalize(fwd.quat + stateful_sign(qb, fwd.quat))  # passes correct alike
+    else:
+        # each pass weighted by the other's heading variance (a two-filter smoother): the pass
+        # that corrected its heading more recently, in its own direction of time, counts more.
+        # Each pass starts with the variance of the state it starts from
+        kh = np.broadcast_to(measurement_weight(params, dt)[..., 1], (n,))
+        var_1 = heading_variance(first.gate[:, 1], kh)
+        var_b = heading_variance(back.gate[:, 1],
+                                 np.broadcast_to(measurement_weight(params, dtb)[..., 1], (n,)),
+                                 p0=var_1[-1])
+        var_f = heading_variance(fwd.gate[:, 1], kh, p0=var_b[-1])
+        w = var_b[::-1] / (var_f + var_b[::-1])
+        q = quat.normalize(w[:, None] * fwd.quat
+                           + (1.0 - w)[:, None] * stateful_sign(qb, fwd.quat))
     bias = 0.5 * (fwd.bias - back.bias[::-1])
     gate = 0.5 * (fwd.gate + back.gate[::-1])
     return FusionResult(quat=q, flags=fwd.flags, frame=frame, bias=bias, gate=gate,
