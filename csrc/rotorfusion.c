@@ -1742,7 +1742,7 @@ RF_API void rf_coefficients(const rf_params *params, rf_frame frame, int has_mag
 
 /* expm1(x) without libm: halve x until |x| <= 1/128, a Taylor series there, then
  * expm1(2y) = expm1(y) (expm1(y) + 2) back up (relative error a few 1e-16). */
-static double rf_expm1(double x)
+RF_API double rf_expm1(double x)
 {
     int n = 0;
     double e;

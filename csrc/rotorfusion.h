@@ -295,6 +295,10 @@ RF_API void rf_coefficients(const rf_params *params, rf_frame frame, int has_mag
  * k = 1 - exp(-dt/tau) (or 1 - alpha), kh the same with tau_heading. No libm. */
 RF_API void rf_weights(const rf_params *params, double dt, RF_REAL *k, RF_REAL *kh);
 
+/** @brief expm1(@p x) = exp(x) - 1 in double without libm (relative error a few 1e-16): the
+ * weights' 1 - exp(-dt/tau), exact also for dt << tau; the fixed-point build's set-up uses it. */
+RF_API double rf_expm1(double x);
+
 /** @brief The structural switches of @p coef (kernel.spec_of: RF_SPEC_* bits): a build with
  * -DRF_SPEC=x must only be given coefficients for which this is x. */
 RF_API int rf_spec(const rf_coef *coef);

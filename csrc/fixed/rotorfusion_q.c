@@ -657,23 +657,6 @@ static int32_t q30(double v)
     return (int32_t)(r < 0.0 ? r - 0.5 : r + 0.5);
 }
 
-/* expm1(x), no libm (as rf_expm1 of csrc/rotorfusion.c) */
-static double expm1_(double x)
-{
-    int n = 0;
-    double e;
-    while ((x > 0.0078125 || x < -0.0078125) && n < 1100) {
-        x *= 0.5;
-        n++;
-    }
-    e = x * (1.0 + x / 2.0 * (1.0 + x / 3.0 * (1.0 + x / 4.0 * (1.0 + x / 5.0 * (1.0 + x / 6.0 *
-        (1.0 + x / 7.0 * (1.0 + x / 8.0)))))));
-    while (n-- > 0) {
-        e = e * (e + 2.0);
-    }
-    return e;
-}
-
 static int32_t count_range(double range, double lsb)
 {
     const double c = range / lsb;
@@ -728,7 +711,7 @@ int rfq_coefficients(const rf_params *p, const rfq_scales *sc, double rate_hz, r
             if (cf->its < 1) {
                 return -1;
             }
-            k = -expm1_(-dt / p->tau);
+            k = -rf_expm1(-dt / p->tau);
         }
     }
     /* the nominal step from the exact dt (rfq_weights would round it to whole us) */

@@ -30,7 +30,8 @@
 
 #include <stdint.h>
 #include "rotorfusion.h" /* rf_params, rf_frame, RF_FLAG_* (no code of rotorfusion.c is needed
-                            but rf_params_paper, to fill the parameters) */
+                            but rf_params_paper, to fill the parameters, and rf_expm1, at
+                            set-up) */
 
 #ifdef __cplusplus
 extern "C" {
