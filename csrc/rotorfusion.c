@@ -66,7 +66,7 @@
 #endif
 
 /* module constants of the kernels */
-#define RF_BIAS_PERIOD RF_R(0.02)
+#define RF_CORRECTION_PERIOD RF_R(0.02)
 #define RF_F32_MAX RF_R(3.4028235e+38)
 #define RF_F32_MIN RF_R(1.1754944e-38)
 #define RF_FEED_PLAUSIBLE RF_R(32.0)
@@ -147,7 +147,7 @@ static RF_INLINE float rf_bits_f32(int32_t i)
 //------------------------------------------------------------------------------
 // The kernel functions (generated; callees first)
 
-/* src/rotorfusion/filters/kernel.py:283: The rotor of a body rotation by ``2h`` rad (``h = ω dt / 2``), eqs. (11)–(12). */
+/* src/rotorfusion/filters/kernel.py:286: The rotor of a body rotation by ``2h`` rad (``h = ω dt / 2``), eqs. (11)–(12). */
 static RF_INLINE void rf_k_gyro_rotor(RF_REAL hx, RF_REAL hy, RF_REAL hz, int order, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2, RF_REAL *rf_out3)
 {
     RF_REAL h2 = 0;
@@ -196,7 +196,7 @@ static RF_INLINE void rf_k_qmul(RF_REAL aw, RF_REAL ax, RF_REAL ay, RF_REAL az, 
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:405: Update the rest detector; True when the sensor has been still for long enough. */
+/* src/rotorfusion/filters/kernel.py:408: Update the rest detector; True when the sensor has been still for long enough. */
 static RF_INLINE int rf_k_detect_rest(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL gx, RF_REAL gy, RF_REAL gz, RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL dt)
 {
     RF_REAL k = 0;
@@ -235,7 +235,7 @@ static RF_INLINE int rf_k_detect_rest(RF_REAL *RF_RESTRICT st, const RF_REAL *RF
     return (st[RF_S_REST_T] >= cf[RF_C_REST_MIN_T]);
 }
 
-/* src/rotorfusion/filters/kernel.py:474: The earth-frame acc low-pass ``f = t + m`` started at gravity: ``t`` straight up with the reference norm, no memory of corrections ``m``, and ``t``'s low-passed vertical at g. */
+/* src/rotorfusion/filters/kernel.py:477: The earth-frame acc low-pass ``f = t + m`` started at gravity: ``t`` straight up with the reference norm, no memory of corrections ``m``, and ``t``'s low-passed vertical at g. */
 static RF_INLINE void rf_k_restart_acc_lowpass(RF_REAL *RF_RESTRICT st)
 {
     {
@@ -252,7 +252,7 @@ static RF_INLINE void rf_k_restart_acc_lowpass(RF_REAL *RF_RESTRICT st)
     st[RF_S_AVL] = st[RF_S_GNORM];
 }
 
-/* src/rotorfusion/filters/kernel.py:722: Turn the hard-iron fit's gyro frame by this step's gyro rotor: ``G ← G ⊗ r`` (renormalised). */
+/* src/rotorfusion/filters/kernel.py:725: Turn the hard-iron fit's gyro frame by this step's gyro rotor: ``G ← G ⊗ r`` (renormalised). */
 static RF_INLINE void rf_k_hard_iron_frame(RF_REAL *RF_RESTRICT st, RF_REAL rw, RF_REAL rx, RF_REAL ry, RF_REAL rz)
 {
     RF_REAL gw = 0;
@@ -269,13 +269,13 @@ static RF_INLINE void rf_k_hard_iron_frame(RF_REAL *RF_RESTRICT st, RF_REAL rw, 
     st[RF_S_HTURN] += (RF_TWO * RF_SQRT((((rx * rx) + (ry * ry)) + (rz * rz))));
 }
 
-/* src/rotorfusion/filters/kernel.py:270: Whether ``|x|, |y|, |z|`` are all below ``full_scale``, in one test that is sufficient. */
+/* src/rotorfusion/filters/kernel.py:273: Whether ``|x|, |y|, |z|`` are all below ``full_scale``, in one test that is sufficient. */
 static RF_INLINE int rf_k_below_scale(RF_REAL x, RF_REAL y, RF_REAL z, RF_REAL full_scale)
 {
     return ((((x * x) + (y * y)) + (z * z)) < (full_scale * full_scale));
 }
 
-/* src/rotorfusion/filters/kernel.py:436: Scale the bias estimate back to the largest magnitude allowed. */
+/* src/rotorfusion/filters/kernel.py:439: Scale the bias estimate back to the largest magnitude allowed. */
 static RF_INLINE void rf_k_clip_bias(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf)
 {
     RF_REAL b2 = 0;
@@ -434,7 +434,7 @@ static RF_INLINE void rf_k_dcm_nwu(RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL m
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:731: Forget the field M of the hard-iron fit (keep h): after a gap G no longer matches it. */
+/* src/rotorfusion/filters/kernel.py:734: Forget the field M of the hard-iron fit (keep h): after a gap G no longer matches it. */
 static RF_INLINE void rf_k_hard_iron_restart(RF_REAL *RF_RESTRICT st)
 {
     st[(RF_S_HP + 3)] = st[(RF_S_HP + 4)] = st[(RF_S_HP + 5)] = RF_ZERO;
@@ -452,7 +452,7 @@ static RF_INLINE void rf_k_hard_iron_restart(RF_REAL *RF_RESTRICT st)
     st[RF_S_HMZ] = RF_ZERO;
 }
 
-/* src/rotorfusion/filters/kernel.py:307: NWU north (x axis) in sensor coordinates: the first row of the rotation matrix of q. */
+/* src/rotorfusion/filters/kernel.py:310: NWU north (x axis) in sensor coordinates: the first row of the rotation matrix of q. */
 static RF_INLINE void rf_k_north_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_REAL qz, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
 {
     *rf_out0 = (RF_ONE - (((qy * qy) + (qz * qz)) * RF_TWO));
@@ -461,7 +461,7 @@ static RF_INLINE void rf_k_north_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, R
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:327: NWU up (z axis) in sensor coordinates: the last row of the rotation matrix of q. */
+/* src/rotorfusion/filters/kernel.py:330: NWU up (z axis) in sensor coordinates: the last row of the rotation matrix of q. */
 static RF_INLINE void rf_k_up_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_REAL qz, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
 {
     *rf_out0 = (((qx * qz) - (qw * qy)) * RF_TWO);
@@ -470,21 +470,7 @@ static RF_INLINE void rf_k_up_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_R
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:669: The weight of a correction during start-up: ``max(k, 1/n)`` at its n-th use, so that the first estimate is the mean of the first measurements; then ``k`` for ever. */
-static RF_INLINE RF_REAL rf_k_startup_weight(RF_REAL *RF_RESTRICT st, int index, RF_REAL k)
-{
-    RF_REAL n = 0;
-    RF_REAL nxt = 0;
-    n = st[index];
-    if (n == RF_ZERO) {
-        return k;
-    }
-    nxt = (n / (n + RF_ONE));
-    st[index] = ((nxt > k) ? nxt : RF_ZERO);
-    return ((n > k) ? n : k);
-}
-
-/* src/rotorfusion/filters/kernel.py:352: The shortest arc ``c = (w, x, y, 0)`` from the NWU vector ``(en, ew, eu)`` of norm ``fn`` to up, ``(fn + eu, ew, −en, 0) / √(2 fn (fn + eu))``, and whether it exists (a vector, not pointing down); the identity when it does not. */
+/* src/rotorfusion/filters/kernel.py:355: The shortest arc ``c = (w, x, y, 0)`` from the NWU vector ``(en, ew, eu)`` of norm ``fn`` to up, ``(fn + eu, ew, −en, 0) / √(2 fn (fn + eu))``, and whether it exists (a vector, not pointing down); the identity when it does not. */
 static RF_INLINE void rf_k_up_arc(RF_REAL en, RF_REAL ew, RF_REAL eu, RF_REAL fn, int isqrt, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2, int *rf_out3)
 {
     RF_REAL cw = 0;
@@ -514,7 +500,21 @@ static RF_INLINE void rf_k_up_arc(RF_REAL en, RF_REAL ew, RF_REAL eu, RF_REAL fn
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:317: NWU west (y axis) in sensor coordinates: the second row of the rotation matrix of q. */
+/* src/rotorfusion/filters/kernel.py:672: The weight of a correction during start-up: ``max(k, 1/n)`` at its n-th use, so that the first estimate is the mean of the first measurements; then ``k`` for ever. */
+static RF_INLINE RF_REAL rf_k_startup_weight(RF_REAL *RF_RESTRICT st, int index, RF_REAL k)
+{
+    RF_REAL n = 0;
+    RF_REAL nxt = 0;
+    n = st[index];
+    if (n == RF_ZERO) {
+        return k;
+    }
+    nxt = (n / (n + RF_ONE));
+    st[index] = ((nxt > k) ? nxt : RF_ZERO);
+    return ((n > k) ? n : k);
+}
+
+/* src/rotorfusion/filters/kernel.py:320: NWU west (y axis) in sensor coordinates: the second row of the rotation matrix of q. */
 static RF_INLINE void rf_k_west_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_REAL qz, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
 {
     *rf_out0 = (((qx * qy) + (qw * qz)) * RF_TWO);
@@ -523,7 +523,7 @@ static RF_INLINE void rf_k_west_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:746: One scalar reading ``y = φ·θ`` into the hard-iron fit (unit weight); returns its residual. */
+/* src/rotorfusion/filters/kernel.py:749: One scalar reading ``y = φ·θ`` into the hard-iron fit (unit weight); returns its residual. */
 static RF_INLINE RF_REAL rf_k_rls_axis(RF_REAL *RF_RESTRICT st, int j, int p0, int p1, int p2, int p3, int p4, int p5, RF_REAL f3, RF_REAL f4, RF_REAL f5, RF_REAL y)
 {
     RF_REAL k0 = 0;
@@ -588,7 +588,7 @@ static RF_INLINE RF_REAL rf_k_rls_axis(RF_REAL *RF_RESTRICT st, int j, int p0, i
     return err;
 }
 
-/* src/rotorfusion/filters/kernel.py:805: Update the hard-iron fit with one field sample; returns the field to use, µT. */
+/* src/rotorfusion/filters/kernel.py:808: Update the hard-iron fit with one field sample; returns the field to use, µT. */
 static RF_INLINE void rf_k_hard_iron(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL mx, RF_REAL my, RF_REAL mz, RF_REAL dt, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
 {
     RF_REAL s0 = 0;
@@ -813,7 +813,7 @@ static RF_INLINE void rf_k_hard_iron(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:337: ``1 − |deviation| / tolerance`` clipped to [0, 1], from ``1 / tolerance`` (a ``C_*_ITOL`` coefficient): always 1 for a finite deviation when that is 0 (no gate). */
+/* src/rotorfusion/filters/kernel.py:340: ``1 − |deviation| / tolerance`` clipped to [0, 1], from ``1 / tolerance`` (a ``C_*_ITOL`` coefficient): always 1 for a finite deviation when that is 0 (no gate). */
 static RF_INLINE RF_REAL rf_k_gate(RF_REAL deviation, RF_REAL inverse_tolerance)
 {
     RF_REAL g = 0;
@@ -821,7 +821,7 @@ static RF_INLINE RF_REAL rf_k_gate(RF_REAL deviation, RF_REAL inverse_tolerance)
     return ((g > RF_ZERO) ? g : RF_ZERO);
 }
 
-/* src/rotorfusion/filters/kernel.py:681: The heading gate from the field's norm ``mn`` and dip sine ``dip``, in [0, 1]. */
+/* src/rotorfusion/filters/kernel.py:684: The heading gate from the field's norm ``mn`` and dip sine ``dip``, in [0, 1]. */
 static RF_INLINE RF_REAL rf_k_mag_gate(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL mn, RF_REAL dip, RF_REAL dt)
 {
     RF_REAL tol_n = 0;
@@ -884,7 +884,7 @@ static RF_INLINE RF_REAL rf_k_mag_gate(RF_REAL *RF_RESTRICT st, const RF_REAL *R
     return g;
 }
 
-/* src/rotorfusion/filters/kernel.py:375: The turn ``d = (w, 0, 0, z)`` about NWU up that takes the field's horizontal part ``(hn, hw)`` (north and west, seen from the prediction ``p``) to north, and whether it exists. */
+/* src/rotorfusion/filters/kernel.py:378: The turn ``d = (w, 0, 0, z)`` about NWU up that takes the field's horizontal part ``(hn, hw)`` (north and west, seen from the prediction ``p``) to north, and whether it exists. */
 static RF_INLINE void rf_k_heading_arc(RF_REAL hn, RF_REAL hw, RF_REAL m2, int isqrt, RF_REAL *rf_out0, RF_REAL *rf_out1, int *rf_out2)
 {
     RF_REAL h2 = 0;
@@ -930,7 +930,7 @@ static RF_INLINE void rf_k_heading_arc(RF_REAL hn, RF_REAL hw, RF_REAL m2, int i
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:448: The integral gain of the bias estimate in motion, 1/s². */
+/* src/rotorfusion/filters/kernel.py:451: The integral gain of the bias estimate in motion, 1/s². */
 static RF_INLINE RF_REAL rf_k_bias_gain(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL dt)
 {
     RF_REAL n = 0;
@@ -953,22 +953,24 @@ static RF_INLINE RF_REAL rf_k_bias_gain(RF_REAL *RF_RESTRICT st, const RF_REAL *
     return (RF_ONE / n);
 }
 
-/* src/rotorfusion/filters/kernel.py:945: Separate, gated inclination and heading corrections: a three-way stateful blend. */
+/* src/rotorfusion/filters/kernel.py:948: Separate, gated inclination and heading corrections: a three-way stateful blend. */
 static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL pw, RF_REAL px, RF_REAL py, RF_REAL pz, RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL mx, RF_REAL my, RF_REAL mz, int acc_ok, int acc_feed, int mag_ok, RF_REAL dt, RF_REAL k, RF_REAL kh, int isqrt, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2, RF_REAL *rf_out3)
 {
-    RF_REAL an = 0;
     RF_REAL vx = 0;
     RF_REAL vy = 0;
     RF_REAL vz = 0;
     RF_REAL ux = 0;
     RF_REAL uy = 0;
     RF_REAL uz = 0;
+    int correct = 0;
+    RF_REAL tc = 0;
     RF_REAL ki = 0;
     int starting = 0;
     RF_REAL wx = 0;
     RF_REAL wy = 0;
     RF_REAL wz = 0;
     RF_REAL ka = 0;
+    RF_REAL an = 0;
     RF_REAL en = 0;
     RF_REAL ew = 0;
     RF_REAL eu = 0;
@@ -1024,15 +1026,25 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
     int okr = 0;
     RF_REAL dx = 0;
     RF_REAL dy = 0;
-    RF_REAL tb = 0;
     RF_REAL kf = 0;
     RF_REAL kb = 0;
     RF_REAL rf_unused = 0;
     (void)rf_unused;
-    an = RF_SQRT((((ax * ax) + (ay * ay)) + (az * az)));
     rf_k_north_in_sensor(pw, px, py, pz, &vx, &vy, &vz);
     rf_k_up_in_sensor(pw, px, py, pz, &ux, &uy, &uz);
-    ki = rf_k_startup_weight(st, RF_S_NI, k);
+    st[RF_S_CDT] += dt;
+    st[RF_S_CKI] += (k * (RF_ONE - st[RF_S_CKI]));
+    st[RF_S_CKH] += (kh * (RF_ONE - st[RF_S_CKH]));
+    correct = ((st[RF_S_NI] != RF_ZERO) || ((st[RF_S_NH] != RF_ZERO) && mag_ok) || ((st[RF_S_CDT] + (RF_HALF * dt)) >= RF_CORRECTION_PERIOD));
+    tc = st[RF_S_CDT];
+    if (correct) {
+        k = st[RF_S_CKI];
+        kh = st[RF_S_CKH];
+        st[RF_S_CDT] = st[RF_S_CKI] = st[RF_S_CKH] = RF_ZERO;
+        ki = rf_k_startup_weight(st, RF_S_NI, k);
+    } else {
+        ki = k;
+    }
     starting = (RF_SWITCH_ACC_LP(cf) && (ki > k));
     if (RF_SWITCH_ACC_LP(cf)) {
         rf_k_west_in_sensor(pw, px, py, pz, &wx, &wy, &wz);
@@ -1048,6 +1060,25 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
             st[RF_S_AMY] -= (ka * st[RF_S_AMY]);
             st[RF_S_AMZ] -= (ka * st[RF_S_AMZ]);
         }
+    }
+    if (!correct) {
+        if (!(mag_ok && acc_ok)) {
+            st[RF_S_GATE_H] = (-RF_ONE);
+        }
+        {
+            const RF_REAL rf_t0 = pw;
+            const RF_REAL rf_t1 = px;
+            const RF_REAL rf_t2 = py;
+            const RF_REAL rf_t3 = pz;
+            *rf_out0 = rf_t0;
+            *rf_out1 = rf_t1;
+            *rf_out2 = rf_t2;
+            *rf_out3 = rf_t3;
+        }
+        return;
+    }
+    an = RF_SQRT((((ax * ax) + (ay * ay)) + (az * az)));
+    if (RF_SWITCH_ACC_LP(cf)) {
         en = (st[RF_S_AEX] + st[RF_S_AMX]);
         ew = (st[RF_S_AEY] + st[RF_S_AMY]);
         eu = (st[RF_S_AEZ] + st[RF_S_AMZ]);
@@ -1112,7 +1143,7 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
     fz_lp = fz;
     gh = (-RF_ONE);
     if (mag_ok && RF_SWITCH_HARD(cf)) {
-        rf_k_hard_iron(st, cf, mx, my, mz, dt, &mx, &my, &mz);
+        rf_k_hard_iron(st, cf, mx, my, mz, tc, &mx, &my, &mz);
     }
     if (mag_ok && acc_ok) {
         m2 = (((mx * mx) + (my * my)) + (mz * mz));
@@ -1123,7 +1154,7 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
             if (ga < RF_HEADING_ACC_FLOOR) {
                 ga = RF_HEADING_ACC_FLOOR;
             }
-            gm = rf_k_mag_gate(st, cf, mn, dip, dt);
+            gm = rf_k_mag_gate(st, cf, mn, dip, tc);
             gh = (ga * gm);
             rf_k_heading_arc((((vx * mx) + (vy * my)) + (vz * mz)), (((wx * mx) + (wy * my)) + (wz * mz)), m2, isqrt, &dw, &dz, &okh);
             if (okh) {
@@ -1167,7 +1198,7 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
         if (starting) {
             st[RF_S_AVL] = tu;
         } else {
-            st[RF_S_AVL] += ((dt * cf[RF_C_BIAS_LP]) * (tu - st[RF_S_AVL]));
+            st[RF_S_AVL] += ((tc * cf[RF_C_BIAS_LP]) * (tu - st[RF_S_AVL]));
             gv = ((st[RF_S_AVL] < st[RF_S_GNORM]) ? st[RF_S_AVL] : st[RF_S_GNORM]);
             gv *= (RF_TWO * rw);
             st[RF_S_AMX] -= (gv * ry);
@@ -1190,50 +1221,41 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
                 }
             }
         }
-        st[RF_S_BEX] += (dt * (((vx * ex) + (vy * ey)) + (vz * ez)));
-        st[RF_S_BEY] += (dt * (((wx * ex) + (wy * ey)) + (wz * ez)));
-        st[RF_S_BEZ] += (dt * (((ux * ex) + (uy * ey)) + (uz * ez)));
-        st[RF_S_BDT] += dt;
-        if ((st[RF_S_BDT] + (RF_HALF * dt)) >= RF_BIAS_PERIOD) {
-            tb = st[RF_S_BDT];
-            if (st[RF_S_BN] == RF_ZERO) {
-                st[(RF_S_BF + 0)] = vx;
-                st[(RF_S_BF + 1)] = vy;
-                st[(RF_S_BF + 2)] = vz;
-                st[(RF_S_BF + 3)] = wx;
-                st[(RF_S_BF + 4)] = wy;
-                st[(RF_S_BF + 5)] = wz;
-                st[(RF_S_BF + 6)] = ux;
-                st[(RF_S_BF + 7)] = uy;
-                st[(RF_S_BF + 8)] = uz;
-            }
-            kf = (tb * cf[RF_C_BIAS_LP]);
-            if (kf > RF_ONE) {
-                kf = RF_ONE;
-            }
-            st[(RF_S_BF + 0)] += (kf * (vx - st[(RF_S_BF + 0)]));
-            st[(RF_S_BF + 1)] += (kf * (vy - st[(RF_S_BF + 1)]));
-            st[(RF_S_BF + 2)] += (kf * (vz - st[(RF_S_BF + 2)]));
-            st[(RF_S_BF + 3)] += (kf * (wx - st[(RF_S_BF + 3)]));
-            st[(RF_S_BF + 4)] += (kf * (wy - st[(RF_S_BF + 4)]));
-            st[(RF_S_BF + 5)] += (kf * (wz - st[(RF_S_BF + 5)]));
-            st[(RF_S_BF + 6)] += (kf * (ux - st[(RF_S_BF + 6)]));
-            st[(RF_S_BF + 7)] += (kf * (uy - st[(RF_S_BF + 7)]));
-            st[(RF_S_BF + 8)] += (kf * (uz - st[(RF_S_BF + 8)]));
-            en = st[RF_S_BEX];
-            ew = st[RF_S_BEY];
-            eu = st[RF_S_BEZ];
-            ex = (((st[(RF_S_BF + 0)] * en) + (st[(RF_S_BF + 3)] * ew)) + (st[(RF_S_BF + 6)] * eu));
-            ey = (((st[(RF_S_BF + 1)] * en) + (st[(RF_S_BF + 4)] * ew)) + (st[(RF_S_BF + 7)] * eu));
-            ez = (((st[(RF_S_BF + 2)] * en) + (st[(RF_S_BF + 5)] * ew)) + (st[(RF_S_BF + 8)] * eu));
-            kb = (RF_TWO * rf_k_bias_gain(st, cf, tb));
-            st[RF_S_BX] -= (kb * ex);
-            st[RF_S_BY] -= (kb * ey);
-            st[RF_S_BZ] -= (kb * ez);
-            rf_k_clip_bias(st, cf);
-            st[RF_S_BEX] = st[RF_S_BEY] = st[RF_S_BEZ] = RF_ZERO;
-            st[RF_S_BDT] = RF_ZERO;
+        if (st[RF_S_BN] == RF_ZERO) {
+            st[(RF_S_BF + 0)] = vx;
+            st[(RF_S_BF + 1)] = vy;
+            st[(RF_S_BF + 2)] = vz;
+            st[(RF_S_BF + 3)] = wx;
+            st[(RF_S_BF + 4)] = wy;
+            st[(RF_S_BF + 5)] = wz;
+            st[(RF_S_BF + 6)] = ux;
+            st[(RF_S_BF + 7)] = uy;
+            st[(RF_S_BF + 8)] = uz;
         }
+        kf = (tc * cf[RF_C_BIAS_LP]);
+        if (kf > RF_ONE) {
+            kf = RF_ONE;
+        }
+        st[(RF_S_BF + 0)] += (kf * (vx - st[(RF_S_BF + 0)]));
+        st[(RF_S_BF + 1)] += (kf * (vy - st[(RF_S_BF + 1)]));
+        st[(RF_S_BF + 2)] += (kf * (vz - st[(RF_S_BF + 2)]));
+        st[(RF_S_BF + 3)] += (kf * (wx - st[(RF_S_BF + 3)]));
+        st[(RF_S_BF + 4)] += (kf * (wy - st[(RF_S_BF + 4)]));
+        st[(RF_S_BF + 5)] += (kf * (wz - st[(RF_S_BF + 5)]));
+        st[(RF_S_BF + 6)] += (kf * (ux - st[(RF_S_BF + 6)]));
+        st[(RF_S_BF + 7)] += (kf * (uy - st[(RF_S_BF + 7)]));
+        st[(RF_S_BF + 8)] += (kf * (uz - st[(RF_S_BF + 8)]));
+        en = (tc * (((vx * ex) + (vy * ey)) + (vz * ez)));
+        ew = (tc * (((wx * ex) + (wy * ey)) + (wz * ez)));
+        eu = (tc * (((ux * ex) + (uy * ey)) + (uz * ez)));
+        ex = (((st[(RF_S_BF + 0)] * en) + (st[(RF_S_BF + 3)] * ew)) + (st[(RF_S_BF + 6)] * eu));
+        ey = (((st[(RF_S_BF + 1)] * en) + (st[(RF_S_BF + 4)] * ew)) + (st[(RF_S_BF + 7)] * eu));
+        ez = (((st[(RF_S_BF + 2)] * en) + (st[(RF_S_BF + 5)] * ew)) + (st[(RF_S_BF + 8)] * eu));
+        kb = (RF_TWO * rf_k_bias_gain(st, cf, tc));
+        st[RF_S_BX] -= (kb * ex);
+        st[RF_S_BY] -= (kb * ey);
+        st[RF_S_BZ] -= (kb * ez);
+        rf_k_clip_bias(st, cf);
     }
     st[RF_S_GATE_I] = gi;
     st[RF_S_GATE_H] = gh;
@@ -1273,7 +1295,7 @@ static RF_INLINE void rf_k_stateful_scalar(RF_REAL w, RF_REAL x, RF_REAL y, RF_R
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:345: Vector part of p* ⊗ s: half the small rotation from p to s, in sensor coordinates. */
+/* src/rotorfusion/filters/kernel.py:348: Vector part of p* ⊗ s: half the small rotation from p to s, in sensor coordinates. */
 static RF_INLINE void rf_k_error_vector(RF_REAL pw, RF_REAL px, RF_REAL py, RF_REAL pz, RF_REAL sw, RF_REAL sx, RF_REAL sy, RF_REAL sz, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
 {
     RF_REAL ex = 0;
@@ -1288,7 +1310,7 @@ static RF_INLINE void rf_k_error_vector(RF_REAL pw, RF_REAL px, RF_REAL py, RF_R
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:483: Advance the state ``st`` (in place) by one sample; returns the sample's flags. */
+/* src/rotorfusion/filters/kernel.py:486: Advance the state ``st`` (in place) by one sample; returns the sample's flags. */
 static RF_INLINE int rf_k_step(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL gx, RF_REAL gy, RF_REAL gz, RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL mx, RF_REAL my, RF_REAL mz, RF_REAL dt, RF_REAL k, RF_REAL kh)
 {
     int flags = 0;
@@ -1545,7 +1567,7 @@ static RF_INLINE int rf_k_step(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRI
     return flags;
 }
 
-/* src/rotorfusion/filters/kernel.py:1177: out_q[i] = (NWU → frame) ⊗ q, or NaN before initialisation. */
+/* src/rotorfusion/filters/kernel.py:1196: out_q[i] = (NWU → frame) ⊗ q, or NaN before initialisation. */
 static RF_INLINE void rf_k_write_output(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, int flags, RF_REAL *RF_RESTRICT out_q, int i)
 {
     RF_REAL qw = 0;

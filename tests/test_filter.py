@@ -663,7 +663,7 @@ def test_fuse_equals_update_on_bad_samples(name):
     assert np.array_equal(np.array(flags), batch.flags)
 
 
-@pytest.mark.parametrize(("version", "n_internal"), [(1, 25), (5, 85)])
+@pytest.mark.parametrize(("version", "n_internal"), [(1, 25), (5, 85), (6, 89)])
 def test_older_state_keeps_orientation_and_bias(version, n_internal):
     f = rf.RotorFilter(rate=100.0)
     q_nwu, bias = [0.6, 0.0, 0.8, 0.0], [0.01, -0.02, 0.005]

@@ -475,3 +475,62 @@ def test_heading_arc_gives_the_triad_rotor_of_the_predicted_up_and_the_field(isq
         assert abs(abs(s @ t) - 1.0) < tol, (i, s, t)
     # a field along p's up has no heading: rejected as TRIAD rejects it
     assert not K.heading_arc.py_func(0.0, 0.0, 2500.0, _scalar.ISQRT_EXACT)[2]
+
+
+# -- the corrections' period (kernel.CORRECTION_PERIOD) ----------------------------------------
+
+
+def _still_from(q0: np.ndarray, rate: float, seconds: float):
+    n = round(seconds * rate)
+    gyr, acc, mag, _ = still(n)
+    f = rf.RotorFilter(rate=rate, q0=q0)
+    out = np.array([f.update(gyr[i], acc[i], mag[i]) for i in range(n)])
+    return np.arange(1, n + 1) / rate, out
+
+
+@pytest.mark.parametrize("rate", [2000 / 7, 100.0, 50.0])
+def test_heading_converges_with_its_time_constant_at_every_rate(rate):
+    """The corrections run once per 0.02 s with the weight of every sample since their last run
+    (1 − Π(1 − k)), so a heading offset of a still sensor decays as exp(−t / tau_heading) at 286,
+    100 and 50 Hz alike (a run with one sample's weight would decay ~6× slower at 286 Hz)."""
+    tau_h = rf.FilterParams().tau_heading
+    t, out = _still_from(heading_error(30.0), rate, 8.0)
+    yaw = np.degrees(Rotation.from_quat(out, scalar_first=True).as_rotvec()[:, 2])
+    for s in (1.0, 2.0, 4.0, 8.0):
+        i = int(np.searchsorted(t, s - 1e-9))
+        want = 30.0 * math.exp(-t[i] / tau_h)
+        assert yaw[i] == pytest.approx(want, rel=0.015, abs=0.02), (rate, s)
+
+
+def test_tilt_response_does_not_depend_on_the_rate():
+    """A 10° tilt offset of a still sensor: the inclination loop (with the acc's earth-frame
+    low-pass, second order) gives the same response at 286 Hz, where the corrections run every
+    sixth sample, as at 50 Hz, where they run every sample."""
+    q0 = Rotation.from_euler("x", 10, degrees=True).as_quat(scalar_first=True)
+    curves = []
+    for rate in (2000 / 7, 50.0):
+        t, out = _still_from(q0, rate, 20.0)
+        up = Rotation.from_quat(out, scalar_first=True).apply([0.0, 0.0, 1.0])
+        tilt = np.degrees(np.arccos(np.clip(up[:, 2], -1.0, 1.0)))
+        curves.append(np.interp(np.arange(0.5, 20.0, 0.25), t, tilt))
+    assert curves[0][0] > 9.0  # it does converge
+    assert curves[0][-1] < 1.0
+    np.testing.assert_allclose(curves[0], curves[1], atol=0.08)
+
+
+def test_each_sample_without_a_field_is_flagged_between_the_corrections():
+    """The heading is corrected once per 0.02 s, but every sample's flags and heading gate say
+    whether that sample had a usable field: a NaN field at any phase of the period is flagged and
+    gated to 0, and changes nothing else."""
+    rate = 2000 / 7
+    gyr, acc, mag, _ = still(600)
+    ref = rf.fuse(gyr, acc, mag, rate=rate)
+    for i in range(500, 512):  # two periods, every phase
+        m = mag.copy()
+        m[i] = np.nan
+        res = rf.fuse(gyr, acc, m, rate=rate)
+        assert res.flags[i] & K.FLAG_MAG_INVALID, i
+        assert res.gate[i, 1] == 0.0, i
+        others = np.arange(600) != i
+        assert not (res.flags[others] & K.FLAG_MAG_INVALID).any(), i
+        assert angle_deg(res.quat, ref.quat).max() < 1e-3, i

@@ -78,8 +78,10 @@ def test_mcu_float_output_equals_the_host_build_to_the_bit_and_counts_exactly(tm
     why = mcu.tools_missing()
     if why:
         pytest.skip(f"the MCU comparison needs the ARM toolchain and QEMU: {why}")
-    # a short trace (the steady-state window from update 60 on), rotorfusion and Fusion only
-    res = mcu.measure(60, 120, quick=True)
+    # a short trace (the steady-state window right after the start-up one), rotorfusion and
+    # Fusion only
+    steady_from = mcu.STARTUP_FROM + mcu.COUNTED
+    res = mcu.measure(steady_from, 400, quick=True)
     fl = res["filters"]
     assert {"rotorfusion_paper", "rotorfusion_default", "fusion"} <= set(fl)
     for name, r in fl.items():
@@ -89,8 +91,11 @@ def test_mcu_float_output_equals_the_host_build_to_the_bit_and_counts_exactly(tm
             assert 100 < r[key]["min"] <= r[key]["mean"] <= r[key]["max"] < 10_000, (name, key)
         per = sum(r["per_function"].values())
         assert per == pytest.approx(r["instructions"]["mean"]), name
-    assert fl["rotorfusion_paper"]["instructions"]["min"] == fl["rotorfusion_paper"][
-        "instructions"]["max"]  # no branch in the paper preset's path on these samples
+    # the paper preset's data-dependent branches on these samples: eq. (9)'s column once w is
+    # no longer the rotor's largest component (from the second second on), and with it the
+    # stateful rotor's sign (eq. (4)): at most 16 instructions
+    paper = fl["rotorfusion_paper"]["instructions"]
+    assert paper["max"] - paper["min"] <= 16, paper
     # the counts read from the pipe equal those of the same trace written to a file and read
     # line by line
     elf = mcu.BUILD / "obj" / "rotorfusion_default_trace.elf"
@@ -109,5 +114,5 @@ def test_mcu_float_output_equals_the_host_build_to_the_bit_and_counts_exactly(tm
             elif pc == end and start is not None:
                 want.append(i - start - 1)
                 start = None
-    assert len(counts) == 60 + mcu.COUNTED
+    assert len(counts) == steady_from + mcu.COUNTED
     assert counts == want

@@ -77,10 +77,12 @@ QEMU = ["qemu-system-arm", "-M", "mps2-an386", "-cpu", "cortex-m4", "-nographic"
 START = 20_000
 #: the updates counted: COUNTED of them from update STEADY_FROM of the excerpt on (285.7 Hz:
 #: 5.25 s after a fresh start, past every filter's start-up code), and, apart, the start-up
-#: ones from STARTUP_FROM on
+#: ones from STARTUP_FROM on. One second of updates, so that every periodic part of a filter
+#: (rotorfusion's corrections at 50 Hz and hard-iron fit at 10 Hz) runs in them as often as
+#: it does over a recording
 STEADY_FROM = 1_500
 STARTUP_FROM = 10
-COUNTED = 30
+COUNTED = 286
 
 
 def tools_missing() -> str | None:

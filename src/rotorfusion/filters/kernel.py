@@ -60,9 +60,9 @@ S_BN = 71  # 1 / the gain of the bias in motion, s² (0: nothing observed yet; �
 S_BF = 72  # Φ: the sensor-to-NWU rotation matrix low-passed (row by row), 72 … 80
 S_AMX, S_AMY, S_AMZ = 81, 82, 83  # m, the corrections' memory of the acc low-pass (NWU), m/s²
 S_AVL = 84  # the vertical of t low-passed over tau, m/s²: the gravity the corrections turn
-S_BEX, S_BEY, S_BEZ = 85, 86, 87  # the residuals R e (NWU) summed over dt since the bias's update, s
-S_BDT = 88  # the time since the bias in motion was last updated, s
-NSTATE = 89
+S_CDT = 85  # the time since the corrections last ran (split corrections), s
+S_CKI, S_CKH = 86, 87  # the inclination and heading weights gathered since then, 1 − Π(1 − k)
+NSTATE = 88
 
 #: After this long implausible, the current acc (mag) norm becomes the reference, s: a first
 #: sample that was a glitch cannot lock the corrections out for ever.
@@ -128,11 +128,14 @@ SWING_EPS = 1e-6
 #: and uncalibrated, at 2–5× the cost).
 HARD_IRON_PERIOD = 0.1
 
-#: The bias in motion is updated once per this interval, s (50 Hz), from the residuals summed
-#: over it: the bias changes over tens of seconds, and the sum keeps every sample's residual (a
-#: boxcar, no aliasing of what the residuals hold); only the low-pass Φ of the attitude reads the
-#: attitude at that rate, which aliases rotations above 25 Hz (of vibration amplitude, not motion).
-BIAS_PERIOD = 0.02
+#: The separate corrections run once per this interval, s (50 Hz; every sample at lower rates):
+#: the gyro integrates every sample and the acc's earth-frame low-pass takes every sample, so
+#: nothing is aliased that the corrections read from it. The corrections act over time constants
+#: of seconds, and their weights are those of all the samples since they last ran (1 − Π(1 − k)),
+#: so their effect on the attitude does not depend on the rate; the bias in motion, the magnetic
+#: gates and the hard-iron fit run with them. At 286 Hz this is one sample in six, and the
+#: instructions of the other five are those of the prediction and the low-pass.
+CORRECTION_PERIOD = 0.02
 
 #: Prior variance of the hard-iron fit's parameters, in units of the first field norm (squared).
 HARD_IRON_P0 = 1.0
@@ -960,14 +963,30 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
     as the mean of the first samples (:func:`startup_weight`); the field may first pass the
     hard-iron fit (:func:`hard_iron`). The residuals ``vec(p* ⊗ c ⊗ p)`` and ``vec(p* ⊗ d ⊗ p)``
     (the arcs' axes turned into sensor coordinates: half the small rotations) drive the gyro
-    bias estimate in motion.
+    bias estimate in motion. The low-pass takes every sample; the rest runs once per
+    ``CORRECTION_PERIOD`` (and every sample of a start-up) with the weights ``1 − Π(1 − k)`` of the
+    samples since its last run, which on the other samples return ``p`` unchanged.
     """
-    an = np.sqrt(ax * ax + ay * ay + az * az)
     # the rows of the rotation matrix of p: north, west and up of the prediction in the sensor
     # frame (computed once for the rotor references and the earth-frame low-pass)
     vx, vy, vz = north_in_sensor(pw, px, py, pz)
     ux, uy, uz = up_in_sensor(pw, px, py, pz)
-    ki = startup_weight(st, S_NI, k)
+    # the corrections run once per CORRECTION_PERIOD, with the weights of every sample since
+    # they last ran; the low-pass takes every sample. During a start-up (the means of the first
+    # samples, each of equal weight) they run every sample: every sample the inclination's, every
+    # sample with a field the heading's
+    st[S_CDT] += dt
+    st[S_CKI] += k * (ONE - st[S_CKI])
+    st[S_CKH] += kh * (ONE - st[S_CKH])
+    correct = (st[S_NI] != ZERO or (st[S_NH] != ZERO and mag_ok)
+               or st[S_CDT] + HALF * dt >= CORRECTION_PERIOD)
+    tc = st[S_CDT]  # the time the corrections stand for, s
+    if correct:
+        k, kh = st[S_CKI], st[S_CKH]
+        st[S_CDT] = st[S_CKI] = st[S_CKH] = ZERO
+        ki = startup_weight(st, S_NI, k)
+    else:
+        ki = k
     starting = switch(cf, C_ACC_LP) and ki > k  # the inclination's start-up (see below)
     if switch(cf, C_ACC_LP):
         # low-pass the acc in the earth frame, where linear accelerations average out (every
@@ -985,6 +1004,12 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
             st[S_AMX] -= ka * st[S_AMX]  # (f = t + m is the one low-pass: m decays with it)
             st[S_AMY] -= ka * st[S_AMY]
             st[S_AMZ] -= ka * st[S_AMZ]
+    if not correct:  # only a sample without a usable field changes the heading gate (to none)
+        if not (mag_ok and acc_ok):
+            st[S_GATE_H] = -ONE
+        return pw, px, py, pz
+    an = np.sqrt(ax * ax + ay * ay + az * az)
+    if switch(cf, C_ACC_LP):
         en, ew, eu = st[S_AEX] + st[S_AMX], st[S_AEY] + st[S_AMY], st[S_AEZ] + st[S_AMZ]
         fx = vx * en + wx * ew + ux * eu  # f seen from p
         fy = vy * en + wy * ew + uy * eu
@@ -1040,7 +1065,7 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
     fx_lp, fy_lp, fz_lp = fx, fy, fz  # the low-passed acc in the sensor frame
     gh = -ONE  # "no heading rotor"
     if mag_ok and switch(cf, C_HARD):
-        mx, my, mz = hard_iron(st, cf, mx, my, mz, dt)
+        mx, my, mz = hard_iron(st, cf, mx, my, mz, tc)
     if mag_ok and acc_ok:
         m2 = mx * mx + my * my + mz * mz
         mn = np.sqrt(m2)
@@ -1054,7 +1079,7 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
             ga = gate(an - st[S_GNORM], cf[C_ACC_ITOL])
             if ga < HEADING_ACC_FLOOR:
                 ga = HEADING_ACC_FLOOR
-            gm = mag_gate(st, cf, mn, dip, dt)
+            gm = mag_gate(st, cf, mn, dip, tc)
             gh = ga * gm
             dw, dz, okh = heading_arc(vx * mx + vy * my + vz * mz, wx * mx + wy * my + wz * mz,
                                       m2, isqrt)
@@ -1105,7 +1130,7 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
         if starting:
             st[S_AVL] = tu
         else:
-            st[S_AVL] += dt * cf[C_BIAS_LP] * (tu - st[S_AVL])
+            st[S_AVL] += tc * cf[C_BIAS_LP] * (tu - st[S_AVL])
             gv = st[S_AVL] if st[S_AVL] < st[S_GNORM] else st[S_GNORM]
             gv *= TWO * rw  # (r − 1) up = 2 rw (ry, −rx, 0) + 2 r × (r × up), the last vertical
             st[S_AMX] -= gv * ry
@@ -1134,40 +1159,34 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
         # δb across a fast rotation averages out of Φ, so its late answer is not fed back (fed
         # back as it is, it made the estimate circle away under a steady rotation); in slow
         # motion Φ ≈ R and Φᵀ θ is the residual itself (v, w, u: the rows of p, as above).
-        # The residuals R e are summed every sample, and the bias moves once per BIAS_PERIOD
-        st[S_BEX] += dt * (vx * ex + vy * ey + vz * ez)  # the residual in the earth frame, R e
-        st[S_BEY] += dt * (wx * ex + wy * ey + wz * ez)
-        st[S_BEZ] += dt * (ux * ex + uy * ey + uz * ez)
-        st[S_BDT] += dt
-        if st[S_BDT] + HALF * dt >= BIAS_PERIOD:  # (the sample nearest the end, as hard_iron)
-            tb = st[S_BDT]
-            if st[S_BN] == ZERO:  # the first use: Φ starts at the attitude
-                st[S_BF + 0], st[S_BF + 1], st[S_BF + 2] = vx, vy, vz
-                st[S_BF + 3], st[S_BF + 4], st[S_BF + 5] = wx, wy, wz
-                st[S_BF + 6], st[S_BF + 7], st[S_BF + 8] = ux, uy, uz
-            kf = tb * cf[C_BIAS_LP]
-            if kf > ONE:
-                kf = ONE
-            st[S_BF + 0] += kf * (vx - st[S_BF + 0])
-            st[S_BF + 1] += kf * (vy - st[S_BF + 1])
-            st[S_BF + 2] += kf * (vz - st[S_BF + 2])
-            st[S_BF + 3] += kf * (wx - st[S_BF + 3])
-            st[S_BF + 4] += kf * (wy - st[S_BF + 4])
-            st[S_BF + 5] += kf * (wz - st[S_BF + 5])
-            st[S_BF + 6] += kf * (ux - st[S_BF + 6])
-            st[S_BF + 7] += kf * (uy - st[S_BF + 7])
-            st[S_BF + 8] += kf * (uz - st[S_BF + 8])
-            en, ew, eu = st[S_BEX], st[S_BEY], st[S_BEZ]
-            ex = st[S_BF + 0] * en + st[S_BF + 3] * ew + st[S_BF + 6] * eu  # Φᵀ Σ R e dt
-            ey = st[S_BF + 1] * en + st[S_BF + 4] * ew + st[S_BF + 7] * eu
-            ez = st[S_BF + 2] * en + st[S_BF + 5] * ew + st[S_BF + 8] * eu
-            kb = TWO * bias_gain(st, cf, tb)
-            st[S_BX] -= kb * ex
-            st[S_BY] -= kb * ey
-            st[S_BZ] -= kb * ez
-            clip_bias(st, cf)
-            st[S_BEX] = st[S_BEY] = st[S_BEZ] = ZERO
-            st[S_BDT] = ZERO
+        # (the bias moves with the corrections, from their residual over the time they stand for)
+        if st[S_BN] == ZERO:  # the first use: Φ starts at the attitude
+            st[S_BF + 0], st[S_BF + 1], st[S_BF + 2] = vx, vy, vz
+            st[S_BF + 3], st[S_BF + 4], st[S_BF + 5] = wx, wy, wz
+            st[S_BF + 6], st[S_BF + 7], st[S_BF + 8] = ux, uy, uz
+        kf = tc * cf[C_BIAS_LP]
+        if kf > ONE:
+            kf = ONE
+        st[S_BF + 0] += kf * (vx - st[S_BF + 0])
+        st[S_BF + 1] += kf * (vy - st[S_BF + 1])
+        st[S_BF + 2] += kf * (vz - st[S_BF + 2])
+        st[S_BF + 3] += kf * (wx - st[S_BF + 3])
+        st[S_BF + 4] += kf * (wy - st[S_BF + 4])
+        st[S_BF + 5] += kf * (wz - st[S_BF + 5])
+        st[S_BF + 6] += kf * (ux - st[S_BF + 6])
+        st[S_BF + 7] += kf * (uy - st[S_BF + 7])
+        st[S_BF + 8] += kf * (uz - st[S_BF + 8])
+        en = tc * (vx * ex + vy * ey + vz * ez)  # the residual in the earth frame, R e, times tc
+        ew = tc * (wx * ex + wy * ey + wz * ez)
+        eu = tc * (ux * ex + uy * ey + uz * ez)
+        ex = st[S_BF + 0] * en + st[S_BF + 3] * ew + st[S_BF + 6] * eu  # Φᵀ R e tc
+        ey = st[S_BF + 1] * en + st[S_BF + 4] * ew + st[S_BF + 7] * eu
+        ez = st[S_BF + 2] * en + st[S_BF + 5] * ew + st[S_BF + 8] * eu
+        kb = TWO * bias_gain(st, cf, tc)
+        st[S_BX] -= kb * ex
+        st[S_BY] -= kb * ey
+        st[S_BZ] -= kb * ez
+        clip_bias(st, cf)
     st[S_GATE_I] = gi
     st[S_GATE_H] = gh
     return qw, qx, qy, qz

@@ -36,7 +36,9 @@ class FusionResult:
         Gyro bias estimate after each sample, rad/s, sensor frame (zero unless estimated).
     gate : ndarray (N, 2)
         Inclination and heading gates after each sample, in [0, 1]: the fraction of the nominal
-        correction applied (1 when gating is off or with a single blend).
+        correction applied (1 when gating is off or with a single blend). The separate
+        corrections run once per ``kernel.CORRECTION_PERIOD`` (0.02 s); in between, the gates
+        are those of their last run, and 0 for the heading where a sample has no usable field.
     mag_offset : ndarray (3,) or None
         The online hard-iron estimate at the end of the recording, µT, sensor frame (``mag``
         minus this is what the heading used), zeros while it was not applied

@@ -34,9 +34,9 @@ __all__ = ["STATE_VERSION", "RotorFilter"]
 
 #: Layout of :attr:`RotorFilter.state` ("internal" holds ``kernel.NSTATE`` entries); versions 1
 #: and 2 (before the gyro-aided hard-iron fit), 3 (before the bias regressor in motion) and 4
-#: (before the acc low-pass was kept in two parts) are still read: orientation, bias and
-#: initialisation only.
-STATE_VERSION = 6
+#: (before the acc low-pass was kept in two parts), 5 and 6 (before the bias in motion, then the
+#: corrections, ran once per period) are still read: orientation, bias and initialisation only.
+STATE_VERSION = 7
 
 
 def _row_views(buf: np.ndarray) -> list[FloatArray]:
@@ -254,7 +254,7 @@ class RotorFilter:
         missing = sorted({"version", "quat_nwu", "gyr_bias", "initialized"} - set(state))
         if missing:
             raise ValueError(f"state is missing the key(s) {missing}")
-        if state["version"] not in (1, 2, 3, 4, 5, STATE_VERSION):
+        if state["version"] not in (1, 2, 3, 4, 5, 6, STATE_VERSION):
             raise ValueError(f"state version {state['version']!r} is not supported "
                              f"(expected 1 to {STATE_VERSION})")
         q = np.asarray(state["quat_nwu"], dtype=float)
