@@ -147,7 +147,7 @@ static RF_INLINE float rf_bits_f32(int32_t i)
 //------------------------------------------------------------------------------
 // The kernel functions (generated; callees first)
 
-/* src/rotorfusion/filters/kernel.py:286: The rotor of a body rotation by ``2h`` rad (``h = ω dt / 2``), eqs. (11)–(12). */
+/* src/rotorfusion/filters/kernel.py:289: The rotor of a body rotation by ``2h`` rad (``h = ω dt / 2``), eqs. (11)–(12). */
 static RF_INLINE void rf_k_gyro_rotor(RF_REAL hx, RF_REAL hy, RF_REAL hz, int order, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2, RF_REAL *rf_out3)
 {
     RF_REAL h2 = 0;
@@ -196,7 +196,7 @@ static RF_INLINE void rf_k_qmul(RF_REAL aw, RF_REAL ax, RF_REAL ay, RF_REAL az, 
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:408: Update the rest detector; True when the sensor has been still for long enough. */
+/* src/rotorfusion/filters/kernel.py:411: Update the rest detector; True when the sensor has been still for long enough. */
 static RF_INLINE int rf_k_detect_rest(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL gx, RF_REAL gy, RF_REAL gz, RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL dt)
 {
     RF_REAL k = 0;
@@ -235,7 +235,7 @@ static RF_INLINE int rf_k_detect_rest(RF_REAL *RF_RESTRICT st, const RF_REAL *RF
     return (st[RF_S_REST_T] >= cf[RF_C_REST_MIN_T]);
 }
 
-/* src/rotorfusion/filters/kernel.py:477: The earth-frame acc low-pass ``f = t + m`` started at gravity: ``t`` straight up with the reference norm, no memory of corrections ``m``, and ``t``'s low-passed vertical at g. */
+/* src/rotorfusion/filters/kernel.py:480: The earth-frame acc low-pass ``f = t + m`` started at gravity: ``t`` straight up with the reference norm, no memory of corrections ``m``, and ``t``'s low-passed vertical at g. */
 static RF_INLINE void rf_k_restart_acc_lowpass(RF_REAL *RF_RESTRICT st)
 {
     {
@@ -252,30 +252,13 @@ static RF_INLINE void rf_k_restart_acc_lowpass(RF_REAL *RF_RESTRICT st)
     st[RF_S_AVL] = st[RF_S_GNORM];
 }
 
-/* src/rotorfusion/filters/kernel.py:725: Turn the hard-iron fit's gyro frame by this step's gyro rotor: ``G ← G ⊗ r`` (renormalised). */
-static RF_INLINE void rf_k_hard_iron_frame(RF_REAL *RF_RESTRICT st, RF_REAL rw, RF_REAL rx, RF_REAL ry, RF_REAL rz)
-{
-    RF_REAL gw = 0;
-    RF_REAL gx = 0;
-    RF_REAL gy = 0;
-    RF_REAL gz = 0;
-    RF_REAL s = 0;
-    rf_k_qmul(st[RF_S_HGW], st[RF_S_HGX], st[RF_S_HGY], st[RF_S_HGZ], rw, rx, ry, rz, &gw, &gx, &gy, &gz);
-    s = (RF_ONE_HALF - (RF_HALF * ((((gw * gw) + (gx * gx)) + (gy * gy)) + (gz * gz))));
-    st[RF_S_HGW] = (gw * s);
-    st[RF_S_HGX] = (gx * s);
-    st[RF_S_HGY] = (gy * s);
-    st[RF_S_HGZ] = (gz * s);
-    st[RF_S_HTURN] += (RF_TWO * RF_SQRT((((rx * rx) + (ry * ry)) + (rz * rz))));
-}
-
-/* src/rotorfusion/filters/kernel.py:273: Whether ``|x|, |y|, |z|`` are all below ``full_scale``, in one test that is sufficient. */
+/* src/rotorfusion/filters/kernel.py:276: Whether ``|x|, |y|, |z|`` are all below ``full_scale``, in one test that is sufficient. */
 static RF_INLINE int rf_k_below_scale(RF_REAL x, RF_REAL y, RF_REAL z, RF_REAL full_scale)
 {
     return ((((x * x) + (y * y)) + (z * z)) < (full_scale * full_scale));
 }
 
-/* src/rotorfusion/filters/kernel.py:439: Scale the bias estimate back to the largest magnitude allowed. */
+/* src/rotorfusion/filters/kernel.py:442: Scale the bias estimate back to the largest magnitude allowed. */
 static RF_INLINE void rf_k_clip_bias(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf)
 {
     RF_REAL b2 = 0;
@@ -434,7 +417,7 @@ static RF_INLINE void rf_k_dcm_nwu(RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL m
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:734: Forget the field M of the hard-iron fit (keep h): after a gap G no longer matches it. */
+/* src/rotorfusion/filters/kernel.py:744: Forget the field M of the hard-iron fit (keep h): after a gap G no longer matches it. */
 static RF_INLINE void rf_k_hard_iron_restart(RF_REAL *RF_RESTRICT st)
 {
     st[(RF_S_HP + 3)] = st[(RF_S_HP + 4)] = st[(RF_S_HP + 5)] = RF_ZERO;
@@ -452,7 +435,7 @@ static RF_INLINE void rf_k_hard_iron_restart(RF_REAL *RF_RESTRICT st)
     st[RF_S_HMZ] = RF_ZERO;
 }
 
-/* src/rotorfusion/filters/kernel.py:310: NWU north (x axis) in sensor coordinates: the first row of the rotation matrix of q. */
+/* src/rotorfusion/filters/kernel.py:313: NWU north (x axis) in sensor coordinates: the first row of the rotation matrix of q. */
 static RF_INLINE void rf_k_north_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_REAL qz, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
 {
     *rf_out0 = (RF_ONE - (((qy * qy) + (qz * qz)) * RF_TWO));
@@ -461,7 +444,16 @@ static RF_INLINE void rf_k_north_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, R
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:330: NWU up (z axis) in sensor coordinates: the last row of the rotation matrix of q. */
+/* src/rotorfusion/filters/kernel.py:323: NWU west (y axis) in sensor coordinates: the second row of the rotation matrix of q. */
+static RF_INLINE void rf_k_west_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_REAL qz, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
+{
+    *rf_out0 = (((qx * qy) + (qw * qz)) * RF_TWO);
+    *rf_out1 = (RF_ONE - (((qx * qx) + (qz * qz)) * RF_TWO));
+    *rf_out2 = (((qy * qz) - (qw * qx)) * RF_TWO);
+    return;
+}
+
+/* src/rotorfusion/filters/kernel.py:333: NWU up (z axis) in sensor coordinates: the last row of the rotation matrix of q. */
 static RF_INLINE void rf_k_up_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_REAL qz, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
 {
     *rf_out0 = (((qx * qz) - (qw * qy)) * RF_TWO);
@@ -470,7 +462,7 @@ static RF_INLINE void rf_k_up_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_R
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:355: The shortest arc ``c = (w, x, y, 0)`` from the NWU vector ``(en, ew, eu)`` of norm ``fn`` to up, ``(fn + eu, ew, −en, 0) / √(2 fn (fn + eu))``, and whether it exists (a vector, not pointing down); the identity when it does not. */
+/* src/rotorfusion/filters/kernel.py:358: The shortest arc ``c = (w, x, y, 0)`` from the NWU vector ``(en, ew, eu)`` of norm ``fn`` to up, ``(fn + eu, ew, −en, 0) / √(2 fn (fn + eu))``, and whether it exists (a vector, not pointing down); the identity when it does not. */
 static RF_INLINE void rf_k_up_arc(RF_REAL en, RF_REAL ew, RF_REAL eu, RF_REAL fn, int isqrt, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2, int *rf_out3)
 {
     RF_REAL cw = 0;
@@ -500,7 +492,7 @@ static RF_INLINE void rf_k_up_arc(RF_REAL en, RF_REAL ew, RF_REAL eu, RF_REAL fn
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:672: The weight of a correction during start-up: ``max(k, 1/n)`` at its n-th use, so that the first estimate is the mean of the first measurements; then ``k`` for ever. */
+/* src/rotorfusion/filters/kernel.py:675: The weight of a correction during start-up: ``max(k, 1/n)`` at its n-th use, so that the first estimate is the mean of the first measurements; then ``k`` for ever. */
 static RF_INLINE RF_REAL rf_k_startup_weight(RF_REAL *RF_RESTRICT st, int index, RF_REAL k)
 {
     RF_REAL n = 0;
@@ -514,16 +506,40 @@ static RF_INLINE RF_REAL rf_k_startup_weight(RF_REAL *RF_RESTRICT st, int index,
     return ((n > k) ? n : k);
 }
 
-/* src/rotorfusion/filters/kernel.py:320: NWU west (y axis) in sensor coordinates: the second row of the rotation matrix of q. */
-static RF_INLINE void rf_k_west_in_sensor(RF_REAL qw, RF_REAL qx, RF_REAL qy, RF_REAL qz, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
+/* src/rotorfusion/filters/kernel.py:728: Turn the hard-iron fit's gyro frame by the gyro's rotation since the corrections last ran: ``G ← G ⊗ r`` (renormalised), ``r = l* ⊗ p`` with ``l`` the attitude they left (``st[S_HL*]``) and ``p`` the prediction now: in between the state only follows the gyro, so ``r`` is the product of the steps' gyro rotors. Nothing while ``l`` is not known (0). */
+static RF_INLINE void rf_k_hard_iron_frame(RF_REAL *RF_RESTRICT st, RF_REAL pw, RF_REAL px, RF_REAL py, RF_REAL pz)
 {
-    *rf_out0 = (((qx * qy) + (qw * qz)) * RF_TWO);
-    *rf_out1 = (RF_ONE - (((qx * qx) + (qz * qz)) * RF_TWO));
-    *rf_out2 = (((qy * qz) - (qw * qx)) * RF_TWO);
-    return;
+    RF_REAL lw = 0;
+    RF_REAL lx = 0;
+    RF_REAL ly = 0;
+    RF_REAL lz = 0;
+    RF_REAL rw = 0;
+    RF_REAL rx = 0;
+    RF_REAL ry = 0;
+    RF_REAL rz = 0;
+    RF_REAL gw = 0;
+    RF_REAL gx = 0;
+    RF_REAL gy = 0;
+    RF_REAL gz = 0;
+    RF_REAL s = 0;
+    lw = st[RF_S_HLW];
+    lx = st[RF_S_HLX];
+    ly = st[RF_S_HLY];
+    lz = st[RF_S_HLZ];
+    if (((((lw * lw) + (lx * lx)) + (ly * ly)) + (lz * lz)) < RF_HALF) {
+        return;
+    }
+    rf_k_qmul(lw, (-lx), (-ly), (-lz), pw, px, py, pz, &rw, &rx, &ry, &rz);
+    rf_k_qmul(st[RF_S_HGW], st[RF_S_HGX], st[RF_S_HGY], st[RF_S_HGZ], rw, rx, ry, rz, &gw, &gx, &gy, &gz);
+    s = (RF_ONE_HALF - (RF_HALF * ((((gw * gw) + (gx * gx)) + (gy * gy)) + (gz * gz))));
+    st[RF_S_HGW] = (gw * s);
+    st[RF_S_HGX] = (gx * s);
+    st[RF_S_HGY] = (gy * s);
+    st[RF_S_HGZ] = (gz * s);
+    st[RF_S_HTURN] += (RF_TWO * RF_SQRT((((rx * rx) + (ry * ry)) + (rz * rz))));
 }
 
-/* src/rotorfusion/filters/kernel.py:749: One scalar reading ``y = φ·θ`` into the hard-iron fit (unit weight); returns its residual. */
+/* src/rotorfusion/filters/kernel.py:759: One scalar reading ``y = φ·θ`` into the hard-iron fit (unit weight); returns its residual. */
 static RF_INLINE RF_REAL rf_k_rls_axis(RF_REAL *RF_RESTRICT st, int j, int p0, int p1, int p2, int p3, int p4, int p5, RF_REAL f3, RF_REAL f4, RF_REAL f5, RF_REAL y)
 {
     RF_REAL k0 = 0;
@@ -588,10 +604,9 @@ static RF_INLINE RF_REAL rf_k_rls_axis(RF_REAL *RF_RESTRICT st, int j, int p0, i
     return err;
 }
 
-/* src/rotorfusion/filters/kernel.py:808: Update the hard-iron fit with one field sample; returns the field to use, µT. */
-static RF_INLINE void rf_k_hard_iron(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL mx, RF_REAL my, RF_REAL mz, RF_REAL dt, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
+/* src/rotorfusion/filters/kernel.py:818: Update the hard-iron fit with one field sample, µT (the estimate applied: ``st[S_HOK]``). */
+static RF_INLINE void rf_k_hard_iron(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL mx, RF_REAL my, RF_REAL mz, RF_REAL dt)
 {
-    RF_REAL s0 = 0;
     RF_REAL sc = 0;
     RF_REAL x = 0;
     RF_REAL y = 0;
@@ -645,38 +660,10 @@ static RF_INLINE void rf_k_hard_iron(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_
         }
         st[RF_S_HMR] = RF_ONE;
         st[RF_S_HGW] = RF_ONE;
-        {
-            const RF_REAL rf_t0 = mx;
-            const RF_REAL rf_t1 = my;
-            const RF_REAL rf_t2 = mz;
-            *rf_out0 = rf_t0;
-            *rf_out1 = rf_t1;
-            *rf_out2 = rf_t2;
-        }
         return;
     }
     st[RF_S_HDT] += dt;
     if ((st[RF_S_HDT] + (RF_HALF * dt)) < RF_HARD_IRON_PERIOD) {
-        if (st[RF_S_HOK] == RF_ZERO) {
-            {
-                const RF_REAL rf_t0 = mx;
-                const RF_REAL rf_t1 = my;
-                const RF_REAL rf_t2 = mz;
-                *rf_out0 = rf_t0;
-                *rf_out1 = rf_t1;
-                *rf_out2 = rf_t2;
-            }
-            return;
-        }
-        s0 = st[RF_S_HS];
-        {
-            const RF_REAL rf_t0 = (mx - (st[RF_S_HX] * s0));
-            const RF_REAL rf_t1 = (my - (st[RF_S_HY] * s0));
-            const RF_REAL rf_t2 = (mz - (st[RF_S_HZ] * s0));
-            *rf_out0 = rf_t0;
-            *rf_out1 = rf_t1;
-            *rf_out2 = rf_t2;
-        }
         return;
     }
     sc = (RF_ONE / st[RF_S_HS]);
@@ -684,14 +671,6 @@ static RF_INLINE void rf_k_hard_iron(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_
     y = (my * sc);
     z = (mz * sc);
     if (!(isfinite(x) && isfinite(y) && isfinite(z))) {
-        {
-            const RF_REAL rf_t0 = mx;
-            const RF_REAL rf_t1 = my;
-            const RF_REAL rf_t2 = mz;
-            *rf_out0 = rf_t0;
-            *rf_out1 = rf_t1;
-            *rf_out2 = rf_t2;
-        }
         return;
     }
     dth = st[RF_S_HDT];
@@ -790,30 +769,9 @@ static RF_INLINE void rf_k_hard_iron(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_
         st[RF_S_MREJ_T] = RF_ZERO;
         st[RF_S_NH] = RF_ONE;
     }
-    if (use == RF_ZERO) {
-        {
-            const RF_REAL rf_t0 = mx;
-            const RF_REAL rf_t1 = my;
-            const RF_REAL rf_t2 = mz;
-            *rf_out0 = rf_t0;
-            *rf_out1 = rf_t1;
-            *rf_out2 = rf_t2;
-        }
-        return;
-    }
-    s0 = st[RF_S_HS];
-    {
-        const RF_REAL rf_t0 = (mx - (hx * s0));
-        const RF_REAL rf_t1 = (my - (hy * s0));
-        const RF_REAL rf_t2 = (mz - (hz * s0));
-        *rf_out0 = rf_t0;
-        *rf_out1 = rf_t1;
-        *rf_out2 = rf_t2;
-    }
-    return;
 }
 
-/* src/rotorfusion/filters/kernel.py:340: ``1 − |deviation| / tolerance`` clipped to [0, 1], from ``1 / tolerance`` (a ``C_*_ITOL`` coefficient): always 1 for a finite deviation when that is 0 (no gate). */
+/* src/rotorfusion/filters/kernel.py:343: ``1 − |deviation| / tolerance`` clipped to [0, 1], from ``1 / tolerance`` (a ``C_*_ITOL`` coefficient): always 1 for a finite deviation when that is 0 (no gate). */
 static RF_INLINE RF_REAL rf_k_gate(RF_REAL deviation, RF_REAL inverse_tolerance)
 {
     RF_REAL g = 0;
@@ -821,7 +779,7 @@ static RF_INLINE RF_REAL rf_k_gate(RF_REAL deviation, RF_REAL inverse_tolerance)
     return ((g > RF_ZERO) ? g : RF_ZERO);
 }
 
-/* src/rotorfusion/filters/kernel.py:684: The heading gate from the field's norm ``mn`` and dip sine ``dip``, in [0, 1]. */
+/* src/rotorfusion/filters/kernel.py:687: The heading gate from the field's norm ``mn`` and dip sine ``dip``, in [0, 1]. */
 static RF_INLINE RF_REAL rf_k_mag_gate(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL mn, RF_REAL dip, RF_REAL dt)
 {
     RF_REAL tol_n = 0;
@@ -884,7 +842,7 @@ static RF_INLINE RF_REAL rf_k_mag_gate(RF_REAL *RF_RESTRICT st, const RF_REAL *R
     return g;
 }
 
-/* src/rotorfusion/filters/kernel.py:378: The turn ``d = (w, 0, 0, z)`` about NWU up that takes the field's horizontal part ``(hn, hw)`` (north and west, seen from the prediction ``p``) to north, and whether it exists. */
+/* src/rotorfusion/filters/kernel.py:381: The turn ``d = (w, 0, 0, z)`` about NWU up that takes the field's horizontal part ``(hn, hw)`` (north and west, seen from the prediction ``p``) to north, and whether it exists. */
 static RF_INLINE void rf_k_heading_arc(RF_REAL hn, RF_REAL hw, RF_REAL m2, int isqrt, RF_REAL *rf_out0, RF_REAL *rf_out1, int *rf_out2)
 {
     RF_REAL h2 = 0;
@@ -930,7 +888,7 @@ static RF_INLINE void rf_k_heading_arc(RF_REAL hn, RF_REAL hw, RF_REAL m2, int i
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:451: The integral gain of the bias estimate in motion, 1/s². */
+/* src/rotorfusion/filters/kernel.py:454: The integral gain of the bias estimate in motion, 1/s². */
 static RF_INLINE RF_REAL rf_k_bias_gain(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL dt)
 {
     RF_REAL n = 0;
@@ -953,12 +911,15 @@ static RF_INLINE RF_REAL rf_k_bias_gain(RF_REAL *RF_RESTRICT st, const RF_REAL *
     return (RF_ONE / n);
 }
 
-/* src/rotorfusion/filters/kernel.py:948: Separate, gated inclination and heading corrections: a three-way stateful blend. */
+/* src/rotorfusion/filters/kernel.py:951: Separate, gated inclination and heading corrections: a three-way stateful blend. */
 static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL pw, RF_REAL px, RF_REAL py, RF_REAL pz, RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL mx, RF_REAL my, RF_REAL mz, int acc_ok, int acc_feed, int mag_ok, RF_REAL dt, RF_REAL k, RF_REAL kh, int isqrt, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2, RF_REAL *rf_out3)
 {
     RF_REAL vx = 0;
     RF_REAL vy = 0;
     RF_REAL vz = 0;
+    RF_REAL wx = 0;
+    RF_REAL wy = 0;
+    RF_REAL wz = 0;
     RF_REAL ux = 0;
     RF_REAL uy = 0;
     RF_REAL uz = 0;
@@ -966,10 +927,12 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
     RF_REAL tc = 0;
     RF_REAL ki = 0;
     int starting = 0;
-    RF_REAL wx = 0;
-    RF_REAL wy = 0;
-    RF_REAL wz = 0;
     RF_REAL ka = 0;
+    int field = 0;
+    RF_REAL cmx = 0;
+    RF_REAL cmy = 0;
+    RF_REAL cmz = 0;
+    RF_REAL s0 = 0;
     RF_REAL an = 0;
     RF_REAL en = 0;
     RF_REAL ew = 0;
@@ -978,6 +941,9 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
     RF_REAL fy = 0;
     RF_REAL fz = 0;
     RF_REAL fn = 0;
+    RF_REAL fen = 0;
+    RF_REAL few = 0;
+    RF_REAL feu = 0;
     RF_REAL gi = 0;
     RF_REAL fi = 0;
     RF_REAL h2 = 0;
@@ -998,6 +964,10 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
     RF_REAL fy_lp = 0;
     RF_REAL fz_lp = 0;
     RF_REAL gh = 0;
+    RF_REAL ik = 0;
+    RF_REAL hn = 0;
+    RF_REAL hw = 0;
+    RF_REAL hu = 0;
     RF_REAL m2 = 0;
     RF_REAL mn = 0;
     RF_REAL dip = 0;
@@ -1031,6 +1001,7 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
     RF_REAL rf_unused = 0;
     (void)rf_unused;
     rf_k_north_in_sensor(pw, px, py, pz, &vx, &vy, &vz);
+    rf_k_west_in_sensor(pw, px, py, pz, &wx, &wy, &wz);
     rf_k_up_in_sensor(pw, px, py, pz, &ux, &uy, &uz);
     st[RF_S_CDT] += dt;
     st[RF_S_CKI] += (k * (RF_ONE - st[RF_S_CKI]));
@@ -1047,7 +1018,6 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
     }
     starting = (RF_SWITCH_ACC_LP(cf) && (ki > k));
     if (RF_SWITCH_ACC_LP(cf)) {
-        rf_k_west_in_sensor(pw, px, py, pz, &wx, &wy, &wz);
         if (acc_feed) {
             ka = (dt * cf[RF_C_ACC_LP]);
             if (starting && (ki > ka)) {
@@ -1061,8 +1031,24 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
             st[RF_S_AMZ] -= (ka * st[RF_S_AMZ]);
         }
     }
+    field = (mag_ok && acc_ok);
+    if (field) {
+        cmx = mx;
+        cmy = my;
+        cmz = mz;
+        if (RF_SWITCH_HARD(cf) && (st[RF_S_HOK] != RF_ZERO)) {
+            s0 = st[RF_S_HS];
+            cmx = (mx - (st[RF_S_HX] * s0));
+            cmy = (my - (st[RF_S_HY] * s0));
+            cmz = (mz - (st[RF_S_HZ] * s0));
+        }
+        st[RF_S_MEN] += (((vx * cmx) + (vy * cmy)) + (vz * cmz));
+        st[RF_S_MEW] += (((wx * cmx) + (wy * cmy)) + (wz * cmz));
+        st[RF_S_MEU] += (((ux * cmx) + (uy * cmy)) + (uz * cmz));
+        st[RF_S_MEK] += RF_ONE;
+    }
     if (!correct) {
-        if (!(mag_ok && acc_ok)) {
+        if (!field) {
             st[RF_S_GATE_H] = (-RF_ONE);
         }
         {
@@ -1086,6 +1072,9 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
         fy = (((vy * en) + (wy * ew)) + (uy * eu));
         fz = (((vz * en) + (wz * ew)) + (uz * eu));
         fn = RF_SQRT((((en * en) + (ew * ew)) + (eu * eu)));
+        fen = en;
+        few = ew;
+        feu = eu;
         if (st[RF_S_NI] > RF_ZERO) {
             st[RF_S_GNORM] = fn;
         }
@@ -1108,10 +1097,12 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
         fz = az;
         fn = an;
         gi = (acc_ok ? rf_k_gate((an - st[RF_S_GNORM]), cf[RF_C_ACC_ITOL]) : RF_ZERO);
-        rf_k_west_in_sensor(pw, px, py, pz, &wx, &wy, &wz);
         en = (((vx * ax) + (vy * ay)) + (vz * az));
         ew = (((wx * ax) + (wy * ay)) + (wz * az));
         eu = (((ux * ax) + (uy * ay)) + (uz * az));
+        fen = en;
+        few = ew;
+        feu = eu;
         fi = fn;
     }
     rf_k_up_arc(en, ew, eu, fi, isqrt, &cw, &cx, &cy, &ok);
@@ -1142,21 +1133,28 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
     fy_lp = fy;
     fz_lp = fz;
     gh = (-RF_ONE);
-    if (mag_ok && RF_SWITCH_HARD(cf)) {
-        rf_k_hard_iron(st, cf, mx, my, mz, tc, &mx, &my, &mz);
+    if (RF_SWITCH_HARD(cf) && (st[RF_S_HS] != RF_ZERO)) {
+        rf_k_hard_iron_frame(st, pw, px, py, pz);
     }
-    if (mag_ok && acc_ok) {
-        m2 = (((mx * mx) + (my * my)) + (mz * mz));
+    if (mag_ok && RF_SWITCH_HARD(cf)) {
+        rf_k_hard_iron(st, cf, mx, my, mz, tc);
+    }
+    if ((st[RF_S_MEK] > RF_ZERO) && acc_ok) {
+        ik = (RF_ONE / st[RF_S_MEK]);
+        hn = (st[RF_S_MEN] * ik);
+        hw = (st[RF_S_MEW] * ik);
+        hu = (st[RF_S_MEU] * ik);
+        m2 = (((hn * hn) + (hw * hw)) + (hu * hu));
         mn = RF_SQRT(m2);
         if (mn > RF_ZERO) {
-            dip = ((((fx * mx) + (fy * my)) + (fz * mz)) / (fn * mn));
+            dip = ((((fen * hn) + (few * hw)) + (feu * hu)) / (fn * mn));
             ga = rf_k_gate((an - st[RF_S_GNORM]), cf[RF_C_ACC_ITOL]);
             if (ga < RF_HEADING_ACC_FLOOR) {
                 ga = RF_HEADING_ACC_FLOOR;
             }
             gm = rf_k_mag_gate(st, cf, mn, dip, tc);
             gh = (ga * gm);
-            rf_k_heading_arc((((vx * mx) + (vy * my)) + (vz * mz)), (((wx * mx) + (wy * my)) + (wz * mz)), m2, isqrt, &dw, &dz, &okh);
+            rf_k_heading_arc(hn, hw, m2, isqrt, &dw, &dz, &okh);
             if (okh) {
                 wh = (gh * kh);
                 if ((gm > RF_HALF) && (st[RF_S_NH] > RF_ZERO)) {
@@ -1257,8 +1255,15 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
         st[RF_S_BZ] -= (kb * ez);
         rf_k_clip_bias(st, cf);
     }
+    st[RF_S_MEN] = st[RF_S_MEW] = st[RF_S_MEU] = st[RF_S_MEK] = RF_ZERO;
+    if (RF_SWITCH_HARD(cf)) {
+        st[RF_S_HLW] = qw;
+        st[RF_S_HLX] = qx;
+        st[RF_S_HLY] = qy;
+        st[RF_S_HLZ] = qz;
+    }
     st[RF_S_GATE_I] = gi;
-    st[RF_S_GATE_H] = gh;
+    st[RF_S_GATE_H] = (field ? gh : (-RF_ONE));
     {
         const RF_REAL rf_t0 = qw;
         const RF_REAL rf_t1 = qx;
@@ -1295,7 +1300,7 @@ static RF_INLINE void rf_k_stateful_scalar(RF_REAL w, RF_REAL x, RF_REAL y, RF_R
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:348: Vector part of p* ⊗ s: half the small rotation from p to s, in sensor coordinates. */
+/* src/rotorfusion/filters/kernel.py:351: Vector part of p* ⊗ s: half the small rotation from p to s, in sensor coordinates. */
 static RF_INLINE void rf_k_error_vector(RF_REAL pw, RF_REAL px, RF_REAL py, RF_REAL pz, RF_REAL sw, RF_REAL sx, RF_REAL sy, RF_REAL sz, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2)
 {
     RF_REAL ex = 0;
@@ -1310,7 +1315,7 @@ static RF_INLINE void rf_k_error_vector(RF_REAL pw, RF_REAL px, RF_REAL py, RF_R
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:486: Advance the state ``st`` (in place) by one sample; returns the sample's flags. */
+/* src/rotorfusion/filters/kernel.py:489: Advance the state ``st`` (in place) by one sample; returns the sample's flags. */
 static RF_INLINE int rf_k_step(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL gx, RF_REAL gy, RF_REAL gz, RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL mx, RF_REAL my, RF_REAL mz, RF_REAL dt, RF_REAL k, RF_REAL kh)
 {
     int flags = 0;
@@ -1386,9 +1391,6 @@ static RF_INLINE int rf_k_step(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRI
     if (init) {
         rf_k_gyro_rotor(hx, hy, hz, RF_ROTOR_OF(cf), &rw, &rx, &ry, &rz);
         rf_k_qmul(qw, qx, qy, qz, rw, rx, ry, rz, &qw, &qx, &qy, &qz);
-        if (RF_SWITCH_HARD(cf) && (st[RF_S_HS] != RF_ZERO)) {
-            rf_k_hard_iron_frame(st, rw, rx, ry, rz);
-        }
     }
     na = (((ax * ax) + (ay * ay)) + (az * az));
     g2 = (st[RF_S_GNORM] * st[RF_S_GNORM]);
@@ -1518,6 +1520,8 @@ static RF_INLINE int rf_k_step(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRI
         if (split) {
             st[RF_S_NI] = RF_ONE;
             st[RF_S_NH] = RF_ONE;
+            st[RF_S_MEN] = st[RF_S_MEW] = st[RF_S_MEU] = st[RF_S_MEK] = RF_ZERO;
+            st[RF_S_HLW] = st[RF_S_HLX] = st[RF_S_HLY] = st[RF_S_HLZ] = RF_ZERO;
         }
         if (mag_ok && (st[RF_S_MREF] == RF_ZERO)) {
             st[RF_S_MNORM] = RF_SQRT((((mx * mx) + (my * my)) + (mz * mz)));
@@ -1567,7 +1571,7 @@ static RF_INLINE int rf_k_step(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRI
     return flags;
 }
 
-/* src/rotorfusion/filters/kernel.py:1196: out_q[i] = (NWU → frame) ⊗ q, or NaN before initialisation. */
+/* src/rotorfusion/filters/kernel.py:1220: out_q[i] = (NWU → frame) ⊗ q, or NaN before initialisation. */
 static RF_INLINE void rf_k_write_output(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, int flags, RF_REAL *RF_RESTRICT out_q, int i)
 {
     RF_REAL qw = 0;

@@ -433,12 +433,15 @@ def test_gap_s_edge_a_step_longer_than_gap_s_reinitialises(step, gap):
 
 def test_magnetic_reference_does_not_follow_a_disturbance():
     """A field 1.3 times stronger for 10 s closes the heading gate (mag_norm_tol = 0.1); the
-    reference stays where it was, so the gate is fully open again as soon as the field is back."""
+    reference stays where it was, so the gate is fully open again as soon as the field is back
+    (the heading reads the mean field of each correction period, 0.02 s: the first period that
+    holds only the field that is back opens it)."""
     g, a, m, _ = still(3000)
     m[1000:2000] *= 1.3
     res = rf.fuse(g, a, m, rate=100.0, params=rf.FilterParams(mag_norm_tol=0.1, dip_tol=0.1))
-    np.testing.assert_allclose(res.gate[1000:2000, 1], 0.0, atol=1e-12)
-    np.testing.assert_allclose(res.gate[2000:, 1], 1.0, atol=1e-9)
+    period = round(K.CORRECTION_PERIOD * 100.0)
+    np.testing.assert_allclose(res.gate[1000 + period:2000, 1], 0.0, atol=1e-12)
+    np.testing.assert_allclose(res.gate[2000 + 2 * period:, 1], 1.0, atol=1e-9)
 
 
 def _qmul(a, b):
@@ -534,3 +537,21 @@ def test_each_sample_without_a_field_is_flagged_between_the_corrections():
         others = np.arange(600) != i
         assert not (res.flags[others] & K.FLAG_MAG_INVALID).any(), i
         assert angle_deg(res.quat, ref.quat).max() < 1e-3, i
+
+
+def test_heading_noise_is_that_of_a_correction_every_sample():
+    """The heading corrections run once per 0.02 s but read the mean of every field since their
+    last run (summed in the frame of the prediction), so a still sensor's heading noise is that
+    of a first-order filter fed every sample: ``σ_h·√(k/(2 − k))`` with ``σ_h = σ / |horizontal
+    field|`` per sample and ``k = 1 − exp(−dt/τ_heading)``. (One sample per run would give
+    √6 ≈ 2.4 times that at 286 Hz.)"""
+    rate, sigma = 2000 / 7, 0.05  # µT per axis: small, so that the gates stay near 1
+    gyr, acc, mag, _ = still(int(300 * rate))
+    mag = mag + np.random.default_rng(3).normal(0.0, sigma, mag.shape)
+    res = rf.fuse(gyr, acc, mag, rate=rate)
+    yaw = Rotation.from_quat(res.quat[int(60 * rate):], scalar_first=True).as_rotvec()[:, 2]
+    tau_h = rf.FilterParams().tau_heading
+    k = 1.0 - math.exp(-1.0 / (rate * tau_h))
+    horizontal = FIELD * math.cos(math.radians(60.0))  # (helpers' dip)
+    want = sigma / horizontal * math.sqrt(k / (2.0 - k))
+    assert np.std(yaw) == pytest.approx(want, rel=0.25)

@@ -62,7 +62,10 @@ S_AMX, S_AMY, S_AMZ = 81, 82, 83  # m, the corrections' memory of the acc low-pa
 S_AVL = 84  # the vertical of t low-passed over tau, m/s²: the gravity the corrections turn
 S_CDT = 85  # the time since the corrections last ran (split corrections), s
 S_CKI, S_CKH = 86, 87  # the inclination and heading weights gathered since then, 1 − Π(1 − k)
-NSTATE = 88
+S_MEN, S_MEW, S_MEU = 88, 89, 90  # the usable fields since then, summed in the frame of p, µT
+S_MEK = 91  # their number
+S_HLW, S_HLX, S_HLY, S_HLZ = 92, 93, 94, 95  # the attitude the corrections last left (0: none yet)
+NSTATE = 96
 
 #: After this long implausible, the current acc (mag) norm becomes the reference, s: a first
 #: sample that was a glitch cannot lock the corrections out for ever.
@@ -519,8 +522,6 @@ def step(st, cf, gx, gy, gz, ax, ay, az, mx, my, mz, dt, k, kh):  # type: ignore
         rw, rx, ry, rz = gyro_rotor(hx, hy, hz, rotor_of(cf))
         # 2. prediction p = q ⊗ q_ω: body-frame rates act on the right (eq. (14) corrected)
         qw, qx, qy, qz = _scalar.qmul(qw, qx, qy, qz, rw, rx, ry, rz)
-        if switch(cf, C_HARD) and st[S_HS] != ZERO:
-            hard_iron_frame(st, rw, rx, ry, rz)
     na = ax * ax + ay * ay + az * az
     g2 = st[S_GNORM] * st[S_GNORM]
     # plausible against the reference norm (below) implies finite, not zero and plausible for
@@ -625,6 +626,8 @@ def step(st, cf, gx, gy, gz, ax, ay, az, mx, my, mz, dt, k, kh):  # type: ignore
         if split:  # the corrections start as the mean of the first samples
             st[S_NI] = ONE
             st[S_NH] = ONE
+            st[S_MEN] = st[S_MEW] = st[S_MEU] = st[S_MEK] = ZERO  # (fields of another frame)
+            st[S_HLW] = st[S_HLX] = st[S_HLY] = st[S_HLZ] = ZERO
         if mag_ok and st[S_MREF] == ZERO:
             st[S_MNORM] = np.sqrt(mx * mx + my * my + mz * mz)
             st[S_MDIP] = (ax * mx + ay * my + az * mz) / (st[S_GNORM] * st[S_MNORM])
@@ -722,8 +725,15 @@ def mag_gate(st, cf, mn, dip, dt):  # type: ignore[no-untyped-def]
 
 
 @kernel
-def hard_iron_frame(st, rw, rx, ry, rz):  # type: ignore[no-untyped-def]
-    """Turn the hard-iron fit's gyro frame by this step's gyro rotor: ``G ← G ⊗ r`` (renormalised)."""
+def hard_iron_frame(st, pw, px, py, pz):  # type: ignore[no-untyped-def]
+    """Turn the hard-iron fit's gyro frame by the gyro's rotation since the corrections last ran:
+    ``G ← G ⊗ r`` (renormalised), ``r = l* ⊗ p`` with ``l`` the attitude they left (``st[S_HL*]``)
+    and ``p`` the prediction now: in between the state only follows the gyro, so ``r`` is the
+    product of the steps' gyro rotors. Nothing while ``l`` is not known (0)."""
+    lw, lx, ly, lz = st[S_HLW], st[S_HLX], st[S_HLY], st[S_HLZ]
+    if lw * lw + lx * lx + ly * ly + lz * lz < HALF:
+        return
+    rw, rx, ry, rz = _scalar.qmul(lw, -lx, -ly, -lz, pw, px, py, pz)
     gw, gx, gy, gz = _scalar.qmul(st[S_HGW], st[S_HGX], st[S_HGY], st[S_HGZ], rw, rx, ry, rz)
     s = ONE_HALF - HALF * (gw * gw + gx * gx + gy * gy + gz * gz)  # one Newton step from 1
     st[S_HGW], st[S_HGX], st[S_HGY], st[S_HGZ] = gw * s, gx * s, gy * s, gz * s
@@ -806,7 +816,7 @@ def rls_axis(st, j, p0, p1, p2, p3, p4, p5, f3, f4, f5, y):  # type: ignore[no-u
 
 @kernel
 def hard_iron(st, cf, mx, my, mz, dt):  # type: ignore[no-untyped-def]
-    """Update the hard-iron fit with one field sample; returns the field to use, µT.
+    """Update the hard-iron fit with one field sample, µT (the estimate applied: ``st[S_HOK]``).
 
     A hard iron ``h`` is fixed in the sensor; the earth field ``M`` is fixed in a frame that the
     gyro follows. With ``G`` the attitude the bias-corrected gyro alone integrates
@@ -834,20 +844,17 @@ def hard_iron(st, cf, mx, my, mz, dt):  # type: ignore[no-untyped-def]
         st[S_HMX], st[S_HMY], st[S_HMZ] = mx / st[S_HS], my / st[S_HS], mz / st[S_HS]
         st[S_HMR] = ONE
         st[S_HGW] = ONE
-        return mx, my, mz
+        return
     # the fit takes a reading every HARD_IRON_PERIOD: the hard iron is constant and the field
     # moves only as fast as the sensor turns, so more readings cost time and add little
     st[S_HDT] += dt
     if st[S_HDT] + HALF * dt < HARD_IRON_PERIOD:  # (at the sample nearest the period's end:
         # a sum of steps that should reach it exactly may fall an ulp short)
-        if st[S_HOK] == ZERO:
-            return mx, my, mz
-        s0 = st[S_HS]
-        return mx - st[S_HX] * s0, my - st[S_HY] * s0, mz - st[S_HZ] * s0
+        return
     sc = ONE / st[S_HS]
     x, y, z = mx * sc, my * sc, mz * sc
     if not (np.isfinite(x) and np.isfinite(y) and np.isfinite(z)):
-        return mx, my, mz
+        return
     dth = st[S_HDT]
     st[S_HDT] = ZERO
     if st[S_HMX] == ZERO and st[S_HMY] == ZERO and st[S_HMZ] == ZERO:  # after a restart
@@ -938,10 +945,6 @@ def hard_iron(st, cf, mx, my, mz, dt):  # type: ignore[no-untyped-def]
         st[S_MCN] = ZERO
         st[S_MREJ_T] = ZERO
         st[S_NH] = ONE
-    if use == ZERO:
-        return mx, my, mz
-    s0 = st[S_HS]
-    return mx - hx * s0, my - hy * s0, mz - hz * s0
 
 
 @kernel
@@ -970,6 +973,7 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
     # the rows of the rotation matrix of p: north, west and up of the prediction in the sensor
     # frame (computed once for the rotor references and the earth-frame low-pass)
     vx, vy, vz = north_in_sensor(pw, px, py, pz)
+    wx, wy, wz = west_in_sensor(pw, px, py, pz)
     ux, uy, uz = up_in_sensor(pw, px, py, pz)
     # the corrections run once per CORRECTION_PERIOD, with the weights of every sample since
     # they last ran; the low-pass takes every sample. During a start-up (the means of the first
@@ -993,7 +997,6 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
         # reading an accelerometer can give is averaged, not only the plausible ones: the mean
         # of a linear acceleration is zero only over all of it), and use the filtered vector,
         # seen from the predicted sensor attitude, for the inclination
-        wx, wy, wz = west_in_sensor(pw, px, py, pz)
         if acc_feed:
             ka = dt * cf[C_ACC_LP]
             if starting and ki > ka:  # the mean of the first readings (only then: afterwards
@@ -1004,8 +1007,22 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
             st[S_AMX] -= ka * st[S_AMX]  # (f = t + m is the one low-pass: m decays with it)
             st[S_AMY] -= ka * st[S_AMY]
             st[S_AMZ] -= ka * st[S_AMZ]
+    field = mag_ok and acc_ok  # a field the heading may use
+    if field:
+        # summed in the frame of p (its north, west and up components), where the field stands
+        # still between the corrections: their heading reads the mean of every usable field
+        # since they last ran, not one sample's noise (nor, where the sensor turns, a lagging
+        # mean of the readings). The hard-iron estimate is applied as it stands
+        cmx, cmy, cmz = mx, my, mz
+        if switch(cf, C_HARD) and st[S_HOK] != ZERO:
+            s0 = st[S_HS]
+            cmx, cmy, cmz = mx - st[S_HX] * s0, my - st[S_HY] * s0, mz - st[S_HZ] * s0
+        st[S_MEN] += vx * cmx + vy * cmy + vz * cmz
+        st[S_MEW] += wx * cmx + wy * cmy + wz * cmz
+        st[S_MEU] += ux * cmx + uy * cmy + uz * cmz
+        st[S_MEK] += ONE
     if not correct:  # only a sample without a usable field changes the heading gate (to none)
-        if not (mag_ok and acc_ok):
+        if not field:
             st[S_GATE_H] = -ONE
         return pw, px, py, pz
     an = np.sqrt(ax * ax + ay * ay + az * az)
@@ -1015,6 +1032,7 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
         fy = vy * en + wy * ew + uy * eu
         fz = vz * en + wz * ew + uz * eu
         fn = np.sqrt(en * en + ew * ew + eu * eu)
+        fen, few, feu = en, ew, eu  # (f in the frame of p, for the dip below)
         if st[S_NI] > ZERO:  # start-up: gravity is the norm of the mean, not of one sample
             st[S_GNORM] = fn
         gi = ONE
@@ -1035,10 +1053,10 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
     else:
         fx, fy, fz, fn = ax, ay, az, an
         gi = gate(an - st[S_GNORM], cf[C_ACC_ITOL]) if acc_ok else ZERO
-        wx, wy, wz = west_in_sensor(pw, px, py, pz)
         en = vx * ax + vy * ay + vz * az
         ew = wx * ax + wy * ay + wz * az
         eu = ux * ax + uy * ay + uz * az
+        fen, few, feu = en, ew, eu
         fi = fn
     cw, cx, cy, ok = up_arc(en, ew, eu, fi, isqrt)  # the inclination rotor c ⊗ p
     # During start-up (the first tau seconds) the inclination is set to the low-pass's (weight
@@ -1064,15 +1082,19 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
         gi = ZERO
     fx_lp, fy_lp, fz_lp = fx, fy, fz  # the low-passed acc in the sensor frame
     gh = -ONE  # "no heading rotor"
-    if mag_ok and switch(cf, C_HARD):
-        mx, my, mz = hard_iron(st, cf, mx, my, mz, tc)
-    if mag_ok and acc_ok:
-        m2 = mx * mx + my * my + mz * mz
+    if switch(cf, C_HARD) and st[S_HS] != ZERO:
+        hard_iron_frame(st, pw, px, py, pz)
+    if mag_ok and switch(cf, C_HARD):  # the fit reads this sample (once per HARD_IRON_PERIOD)
+        hard_iron(st, cf, mx, my, mz, tc)
+    if st[S_MEK] > ZERO and acc_ok:
+        ik = ONE / st[S_MEK]  # the mean field since the last run, in the frame of p
+        hn, hw, hu = st[S_MEN] * ik, st[S_MEW] * ik, st[S_MEU] * ik
+        m2 = hn * hn + hw * hw + hu * hu
         mn = np.sqrt(m2)
         if mn > ZERO:
             # the dip against the low-passed acc, seen from the prediction: linear accelerations
             # average out there, and an error of the predicted inclination does not enter
-            dip = (fx * mx + fy * my + fz * mz) / (fn * mn)
+            dip = (fen * hn + few * hw + feu * hu) / (fn * mn)
             # while the acc is far from g the predicted up may be off, and the heading rotor
             # with it (a tilt error δ turns the magnetic heading by about δ·tan(dip)): trust it
             # less, but never stop correcting the heading for long accelerations
@@ -1081,8 +1103,7 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
                 ga = HEADING_ACC_FLOOR
             gm = mag_gate(st, cf, mn, dip, tc)
             gh = ga * gm
-            dw, dz, okh = heading_arc(vx * mx + vy * my + vz * mz, wx * mx + wy * my + wz * mz,
-                                      m2, isqrt)
+            dw, dz, okh = heading_arc(hn, hw, m2, isqrt)
             if okh:
                 wh = gh * kh
                 if gm > HALF and st[S_NH] > ZERO:  # start-up: the mean of the fields gm accepts,
@@ -1187,8 +1208,11 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
         st[S_BY] -= kb * ey
         st[S_BZ] -= kb * ez
         clip_bias(st, cf)
+    st[S_MEN] = st[S_MEW] = st[S_MEU] = st[S_MEK] = ZERO
+    if switch(cf, C_HARD):  # (G turns from here at the next run; q is renormalised after)
+        st[S_HLW], st[S_HLX], st[S_HLY], st[S_HLZ] = qw, qx, qy, qz
     st[S_GATE_I] = gi
-    st[S_GATE_H] = gh
+    st[S_GATE_H] = gh if field else -ONE  # (this sample's flags: whether it had a usable field)
     return qw, qx, qy, qz
 
 
