@@ -566,20 +566,24 @@ def _targets(fl: dict[str, Any], fusion: float | None) -> list[str]:
                   "component below it), and only a sample that fails goes through them one by "
                   "one, with the same outcome. Fusion's own start-up (its first 3 s) is cheaper "
                   "than its steady state; see the start-up column."]
+    ins = fl["rotorfusion_default"]["instructions"]
+    lines += ["",
+              "The defaults' updates are not all alike. The gyro prediction, the acc's "
+              "earth-frame low-pass, rest detection and the sum of the fields run in every update "
+              f"({ins['min']:,} instructions at the least); the corrections (both arcs, the gates "
+              "and magnetic references, the bias in motion, the hard-iron fit's gyro frame) run "
+              "once per 20 ms (`kernel.CORRECTION_PERIOD`), here in every fifth or sixth update, "
+              "and the hard-iron fit takes a reading once per 100 ms with one of them "
+              f"({ins['max']:,} at the most). The mean is over one second of updates, so each part "
+              "runs in it as often as over a recording; a firmware's worst case is the maximum. "
+              "During a start-up (the inclination's first 2 s, the heading's first 4 s) the "
+              "corrections run in every update: the start-up column."]
     if default > 2 * fusion:
         lines += ["",
-                  "Not met (defaults): what is left is the kernel's arithmetic, not switch reads "
-                  "or checks. By function (not-inlined build, below; each figure includes its "
-                  f"call overhead): defaults {top('rotorfusion_default', 6)}; paper preset "
-                  f"{top('rotorfusion_paper', 5)}. The defaults' corrections are already one "
-                  "product (both arcs and the residuals formed from p's rows, no TRIAD), the "
-                  "hard-iron fit reads the field at 10 Hz and the bias in motion moves at 50 Hz "
-                  "from summed residuals; what remains is spread thinly over the features "
-                  "themselves (the earth-frame low-pass and its turn, the gates and magnetic "
-                  "references, rest detection, the bias residuals, the hard-iron frame), none of "
-                  "them over ~70 instructions. Reaching the target needs a cheaper default "
-                  "filter — fewer features — not tighter code. `python tools/mcu_lines.py NAME` "
-                  "(e.g. `rotorfusion_default`) gives a build's instructions by source line."]
+                  "Not met (defaults). By function (not-inlined build, below; each figure "
+                  f"includes its call overhead): defaults {top('rotorfusion_default', 6)}; paper "
+                  f"preset {top('rotorfusion_paper', 5)}. `python tools/mcu_lines.py NAME` (e.g. "
+                  "`rotorfusion_default`) gives a build's instructions by source line."]
     return lines
 
 
