@@ -16,11 +16,11 @@ For each filter (rotorfusion's defaults and paper preset from csrc/, Fusion's
    every output float with the host build of the same sources (:data:`HOST_FLAGS`) to the bit;
 3. counts the instructions of each update exactly: a second run with ``-singlestep -d
    exec,nochain`` logs one line per executed instruction into a named pipe, which
-   :class:`TraceCounter` counts as QEMU writes it (nothing is stored: the log of vqf's 1,530
-   updates is ~34 M lines, GBs), the lines between the markers ``marker_begin``/``marker_end``
+   :class:`TraceCounter` counts as QEMU writes it (nothing is stored: the log of vqf's 1,786
+   updates is ~40 M lines, GBs), the lines between the markers ``marker_begin``/``marker_end``
    around ``filt_update`` (the update call itself, the adapter's call and return included: a
    few instructions). The figure reported is the *steady state*: the :data:`COUNTED` updates
-   from update :data:`STEADY_FROM` on (5.25 s after a fresh start, for every filter alike: by
+   from update :data:`STEADY_FROM` on (5.25–6.25 s after a fresh start, for every filter alike: by
    then rotorfusion's defaults have ended their inclination and heading start-up means, at 2 s
    and 4 s, and taken their first magnetic reference, at 5 s; Fusion its 3-s initialisation
    ramp; vqf the averaged start of its low-pass filters, 3 s, and its first magnetic

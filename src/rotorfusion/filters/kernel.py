@@ -135,9 +135,11 @@ HARD_IRON_PERIOD = 0.1
 #: the gyro integrates every sample and the acc's earth-frame low-pass takes every sample, so
 #: nothing is aliased that the corrections read from it. The corrections act over time constants
 #: of seconds, and their weights are those of all the samples since they last ran (1 − Π(1 − k)),
-#: so their effect on the attitude does not depend on the rate; the bias in motion, the magnetic
-#: gates and the hard-iron fit run with them. At 286 Hz this is one sample in six, and the
-#: instructions of the other five are those of the prediction and the low-pass.
+#: so their effect on the attitude does not depend on the rate; the heading reads the mean of the
+#: fields since then (summed in the frame of the prediction), so its noise is that of a correction
+#: every sample. The bias in motion, the magnetic gates and the hard-iron fit run with them. At
+#: 286 Hz this is one sample in six; the other five run the prediction, the low-pass, rest
+#: detection and the sum of the fields.
 CORRECTION_PERIOD = 0.02
 
 #: Prior variance of the hard-iron fit's parameters, in units of the first field norm (squared).
