@@ -12,8 +12,8 @@
  * the bit between two machines, compile with -ffp-contract=off (GCC's default with -std=c99).
  *
  * Sizes: sizeof(rf_state) = RF_NSTATE * sizeof(RF_REAL), sizeof(rf_coef) = RF_NCOEF *
- * sizeof(RF_REAL); see RF_STATE_BYTES / RF_COEF_BYTES below (float: 384 B and 128 B;
- * double: 768 B and 256 B). rf_step uses no memory besides these and its stack.
+ * sizeof(RF_REAL); see RF_STATE_BYTES / RF_COEF_BYTES below (float: 388 B and 128 B;
+ * double: 776 B and 256 B). rf_step uses no memory besides these and its stack.
  *
  * Units: gyro rad/s, acc any unit (m/s^2 in the defaults' thresholds), mag any unit (uT),
  * time s; sensor frame in, orientation sensor-to-earth out, scalar first.
@@ -43,7 +43,7 @@ typedef float RF_REAL;
 #define RF_API
 #endif
 
-#define RF_NSTATE 96 /* entries of the state */
+#define RF_NSTATE 97 /* entries of the state */
 #define RF_NCOEF 32 /* entries of the coefficients */
 
 /* state entries (rf_state.s[RF_S_*]), as filters/kernel.py S_* */
@@ -116,6 +116,7 @@ enum {
     RF_S_HLX = 93,
     RF_S_HLY = 94,
     RF_S_HLZ = 95,
+    RF_S_HDUE = 96,
 };
 
 /* coefficient entries (rf_coef.c[RF_C_*]), as kernel.py C_* */
@@ -176,14 +177,14 @@ enum {
 
 /* layout of the Python streaming filter's buffer (rotorfusion.RotorFilter), kernel.py B_* */
 #define RF_B_STATE 0
-#define RF_B_CF_MAG 96
-#define RF_B_CF_NOMAG 128
-#define RF_B_DT 160
-#define RF_B_K 161
-#define RF_B_NOMAG 163
-#define RF_B_FLAGS 166
-#define RF_B_ROW 167
-#define RF_NBUF 168
+#define RF_B_CF_MAG 97
+#define RF_B_CF_NOMAG 129
+#define RF_B_DT 161
+#define RF_B_K 162
+#define RF_B_NOMAG 164
+#define RF_B_FLAGS 167
+#define RF_B_ROW 168
+#define RF_NBUF 169
 #define RF_BLOCK 256
 #define RF_UPDATE_FULL -4
 

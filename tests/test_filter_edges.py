@@ -555,3 +555,37 @@ def test_heading_noise_is_that_of_a_correction_every_sample():
     horizontal = FIELD * math.cos(math.radians(60.0))  # (helpers' dip)
     want = sigma / horizontal * math.sqrt(k / (2.0 - k))
     assert np.std(yaw) == pytest.approx(want, rel=0.25)
+
+
+@pytest.mark.parametrize(("rate", "between_runs"), [(2000 / 7, True), (50.0, False)])
+def test_hard_iron_reading_falls_between_two_runs_of_the_corrections(rate, between_runs):
+    """The hard-iron fit reads a field once per 0.1 s. At 286 Hz, once the start-up is over, the
+    reading falls in a sample between two runs of the corrections (so that no update does both:
+    the worst case of an update on a microcontroller); at 50 Hz, where the corrections run in
+    every sample, it falls in the run 0.02 s later."""
+    from rotorfusion import simulate as sim
+    from rotorfusion.conventions import Frame
+    from rotorfusion.filters import coefficients as CO
+    from rotorfusion.filters.engine import engine
+
+    if engine is None:
+        pytest.skip("the C engine was not built here")
+    s = sim.imu_from_trajectory(sim.hand_experiment(rate), rate)
+    params = rf.FilterParams()
+    cf = CO.coefficients(params, Frame.ENU, True)
+    dt = np.full(len(s.gyr), 1.0 / rate)
+    k = CO.measurement_weight(params, dt)
+    st = CO.initial_state(None, Frame.ENU)
+    reads, in_run = [], []
+    for i in range(len(dt)):
+        before = st[K.S_HDT]
+        engine.step(st, cf, s.gyr[i], s.acc[i], s.mag[i], dt[i], k[i, 0], k[i, 1])
+        if before > 0.0 and st[K.S_HDT] == 0.0:
+            reads.append(i)
+            in_run.append(st[K.S_CDT] == 0.0)
+    late = np.array(reads) > 6.0 * rate  # (past the heading's start-up, which runs every sample)
+    assert late.sum() > 20
+    assert not np.array(in_run)[late].any() if between_runs else np.array(in_run)[late].all()
+    spacing = np.diff(np.array(reads)[late]) / rate
+    assert spacing.min() >= K.HARD_IRON_PERIOD - 0.5 / rate
+    assert spacing.max() <= K.HARD_IRON_PERIOD + K.CORRECTION_PERIOD + 1.5 / rate

@@ -65,7 +65,8 @@ S_CKI, S_CKH = 86, 87  # the inclination and heading weights gathered since then
 S_MEN, S_MEW, S_MEU = 88, 89, 90  # the usable fields since then, summed in the frame of p, µT
 S_MEK = 91  # their number
 S_HLW, S_HLX, S_HLY, S_HLZ = 92, 93, 94, 95  # the attitude the corrections last left (0: none yet)
-NSTATE = 96
+S_HDUE = 96  # 1 while the hard-iron fit's reading is due (taken at the next sample with a field)
+NSTATE = 97
 
 #: After this long implausible, the current acc (mag) norm becomes the reference, s: a first
 #: sample that was a glitch cannot lock the corrections out for ever.
@@ -731,8 +732,9 @@ def hard_iron_frame(st, pw, px, py, pz):  # type: ignore[no-untyped-def]
     """Turn the hard-iron fit's gyro frame by the gyro's rotation since the corrections last ran:
     ``G ← G ⊗ r`` (renormalised), ``r = l* ⊗ p`` with ``l`` the attitude they left (``st[S_HL*]``)
     and ``p`` the prediction now: in between the state only follows the gyro, so ``r`` is the
-    product of the steps' gyro rotors. Nothing while ``l`` is not known (0)."""
+    product of the steps' gyro rotors. Then ``l ← p``. Nothing while ``l`` is not known (0)."""
     lw, lx, ly, lz = st[S_HLW], st[S_HLX], st[S_HLY], st[S_HLZ]
+    st[S_HLW], st[S_HLX], st[S_HLY], st[S_HLZ] = pw, px, py, pz
     if lw * lw + lx * lx + ly * ly + lz * lz < HALF:
         return
     rw, rx, ry, rz = _scalar.qmul(lw, -lx, -ly, -lz, pw, px, py, pz)
@@ -817,8 +819,15 @@ def rls_axis(st, j, p0, p1, p2, p3, p4, p5, f3, f4, f5, y):  # type: ignore[no-u
 
 
 @kernel
-def hard_iron(st, cf, mx, my, mz, dt):  # type: ignore[no-untyped-def]
-    """Update the hard-iron fit with one field sample, µT (the estimate applied: ``st[S_HOK]``).
+def hard_iron(st, cf, pw, px, py, pz, mx, my, mz):  # type: ignore[no-untyped-def]
+    """The hard-iron fit's reading of one field sample, µT (the estimate applied: ``st[S_HOK]``),
+    or its start at the first one.
+
+    The caller (:func:`split_correction`) passes the first field sample after a run of the
+    corrections has found ``HARD_IRON_PERIOD`` passed since the last reading (``st[S_HDT]``,
+    ``st[S_HDUE]``): at 286 Hz the next sample, between two runs, where the reading adds to an
+    update that only predicts; a run itself only where no sample comes between runs (50 Hz, a
+    start-up). ``p`` is the prediction, to which the fit's gyro frame is turned first.
 
     A hard iron ``h`` is fixed in the sensor; the earth field ``M`` is fixed in a frame that the
     gyro follows. With ``G`` the attitude the bias-corrected gyro alone integrates
@@ -847,12 +856,7 @@ def hard_iron(st, cf, mx, my, mz, dt):  # type: ignore[no-untyped-def]
         st[S_HMR] = ONE
         st[S_HGW] = ONE
         return
-    # the fit takes a reading every HARD_IRON_PERIOD: the hard iron is constant and the field
-    # moves only as fast as the sensor turns, so more readings cost time and add little
-    st[S_HDT] += dt
-    if st[S_HDT] + HALF * dt < HARD_IRON_PERIOD:  # (at the sample nearest the period's end:
-        # a sum of steps that should reach it exactly may fall an ulp short)
-        return
+    hard_iron_frame(st, pw, px, py, pz)
     sc = ONE / st[S_HS]
     x, y, z = mx * sc, my * sc, mz * sc
     if not (np.isfinite(x) and np.isfinite(y) and np.isfinite(z)):
@@ -1023,6 +1027,9 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
         st[S_MEW] += wx * cmx + wy * cmy + wz * cmz
         st[S_MEU] += ux * cmx + uy * cmy + uz * cmz
         st[S_MEK] += ONE
+    if switch(cf, C_HARD) and mag_ok and st[S_HDUE] != ZERO and not correct:
+        hard_iron(st, cf, pw, px, py, pz, mx, my, mz)  # the reading due (see below)
+        st[S_HDUE] = ZERO
     if not correct:  # only a sample without a usable field changes the heading gate (to none)
         if not field:
             st[S_GATE_H] = -ONE
@@ -1084,10 +1091,20 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
         gi = ZERO
     fx_lp, fy_lp, fz_lp = fx, fy, fz  # the low-passed acc in the sensor frame
     gh = -ONE  # "no heading rotor"
-    if switch(cf, C_HARD) and st[S_HS] != ZERO:
-        hard_iron_frame(st, pw, px, py, pz)
-    if mag_ok and switch(cf, C_HARD):  # the fit reads this sample (once per HARD_IRON_PERIOD)
-        hard_iron(st, cf, mx, my, mz, tc)
+    if switch(cf, C_HARD):
+        # the fit takes a reading once per HARD_IRON_PERIOD (the hard iron is constant and the
+        # field moves only as fast as the sensor turns, so more readings cost time and add
+        # little): the first field sample after the run that finds it due (the run nearest the
+        # period's end: a sum of steps that should reach it exactly may fall an ulp short), which
+        # at 286 Hz is the next sample, between two runs; a run only where none comes between
+        if st[S_HS] != ZERO:
+            hard_iron_frame(st, pw, px, py, pz)
+        st[S_HDT] += tc
+        if mag_ok and (st[S_HS] == ZERO or st[S_HDUE] != ZERO):
+            hard_iron(st, cf, pw, px, py, pz, mx, my, mz)  # (the start, or no sample between)
+            st[S_HDUE] = ZERO
+        elif st[S_HDT] + HALF * tc >= HARD_IRON_PERIOD:
+            st[S_HDUE] = ONE
     if st[S_MEK] > ZERO and acc_ok:
         ik = ONE / st[S_MEK]  # the mean field since the last run, in the frame of p
         hn, hw, hu = st[S_MEN] * ik, st[S_MEW] * ik, st[S_MEU] * ik
