@@ -1048,9 +1048,19 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
         st[RF_S_MEU] += (((ux * cmx) + (uy * cmy)) + (uz * cmz));
         st[RF_S_MEK] += RF_ONE;
     }
-    if (RF_SWITCH_HARD(cf) && mag_ok && (st[RF_S_HDUE] != RF_ZERO) && (!correct)) {
-        rf_k_hard_iron(st, cf, pw, px, py, pz, mx, my, mz);
-        st[RF_S_HDUE] = RF_ZERO;
+    if (RF_SWITCH_HARD(cf)) {
+        if (correct) {
+            if (st[RF_S_HS] != RF_ZERO) {
+                rf_k_hard_iron_frame(st, pw, px, py, pz);
+            }
+            st[RF_S_HDT] += tc;
+        }
+        if (mag_ok && ((st[RF_S_HDUE] != RF_ZERO) || (st[RF_S_HS] == RF_ZERO))) {
+            rf_k_hard_iron(st, cf, pw, px, py, pz, mx, my, mz);
+            st[RF_S_HDUE] = RF_ZERO;
+        } else if (correct && ((st[RF_S_HDT] + (RF_HALF * tc)) >= RF_HARD_IRON_PERIOD)) {
+            st[RF_S_HDUE] = RF_ONE;
+        }
     }
     if (!correct) {
         if (!field) {
@@ -1138,18 +1148,6 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
     fy_lp = fy;
     fz_lp = fz;
     gh = (-RF_ONE);
-    if (RF_SWITCH_HARD(cf)) {
-        if (st[RF_S_HS] != RF_ZERO) {
-            rf_k_hard_iron_frame(st, pw, px, py, pz);
-        }
-        st[RF_S_HDT] += tc;
-        if (mag_ok && ((st[RF_S_HS] == RF_ZERO) || (st[RF_S_HDUE] != RF_ZERO))) {
-            rf_k_hard_iron(st, cf, pw, px, py, pz, mx, my, mz);
-            st[RF_S_HDUE] = RF_ZERO;
-        } else if ((st[RF_S_HDT] + (RF_HALF * tc)) >= RF_HARD_IRON_PERIOD) {
-            st[RF_S_HDUE] = RF_ONE;
-        }
-    }
     if ((st[RF_S_MEK] > RF_ZERO) && acc_ok) {
         ik = (RF_ONE / st[RF_S_MEK]);
         hn = (st[RF_S_MEN] * ik);
@@ -1582,7 +1580,7 @@ static RF_INLINE int rf_k_step(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRI
     return flags;
 }
 
-/* src/rotorfusion/filters/kernel.py:1239: out_q[i] = (NWU → frame) ⊗ q, or NaN before initialisation. */
+/* src/rotorfusion/filters/kernel.py:1238: out_q[i] = (NWU → frame) ⊗ q, or NaN before initialisation. */
 static RF_INLINE void rf_k_write_output(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, int flags, RF_REAL *RF_RESTRICT out_q, int i)
 {
     RF_REAL qw = 0;

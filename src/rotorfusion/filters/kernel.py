@@ -1027,9 +1027,22 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
         st[S_MEW] += wx * cmx + wy * cmy + wz * cmz
         st[S_MEU] += ux * cmx + uy * cmy + uz * cmz
         st[S_MEK] += ONE
-    if switch(cf, C_HARD) and mag_ok and st[S_HDUE] != ZERO and not correct:
-        hard_iron(st, cf, pw, px, py, pz, mx, my, mz)  # the reading due (see below)
-        st[S_HDUE] = ZERO
+    if switch(cf, C_HARD):
+        # the fit takes a reading once per HARD_IRON_PERIOD (the hard iron is constant and the
+        # field moves only as fast as the sensor turns, so more readings cost time and add
+        # little): in the first field sample after the run that finds it due (the run nearest
+        # the period's end: a sum of steps that should reach it exactly may fall an ulp short),
+        # which at 286 Hz is the next sample, between two runs; in a run only where none comes
+        # between them. A run first turns the fit's gyro frame up to p, before it corrects
+        if correct:
+            if st[S_HS] != ZERO:
+                hard_iron_frame(st, pw, px, py, pz)
+            st[S_HDT] += tc
+        if mag_ok and (st[S_HDUE] != ZERO or st[S_HS] == ZERO):  # (or its start)
+            hard_iron(st, cf, pw, px, py, pz, mx, my, mz)
+            st[S_HDUE] = ZERO
+        elif correct and st[S_HDT] + HALF * tc >= HARD_IRON_PERIOD:
+            st[S_HDUE] = ONE
     if not correct:  # only a sample without a usable field changes the heading gate (to none)
         if not field:
             st[S_GATE_H] = -ONE
@@ -1091,20 +1104,6 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
         gi = ZERO
     fx_lp, fy_lp, fz_lp = fx, fy, fz  # the low-passed acc in the sensor frame
     gh = -ONE  # "no heading rotor"
-    if switch(cf, C_HARD):
-        # the fit takes a reading once per HARD_IRON_PERIOD (the hard iron is constant and the
-        # field moves only as fast as the sensor turns, so more readings cost time and add
-        # little): the first field sample after the run that finds it due (the run nearest the
-        # period's end: a sum of steps that should reach it exactly may fall an ulp short), which
-        # at 286 Hz is the next sample, between two runs; a run only where none comes between
-        if st[S_HS] != ZERO:
-            hard_iron_frame(st, pw, px, py, pz)
-        st[S_HDT] += tc
-        if mag_ok and (st[S_HS] == ZERO or st[S_HDUE] != ZERO):
-            hard_iron(st, cf, pw, px, py, pz, mx, my, mz)  # (the start, or no sample between)
-            st[S_HDUE] = ZERO
-        elif st[S_HDT] + HALF * tc >= HARD_IRON_PERIOD:
-            st[S_HDUE] = ONE
     if st[S_MEK] > ZERO and acc_ok:
         ik = ONE / st[S_MEK]  # the mean field since the last run, in the frame of p
         hn, hw, hu = st[S_MEN] * ik, st[S_MEW] * ik, st[S_MEU] * ik
