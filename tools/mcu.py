@@ -573,9 +573,11 @@ def _targets(fl: dict[str, Any], fusion: float | None) -> list[str]:
               f"({ins['min']:,} instructions at the least); the corrections (both arcs, the gates "
               "and magnetic references, the bias in motion, the hard-iron fit's gyro frame) run "
               "once per 20 ms (`kernel.CORRECTION_PERIOD`), here in every fifth or sixth update, "
-              "and the hard-iron fit takes a reading once per 100 ms with one of them "
-              f"({ins['max']:,} at the most). The mean is over one second of updates, so each part "
-              "runs in it as often as over a recording; a firmware's worst case is the maximum. "
+              "and the hard-iron fit takes a reading once per 100 ms in an update between two of "
+              "their runs, so that no update does both (the readings are the most expensive "
+              f"updates, {ins['max']:,} at the most). The mean is over one second of updates, so "
+              "each part runs in it as often as over a recording; a firmware's worst case is the "
+              "maximum. "
               "During a start-up (the inclination's first 2 s, the heading's first 4 s) the "
               "corrections run in every update: the start-up column."]
     if default > 2 * fusion:
