@@ -664,6 +664,10 @@ static RF_INLINE void rf_k_hard_iron(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_
         }
         st[RF_S_HMR] = RF_ONE;
         st[RF_S_HGW] = RF_ONE;
+        st[RF_S_HLW] = pw;
+        st[RF_S_HLX] = px;
+        st[RF_S_HLY] = py;
+        st[RF_S_HLZ] = pz;
         return;
     }
     rf_k_hard_iron_frame(st, pw, px, py, pz);
@@ -912,7 +916,7 @@ static RF_INLINE RF_REAL rf_k_bias_gain(RF_REAL *RF_RESTRICT st, const RF_REAL *
     return (RF_ONE / n);
 }
 
-/* src/rotorfusion/filters/kernel.py:957: Separate, gated inclination and heading corrections: a three-way stateful blend. */
+/* src/rotorfusion/filters/kernel.py:958: Separate, gated inclination and heading corrections: a three-way stateful blend. */
 static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL pw, RF_REAL px, RF_REAL py, RF_REAL pz, RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL mx, RF_REAL my, RF_REAL mz, int acc_ok, int acc_feed, int mag_ok, RF_REAL dt, RF_REAL k, RF_REAL kh, int isqrt, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2, RF_REAL *rf_out3)
 {
     RF_REAL vx = 0;
@@ -1580,7 +1584,7 @@ static RF_INLINE int rf_k_step(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRI
     return flags;
 }
 
-/* src/rotorfusion/filters/kernel.py:1238: out_q[i] = (NWU → frame) ⊗ q, or NaN before initialisation. */
+/* src/rotorfusion/filters/kernel.py:1239: out_q[i] = (NWU → frame) ⊗ q, or NaN before initialisation. */
 static RF_INLINE void rf_k_write_output(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, int flags, RF_REAL *RF_RESTRICT out_q, int i)
 {
     RF_REAL qw = 0;

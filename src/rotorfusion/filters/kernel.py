@@ -855,6 +855,7 @@ def hard_iron(st, cf, pw, px, py, pz, mx, my, mz):  # type: ignore[no-untyped-de
         st[S_HMX], st[S_HMY], st[S_HMZ] = mx / st[S_HS], my / st[S_HS], mz / st[S_HS]
         st[S_HMR] = ONE
         st[S_HGW] = ONE
+        st[S_HLW], st[S_HLX], st[S_HLY], st[S_HLZ] = pw, px, py, pz  # (G turns from here on)
         return
     hard_iron_frame(st, pw, px, py, pz)
     sc = ONE / st[S_HS]
