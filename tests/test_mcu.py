@@ -91,9 +91,9 @@ def test_mcu_float_output_equals_the_host_build_to_the_bit_and_counts_exactly(tm
             assert 100 < r[key]["min"] <= r[key]["mean"] <= r[key]["max"] < 10_000, (name, key)
         per = sum(r["per_function"].values())
         assert per == pytest.approx(r["instructions"]["mean"]), name
-    # the paper preset's data-dependent branches on these samples: eq. (9)'s column once w is
-    # no longer the rotor's largest component (from the second second on), and with it the
-    # stateful rotor's sign (eq. (4)): at most 16 instructions
+    # the paper preset's count varies on these samples only where eq. (9) picks another column
+    # of the matrix: z is the rotor's largest component from about the first second on (at
+    # most 16 instructions more)
     paper = fl["rotorfusion_paper"]["instructions"]
     assert paper["max"] - paper["min"] <= 16, paper
     # the counts read from the pipe equal those of the same trace written to a file and read
