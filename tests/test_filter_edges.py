@@ -526,15 +526,24 @@ def test_each_sample_without_a_field_is_flagged_between_the_corrections():
     whether that sample had a usable field: a NaN field at any phase of the period is flagged and
     gated to 0, and changes nothing else."""
     rate = 2000 / 7
-    gyr, acc, mag, _ = still(600)
+    n = round((rf.FilterParams().tau_heading + 2.0) * rate)  # past the start-ups (every sample)
+    window = range(n - 12, n)  # two periods, every phase
+    gyr, acc, mag, _ = still(n)
     ref = rf.fuse(gyr, acc, mag, rate=rate)
-    for i in range(500, 512):  # two periods, every phase
+    f = rf.RotorFilter(rate=rate)  # which samples of the window the corrections skip
+    skipped = []
+    for i in range(n):
+        f.update(gyr[i], acc[i], mag[i])
+        if i in window:
+            skipped.append(f.state["internal"][K.S_CDT] > 0.0)
+    assert 8 <= sum(skipped) <= 10  # (five or six samples a period, one of them a run)
+    for i in window:
         m = mag.copy()
         m[i] = np.nan
         res = rf.fuse(gyr, acc, m, rate=rate)
         assert res.flags[i] & K.FLAG_MAG_INVALID, i
         assert res.gate[i, 1] == 0.0, i
-        others = np.arange(600) != i
+        others = np.arange(n) != i
         assert not (res.flags[others] & K.FLAG_MAG_INVALID).any(), i
         assert angle_deg(res.quat, ref.quat).max() < 1e-3, i
 

@@ -171,7 +171,10 @@ def heading_variance(gate: np.ndarray, kh: np.ndarray, p0: float = 0.0,
     0), ``kh`` (N,) its heading weight per sample (:func:`measurement_weight`): the filter moves
     its heading a fraction ``kh · gate`` of the way to the magnetometer's each sample, and the
     gyro's drift adds the same variance every sample, so from ``p0`` before the first sample
-    (the variance of the state the pass starts from) ``P ← (1 − kh · gate)² P + 1``. A pass
+    (the variance of the state the pass starts from) ``P ← (1 − kh · gate)² P + 1``. (The kernel
+    corrects the heading once per ``kernel.CORRECTION_PERIOD``, with the weight
+    ``1 − Π(1 − kh)`` of the samples since, and reports the gate of that run for each of them:
+    for a gate that holds over the period, the same product per sample.) A pass
     that has not corrected its heading for a while has a large ``P``; the unit cancels in the
     weights of :func:`smooth` (``block``: see below). Solved block by block in
     closed form, ``P_i = a_i ⋯ a_s P_(s−1) + Σ_k a_i ⋯ a_(k+1)``, from the cumulative sums of
