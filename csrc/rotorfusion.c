@@ -235,7 +235,7 @@ static RF_INLINE int rf_k_detect_rest(RF_REAL *RF_RESTRICT st, const RF_REAL *RF
     return (st[RF_S_REST_T] >= cf[RF_C_REST_MIN_T]);
 }
 
-/* src/rotorfusion/filters/kernel.py:483: The earth-frame acc low-pass ``f = t + m`` started at gravity: ``t`` straight up with the reference norm, no memory of corrections ``m``, and ``t``'s low-passed vertical at g. */
+/* src/rotorfusion/filters/kernel.py:488: The earth-frame acc low-pass ``f = t + m`` started at gravity: ``t`` straight up with the reference norm, no memory of corrections ``m``, and ``t``'s low-passed vertical at g. */
 static RF_INLINE void rf_k_restart_acc_lowpass(RF_REAL *RF_RESTRICT st)
 {
     {
@@ -417,7 +417,7 @@ static RF_INLINE void rf_k_dcm_nwu(RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL m
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:748: Forget the field M of the hard-iron fit (keep h): after a gap G no longer matches it. */
+/* src/rotorfusion/filters/kernel.py:753: Forget the field M of the hard-iron fit (keep h): after a gap G no longer matches it. */
 static RF_INLINE void rf_k_hard_iron_restart(RF_REAL *RF_RESTRICT st)
 {
     st[(RF_S_HP + 3)] = st[(RF_S_HP + 4)] = st[(RF_S_HP + 5)] = RF_ZERO;
@@ -492,7 +492,7 @@ static RF_INLINE void rf_k_up_arc(RF_REAL en, RF_REAL ew, RF_REAL eu, RF_REAL fn
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:678: The weight of a correction during start-up: ``max(k, 1/n)`` at its n-th use, so that the first estimate is the mean of the first measurements; then ``k`` for ever. */
+/* src/rotorfusion/filters/kernel.py:683: The weight of a correction during start-up: ``max(k, 1/n)`` at its n-th use, so that the first estimate is the mean of the first measurements; then ``k`` for ever. */
 static RF_INLINE RF_REAL rf_k_startup_weight(RF_REAL *RF_RESTRICT st, int index, RF_REAL k)
 {
     RF_REAL n = 0;
@@ -506,7 +506,7 @@ static RF_INLINE RF_REAL rf_k_startup_weight(RF_REAL *RF_RESTRICT st, int index,
     return ((n > k) ? n : k);
 }
 
-/* src/rotorfusion/filters/kernel.py:731: Turn the hard-iron fit's gyro frame by the gyro's rotation since the corrections last ran: ``G ← G ⊗ r`` (renormalised), ``r = l* ⊗ p`` with ``l`` the attitude they left (``st[S_HL*]``) and ``p`` the prediction now: in between the state only follows the gyro, so ``r`` is the product of the steps' gyro rotors. Then ``l ← p``. Nothing while ``l`` is not known (0). */
+/* src/rotorfusion/filters/kernel.py:736: Turn the hard-iron fit's gyro frame by the gyro's rotation since the corrections last ran: ``G ← G ⊗ r`` (renormalised), ``r = l* ⊗ p`` with ``l`` the attitude they left (``st[S_HL*]``) and ``p`` the prediction now: in between the state only follows the gyro, so ``r`` is the product of the steps' gyro rotors. Then ``l ← p``. Nothing while ``l`` is not known (0). */
 static RF_INLINE void rf_k_hard_iron_frame(RF_REAL *RF_RESTRICT st, RF_REAL pw, RF_REAL px, RF_REAL py, RF_REAL pz)
 {
     RF_REAL lw = 0;
@@ -543,7 +543,7 @@ static RF_INLINE void rf_k_hard_iron_frame(RF_REAL *RF_RESTRICT st, RF_REAL pw, 
     st[RF_S_HTURN] += (RF_TWO * RF_SQRT((((rx * rx) + (ry * ry)) + (rz * rz))));
 }
 
-/* src/rotorfusion/filters/kernel.py:763: One scalar reading ``y = φ·θ`` into the hard-iron fit (unit weight); returns its residual. */
+/* src/rotorfusion/filters/kernel.py:768: One scalar reading ``y = φ·θ`` into the hard-iron fit (unit weight); returns its residual. */
 static RF_INLINE RF_REAL rf_k_rls_axis(RF_REAL *RF_RESTRICT st, int j, int p0, int p1, int p2, int p3, int p4, int p5, RF_REAL f3, RF_REAL f4, RF_REAL f5, RF_REAL y)
 {
     RF_REAL k0 = 0;
@@ -608,7 +608,7 @@ static RF_INLINE RF_REAL rf_k_rls_axis(RF_REAL *RF_RESTRICT st, int j, int p0, i
     return err;
 }
 
-/* src/rotorfusion/filters/kernel.py:822: The hard-iron fit's reading of one field sample, µT (the estimate applied: ``st[S_HOK]``), or its start at the first one. */
+/* src/rotorfusion/filters/kernel.py:827: The hard-iron fit's reading of one field sample, µT (the estimate applied: ``st[S_HOK]``), or its start at the first one. */
 static RF_INLINE void rf_k_hard_iron(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL pw, RF_REAL px, RF_REAL py, RF_REAL pz, RF_REAL mx, RF_REAL my, RF_REAL mz)
 {
     RF_REAL sc = 0;
@@ -784,7 +784,7 @@ static RF_INLINE RF_REAL rf_k_gate(RF_REAL deviation, RF_REAL inverse_tolerance)
     return ((g > RF_ZERO) ? g : RF_ZERO);
 }
 
-/* src/rotorfusion/filters/kernel.py:690: The heading gate from the field's norm ``mn`` and dip sine ``dip``, in [0, 1]. */
+/* src/rotorfusion/filters/kernel.py:695: The heading gate from the field's norm ``mn`` and dip sine ``dip``, in [0, 1]. */
 static RF_INLINE RF_REAL rf_k_mag_gate(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL mn, RF_REAL dip, RF_REAL dt)
 {
     RF_REAL tol_n = 0;
@@ -893,8 +893,8 @@ static RF_INLINE void rf_k_heading_arc(RF_REAL hn, RF_REAL hw, RF_REAL m2, int i
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:457: The integral gain of the bias estimate in motion, 1/s². */
-static RF_INLINE RF_REAL rf_k_bias_gain(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL dt)
+/* src/rotorfusion/filters/kernel.py:457: The integral gain of the bias estimate in motion, 1/s², after ``seen`` more seconds of evidence. */
+static RF_INLINE RF_REAL rf_k_bias_gain(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL seen)
 {
     RF_REAL n = 0;
     RF_REAL lp = 0;
@@ -912,11 +912,11 @@ static RF_INLINE RF_REAL rf_k_bias_gain(RF_REAL *RF_RESTRICT st, const RF_REAL *
         st[RF_S_BN] = (-RF_ONE);
         return cf[RF_C_BIAS_KI];
     }
-    st[RF_S_BN] = (n + (dt / lp));
+    st[RF_S_BN] = (n + (seen / lp));
     return (RF_ONE / n);
 }
 
-/* src/rotorfusion/filters/kernel.py:958: Separate, gated inclination and heading corrections: a three-way stateful blend. */
+/* src/rotorfusion/filters/kernel.py:963: Separate, gated inclination and heading corrections: a three-way stateful blend. */
 static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL pw, RF_REAL px, RF_REAL py, RF_REAL pz, RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL mx, RF_REAL my, RF_REAL mz, int acc_ok, int acc_feed, int mag_ok, RF_REAL dt, RF_REAL k, RF_REAL kh, int isqrt, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2, RF_REAL *rf_out3)
 {
     RF_REAL vx = 0;
@@ -965,6 +965,7 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
     RF_REAL ex = 0;
     RF_REAL ey = 0;
     RF_REAL ez = 0;
+    RF_REAL wb = 0;
     RF_REAL fx_lp = 0;
     RF_REAL fy_lp = 0;
     RF_REAL fz_lp = 0;
@@ -1136,6 +1137,7 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
     ex = RF_ZERO;
     ey = RF_ZERO;
     ez = RF_ZERO;
+    wb = RF_ZERO;
     if (ok && (gi > RF_ZERO)) {
         lw += (wi * (cw - RF_ONE));
         lx = (wi * cx);
@@ -1144,6 +1146,7 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
             ex = (gi * ((cx * vx) + (cy * wx)));
             ey = (gi * ((cx * vy) + (cy * wy)));
             ez = (gi * ((cx * vz) + (cy * wz)));
+            wb = gi;
         }
     } else {
         gi = RF_ZERO;
@@ -1179,6 +1182,9 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
                 }
                 lw += (wh * (dw - RF_ONE));
                 lz = (wh * dz);
+                if (gb > wb) {
+                    wb = gb;
+                }
                 gb *= dz;
                 ex += (gb * ux);
                 ey += (gb * uy);
@@ -1226,6 +1232,9 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
                     dy = (ay - fy_lp);
                     dz = (az - fz_lp);
                     ga = rf_k_gate(RF_SQRT((((dx * dx) + (dy * dy)) + (dz * dz))), cf[RF_C_ACC_ITOL]);
+                    if (ga > wb) {
+                        wb = ga;
+                    }
                     ex += (ga * ((rx * vx) + (ry * wx)));
                     ey += (ga * ((rx * vy) + (ry * wy)));
                     ez += (ga * ((rx * vz) + (ry * wz)));
@@ -1262,7 +1271,7 @@ static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_RE
         ex = (((st[(RF_S_BF + 0)] * en) + (st[(RF_S_BF + 3)] * ew)) + (st[(RF_S_BF + 6)] * eu));
         ey = (((st[(RF_S_BF + 1)] * en) + (st[(RF_S_BF + 4)] * ew)) + (st[(RF_S_BF + 7)] * eu));
         ez = (((st[(RF_S_BF + 2)] * en) + (st[(RF_S_BF + 5)] * ew)) + (st[(RF_S_BF + 8)] * eu));
-        kb = (RF_TWO * rf_k_bias_gain(st, cf, tc));
+        kb = (RF_TWO * rf_k_bias_gain(st, cf, (tc * wb)));
         st[RF_S_BX] -= (kb * ex);
         st[RF_S_BY] -= (kb * ey);
         st[RF_S_BZ] -= (kb * ez);
@@ -1328,7 +1337,7 @@ static RF_INLINE void rf_k_error_vector(RF_REAL pw, RF_REAL px, RF_REAL py, RF_R
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:492: Advance the state ``st`` (in place) by one sample; returns the sample's flags. */
+/* src/rotorfusion/filters/kernel.py:497: Advance the state ``st`` (in place) by one sample; returns the sample's flags. */
 static RF_INLINE int rf_k_step(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL gx, RF_REAL gy, RF_REAL gz, RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL mx, RF_REAL my, RF_REAL mz, RF_REAL dt, RF_REAL k, RF_REAL kh)
 {
     int flags = 0;
@@ -1584,7 +1593,7 @@ static RF_INLINE int rf_k_step(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRI
     return flags;
 }
 
-/* src/rotorfusion/filters/kernel.py:1239: out_q[i] = (NWU → frame) ⊗ q, or NaN before initialisation. */
+/* src/rotorfusion/filters/kernel.py:1250: out_q[i] = (NWU → frame) ⊗ q, or NaN before initialisation. */
 static RF_INLINE void rf_k_write_output(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, int flags, RF_REAL *RF_RESTRICT out_q, int i)
 {
     RF_REAL qw = 0;

@@ -346,6 +346,37 @@ def test_bias_in_motion_converges_within_two_minutes() -> None:
     assert np.sqrt(np.mean(e**2)) < 0.6
 
 
+def _shaken(n: int, amp: float, seed: int) -> np.ndarray:
+    """A shaking of the sensor, m/s² (n, 3) in the earth frame: three tones (4–9 Hz) per axis,
+    ``amp`` rms per axis, that never stop (a vehicle, a handheld tool)."""
+    t = np.arange(n) / RATE
+    rng = np.random.default_rng(seed)
+    lin = np.zeros((len(t), 3))
+    for axis in range(3):
+        for f in (4.1, 6.7, 9.3):
+            lin[:, axis] += np.sin(2 * np.pi * f * t + rng.uniform(0.0, 2 * np.pi))
+    return lin * (amp / np.sqrt(1.5))
+
+
+@pytest.mark.parametrize("seed", [3, 4])
+def test_bias_in_motion_is_learned_while_vibration_keeps_the_gates_low(seed: int) -> None:
+    # never still, and shaken by 1 m/s² rms per axis: the gates on the residuals stay partly
+    # closed. A running mean that counted every second at full weight learned at the gates'
+    # rate (0.51 and 0.60 °/s of the offset left after 2 min, 2.3° and 3.2° rms after the
+    # first minute); counting the seconds by the largest gate learns it as without shaking
+    # (0.18 and 0.28 °/s, 1.05° and 1.08°)
+    q = S.random_motion(180.0, RATE, max_rate_dps=90.0, seed=seed)
+    bias_dps = (1.5, -1.0, 1.0)
+    sim = S.imu_from_trajectory(q, RATE, noise=S.SensorNoise.mpu9250(RATE, bias_dps=bias_dps),
+                                lin_acc=_shaken(len(q), 1.0, seed), seed=1)
+    res = rf.fuse(sim.gyr, sim.acc, sim.mag, rate=RATE)
+    assert not (res.flags & K.FLAG_REST).any()
+    left = np.degrees(np.linalg.norm(res.bias[int(120 * RATE)] - np.radians(bias_dps)))
+    assert left < 0.4
+    e = _errors(res.quat, sim.quat).total_deg[int(60 * RATE):]
+    assert np.sqrt(np.mean(e**2)) < 1.6
+
+
 def test_short_still_start_gives_the_bias_before_the_first_burst() -> None:
     # 3 s still, then 10 g bursts: the rest detector's low-passes started at zero and missed the
     # first rest, and a rest shorter than bias_tau_rest learned only part of the offset

@@ -454,13 +454,18 @@ def clip_bias(st, cf):  # type: ignore[no-untyped-def]
 
 
 @kernel
-def bias_gain(st, cf, dt):  # type: ignore[no-untyped-def]
-    """The integral gain of the bias estimate in motion, 1/s².
+def bias_gain(st, cf, seen):  # type: ignore[no-untyped-def]
+    """The integral gain of the bias estimate in motion, 1/s², after ``seen`` more seconds of
+    evidence.
 
     The residual ``e`` of corrections with time constant ``τ = 1/cf[C_BIAS_LP]`` measures a
     bias error ``δb ≈ 2e/τ``. A running mean of that measurement over the time ``T`` it has
     been observed has the gain ``1/T`` on it, i.e. ``1/(τ T)`` on ``2e``: large at first, so
-    that the estimate converges in seconds, then smaller as the mean averages over more. It
+    that the estimate converges in seconds, then smaller as the mean averages over more. ``T``
+    counts evidence, not time: the caller passes the time since the last call times the
+    largest gate on the residuals (a correction the gates half trust enters the residual at
+    half weight, and a mean that counted it as a whole second would learn at half its rate for
+    as long as the gates stay low: vibration, a linear acceleration that does not end). It
     starts at ``1/(4τ²)`` (``T = 4τ``: the loop of correction and integral critically damped)
     and ends at ``cf[C_BIAS_KI]`` (``1/bias_tau_motion²``), where it stays; a rest, which
     measures the bias directly, settles it at once (``st[S_BN] = −1``).
@@ -475,7 +480,7 @@ def bias_gain(st, cf, dt):  # type: ignore[no-untyped-def]
     if n * cf[C_BIAS_KI] >= ONE:
         st[S_BN] = -ONE
         return cf[C_BIAS_KI]
-    st[S_BN] = n + dt / lp
+    st[S_BN] = n + seen / lp
     return ONE / n
 
 
@@ -1093,6 +1098,7 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
         wi = ONE
     lw, lx, ly, lz = ONE, ZERO, ZERO, ZERO  # the blend's left factor L: q = L ⊗ p
     ex, ey, ez = ZERO, ZERO, ZERO  # the residuals the bias takes
+    wb = ZERO  # the weight of the evidence they carry: the largest gate on them (bias_gain)
     if ok and gi > ZERO:
         lw += wi * (cw - ONE)
         lx = wi * cx
@@ -1101,6 +1107,7 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
             ex = gi * (cx * vx + cy * wx)  # p* ⊗ (0, cx, cy, 0) ⊗ p: c's axis in the sensor
             ey = gi * (cx * vy + cy * wy)
             ez = gi * (cx * vz + cy * wz)
+            wb = gi
     else:
         gi = ZERO
     fx_lp, fy_lp, fz_lp = fx, fy, fz  # the low-passed acc in the sensor frame
@@ -1140,6 +1147,8 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
                     gb = ZERO
                 lw += wh * (dw - ONE)
                 lz = wh * dz
+                if gb > wb:
+                    wb = gb
                 gb *= dz  # p* ⊗ (0, 0, 0, dz) ⊗ p: d's axis, p's up, in the sensor
                 ex += gb * ux
                 ey += gb * uy
@@ -1190,6 +1199,8 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
                 if okr:
                     dx, dy, dz = ax - fx_lp, ay - fy_lp, az - fz_lp
                     ga = gate(np.sqrt(dx * dx + dy * dy + dz * dz), cf[C_ACC_ITOL])
+                    if ga > wb:
+                        wb = ga
                     ex += ga * (rx * vx + ry * wx)  # (the arc's axis in the sensor, as above)
                     ey += ga * (rx * vy + ry * wy)
                     ez += ga * (rx * vz + ry * wz)
@@ -1222,7 +1233,7 @@ def split_correction(st, cf, pw, px, py, pz, ax, ay, az, mx, my, mz, acc_ok,
         ex = st[S_BF + 0] * en + st[S_BF + 3] * ew + st[S_BF + 6] * eu  # Φᵀ R e tc
         ey = st[S_BF + 1] * en + st[S_BF + 4] * ew + st[S_BF + 7] * eu
         ez = st[S_BF + 2] * en + st[S_BF + 5] * ew + st[S_BF + 8] * eu
-        kb = TWO * bias_gain(st, cf, tc)
+        kb = TWO * bias_gain(st, cf, tc * wb)
         st[S_BX] -= kb * ex
         st[S_BY] -= kb * ey
         st[S_BZ] -= kb * ez

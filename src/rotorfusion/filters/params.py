@@ -100,8 +100,10 @@ class FilterParams:
         gradient ``Φᵀ θ``: in phase with the bias whatever the rotation (the part across a fast
         rotation about one axis averages out of ``Φ`` instead of making the estimate circle
         away). The gain is that of a running mean over the time observed, ``1/(tau · T)``,
-        from ``1/(4 tau²)`` (the loop critically damped) down to ``1/bias_tau_motion²``; a rest
-        settles it there at once. Converges in about a minute of motion without rest; over
+        from ``1/(4 tau²)`` (the loop critically damped) down to ``1/bias_tau_motion²``, with
+        ``T`` the time weighted by the largest gate on the residuals (while vibration or a
+        lasting acceleration keeps the gates low, the mean does not count the seconds it
+        hardly saw); a rest settles it there at once. Converges in about a minute of motion without rest; over
         hours of continuous rotation the estimate stays at the simulated offset.
     bias_clip_dps : float, default 5.0
         Largest bias magnitude the estimate may take, °/s: the zero-rate offset consumer MEMS
