@@ -226,7 +226,7 @@ static RF_INLINE int rf_k_detect_rest(RF_REAL *RF_RESTRICT st, const RF_REAL *RF
     dax = (ax - st[RF_S_ALX]);
     day = (ay - st[RF_S_ALY]);
     daz = (az - st[RF_S_ALZ]);
-    still = (((((dgx * dgx) + (dgy * dgy)) + (dgz * dgz)) < cf[RF_C_REST_GYR2]) && ((((st[RF_S_GLX] * st[RF_S_GLX]) + (st[RF_S_GLY] * st[RF_S_GLY])) + (st[RF_S_GLZ] * st[RF_S_GLZ])) < (cf[RF_C_BIAS_CLIP] * cf[RF_C_BIAS_CLIP])) && ((((dax * dax) + (day * day)) + (daz * daz)) < cf[RF_C_REST_ACC2]));
+    still = (((((dgx * dgx) + (dgy * dgy)) + (dgz * dgz)) < cf[RF_C_REST_GYR2]) && (RF_FABS(st[RF_S_GLX]) < cf[RF_C_BIAS_CLIP]) && (RF_FABS(st[RF_S_GLY]) < cf[RF_C_BIAS_CLIP]) && (RF_FABS(st[RF_S_GLZ]) < cf[RF_C_BIAS_CLIP]) && ((((dax * dax) + (day * day)) + (daz * daz)) < cf[RF_C_REST_ACC2]));
     if (still) {
         st[RF_S_REST_T] += dt;
     } else {
@@ -235,7 +235,7 @@ static RF_INLINE int rf_k_detect_rest(RF_REAL *RF_RESTRICT st, const RF_REAL *RF
     return (st[RF_S_REST_T] >= cf[RF_C_REST_MIN_T]);
 }
 
-/* src/rotorfusion/filters/kernel.py:488: The earth-frame acc low-pass ``f = t + m`` started at gravity: ``t`` straight up with the reference norm, no memory of corrections ``m``, and ``t``'s low-passed vertical at g. */
+/* src/rotorfusion/filters/kernel.py:495: The earth-frame acc low-pass ``f = t + m`` started at gravity: ``t`` straight up with the reference norm, no memory of corrections ``m``, and ``t``'s low-passed vertical at g. */
 static RF_INLINE void rf_k_restart_acc_lowpass(RF_REAL *RF_RESTRICT st)
 {
     {
@@ -258,19 +258,25 @@ static RF_INLINE int rf_k_below_scale(RF_REAL x, RF_REAL y, RF_REAL z, RF_REAL f
     return ((((x * x) + (y * y)) + (z * z)) < (full_scale * full_scale));
 }
 
-/* src/rotorfusion/filters/kernel.py:445: Scale the bias estimate back to the largest magnitude allowed. */
+/* src/rotorfusion/filters/kernel.py:445: Clamp each axis of the bias estimate to ``±cf[C_BIAS_CLIP]`` (a gyro's zero-rate offset is specified per axis). */
 static RF_INLINE void rf_k_clip_bias(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf)
 {
-    RF_REAL b2 = 0;
     RF_REAL lim = 0;
-    RF_REAL k = 0;
-    b2 = (((st[RF_S_BX] * st[RF_S_BX]) + (st[RF_S_BY] * st[RF_S_BY])) + (st[RF_S_BZ] * st[RF_S_BZ]));
     lim = cf[RF_C_BIAS_CLIP];
-    if (b2 > (lim * lim)) {
-        k = RF_DIV_SQRT(lim, b2);
-        st[RF_S_BX] *= k;
-        st[RF_S_BY] *= k;
-        st[RF_S_BZ] *= k;
+    if (st[RF_S_BX] > lim) {
+        st[RF_S_BX] = lim;
+    } else if (st[RF_S_BX] < (-lim)) {
+        st[RF_S_BX] = (-lim);
+    }
+    if (st[RF_S_BY] > lim) {
+        st[RF_S_BY] = lim;
+    } else if (st[RF_S_BY] < (-lim)) {
+        st[RF_S_BY] = (-lim);
+    }
+    if (st[RF_S_BZ] > lim) {
+        st[RF_S_BZ] = lim;
+    } else if (st[RF_S_BZ] < (-lim)) {
+        st[RF_S_BZ] = (-lim);
     }
 }
 
@@ -417,7 +423,7 @@ static RF_INLINE void rf_k_dcm_nwu(RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL m
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:753: Forget the field M of the hard-iron fit (keep h): after a gap G no longer matches it. */
+/* src/rotorfusion/filters/kernel.py:760: Forget the field M of the hard-iron fit (keep h): after a gap G no longer matches it. */
 static RF_INLINE void rf_k_hard_iron_restart(RF_REAL *RF_RESTRICT st)
 {
     st[(RF_S_HP + 3)] = st[(RF_S_HP + 4)] = st[(RF_S_HP + 5)] = RF_ZERO;
@@ -492,7 +498,7 @@ static RF_INLINE void rf_k_up_arc(RF_REAL en, RF_REAL ew, RF_REAL eu, RF_REAL fn
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:683: The weight of a correction during start-up: ``max(k, 1/n)`` at its n-th use, so that the first estimate is the mean of the first measurements; then ``k`` for ever. */
+/* src/rotorfusion/filters/kernel.py:690: The weight of a correction during start-up: ``max(k, 1/n)`` at its n-th use, so that the first estimate is the mean of the first measurements; then ``k`` for ever. */
 static RF_INLINE RF_REAL rf_k_startup_weight(RF_REAL *RF_RESTRICT st, int index, RF_REAL k)
 {
     RF_REAL n = 0;
@@ -506,7 +512,7 @@ static RF_INLINE RF_REAL rf_k_startup_weight(RF_REAL *RF_RESTRICT st, int index,
     return ((n > k) ? n : k);
 }
 
-/* src/rotorfusion/filters/kernel.py:736: Turn the hard-iron fit's gyro frame by the gyro's rotation since the corrections last ran: ``G ← G ⊗ r`` (renormalised), ``r = l* ⊗ p`` with ``l`` the attitude they left (``st[S_HL*]``) and ``p`` the prediction now: in between the state only follows the gyro, so ``r`` is the product of the steps' gyro rotors. Then ``l ← p``. Nothing while ``l`` is not known (0). */
+/* src/rotorfusion/filters/kernel.py:743: Turn the hard-iron fit's gyro frame by the gyro's rotation since the corrections last ran: ``G ← G ⊗ r`` (renormalised), ``r = l* ⊗ p`` with ``l`` the attitude they left (``st[S_HL*]``) and ``p`` the prediction now: in between the state only follows the gyro, so ``r`` is the product of the steps' gyro rotors. Then ``l ← p``. Nothing while ``l`` is not known (0). */
 static RF_INLINE void rf_k_hard_iron_frame(RF_REAL *RF_RESTRICT st, RF_REAL pw, RF_REAL px, RF_REAL py, RF_REAL pz)
 {
     RF_REAL lw = 0;
@@ -543,7 +549,7 @@ static RF_INLINE void rf_k_hard_iron_frame(RF_REAL *RF_RESTRICT st, RF_REAL pw, 
     st[RF_S_HTURN] += (RF_TWO * RF_SQRT((((rx * rx) + (ry * ry)) + (rz * rz))));
 }
 
-/* src/rotorfusion/filters/kernel.py:768: One scalar reading ``y = φ·θ`` into the hard-iron fit (unit weight); returns its residual. */
+/* src/rotorfusion/filters/kernel.py:775: One scalar reading ``y = φ·θ`` into the hard-iron fit (unit weight); returns its residual. */
 static RF_INLINE RF_REAL rf_k_rls_axis(RF_REAL *RF_RESTRICT st, int j, int p0, int p1, int p2, int p3, int p4, int p5, RF_REAL f3, RF_REAL f4, RF_REAL f5, RF_REAL y)
 {
     RF_REAL k0 = 0;
@@ -608,7 +614,7 @@ static RF_INLINE RF_REAL rf_k_rls_axis(RF_REAL *RF_RESTRICT st, int j, int p0, i
     return err;
 }
 
-/* src/rotorfusion/filters/kernel.py:827: The hard-iron fit's reading of one field sample, µT (the estimate applied: ``st[S_HOK]``), or its start at the first one. */
+/* src/rotorfusion/filters/kernel.py:834: The hard-iron fit's reading of one field sample, µT (the estimate applied: ``st[S_HOK]``), or its start at the first one. */
 static RF_INLINE void rf_k_hard_iron(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL pw, RF_REAL px, RF_REAL py, RF_REAL pz, RF_REAL mx, RF_REAL my, RF_REAL mz)
 {
     RF_REAL sc = 0;
@@ -784,7 +790,7 @@ static RF_INLINE RF_REAL rf_k_gate(RF_REAL deviation, RF_REAL inverse_tolerance)
     return ((g > RF_ZERO) ? g : RF_ZERO);
 }
 
-/* src/rotorfusion/filters/kernel.py:695: The heading gate from the field's norm ``mn`` and dip sine ``dip``, in [0, 1]. */
+/* src/rotorfusion/filters/kernel.py:702: The heading gate from the field's norm ``mn`` and dip sine ``dip``, in [0, 1]. */
 static RF_INLINE RF_REAL rf_k_mag_gate(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL mn, RF_REAL dip, RF_REAL dt)
 {
     RF_REAL tol_n = 0;
@@ -893,7 +899,7 @@ static RF_INLINE void rf_k_heading_arc(RF_REAL hn, RF_REAL hw, RF_REAL m2, int i
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:457: The integral gain of the bias estimate in motion, 1/s², after ``seen`` more seconds of evidence. */
+/* src/rotorfusion/filters/kernel.py:464: The integral gain of the bias estimate in motion, 1/s², after ``seen`` more seconds of evidence. */
 static RF_INLINE RF_REAL rf_k_bias_gain(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL seen)
 {
     RF_REAL n = 0;
@@ -916,7 +922,7 @@ static RF_INLINE RF_REAL rf_k_bias_gain(RF_REAL *RF_RESTRICT st, const RF_REAL *
     return (RF_ONE / n);
 }
 
-/* src/rotorfusion/filters/kernel.py:963: Separate, gated inclination and heading corrections: a three-way stateful blend. */
+/* src/rotorfusion/filters/kernel.py:970: Separate, gated inclination and heading corrections: a three-way stateful blend. */
 static RF_INLINE void rf_k_split_correction(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL pw, RF_REAL px, RF_REAL py, RF_REAL pz, RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL mx, RF_REAL my, RF_REAL mz, int acc_ok, int acc_feed, int mag_ok, RF_REAL dt, RF_REAL k, RF_REAL kh, int isqrt, RF_REAL *rf_out0, RF_REAL *rf_out1, RF_REAL *rf_out2, RF_REAL *rf_out3)
 {
     RF_REAL vx = 0;
@@ -1337,7 +1343,7 @@ static RF_INLINE void rf_k_error_vector(RF_REAL pw, RF_REAL px, RF_REAL py, RF_R
     return;
 }
 
-/* src/rotorfusion/filters/kernel.py:497: Advance the state ``st`` (in place) by one sample; returns the sample's flags. */
+/* src/rotorfusion/filters/kernel.py:504: Advance the state ``st`` (in place) by one sample; returns the sample's flags. */
 static RF_INLINE int rf_k_step(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, RF_REAL gx, RF_REAL gy, RF_REAL gz, RF_REAL ax, RF_REAL ay, RF_REAL az, RF_REAL mx, RF_REAL my, RF_REAL mz, RF_REAL dt, RF_REAL k, RF_REAL kh)
 {
     int flags = 0;
@@ -1593,7 +1599,7 @@ static RF_INLINE int rf_k_step(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRI
     return flags;
 }
 
-/* src/rotorfusion/filters/kernel.py:1250: out_q[i] = (NWU → frame) ⊗ q, or NaN before initialisation. */
+/* src/rotorfusion/filters/kernel.py:1257: out_q[i] = (NWU → frame) ⊗ q, or NaN before initialisation. */
 static RF_INLINE void rf_k_write_output(RF_REAL *RF_RESTRICT st, const RF_REAL *RF_RESTRICT cf, int flags, RF_REAL *RF_RESTRICT out_q, int i)
 {
     RF_REAL qw = 0;

@@ -280,9 +280,9 @@ def test_bias_clip_limits_the_motion_bias_estimate():
     kw = {"tau": 1.0, "rest_bias": False, "bias_tau_motion": 5.0}
     clipped = rf.fuse(rec.gyr, rec.acc, rec.mag, rate=rec.rate,
                       params=rf.FilterParams(bias_clip_dps=1.0, **kw))
-    norm = np.degrees(np.linalg.norm(clipped.bias, axis=1))
-    assert norm.max() <= 1.0 * (1 + 1e-12)
-    assert norm[-1000:].min() > 0.99  # pushed against the clip (0.994 here), never past it
+    largest = np.degrees(np.abs(clipped.bias)).max(axis=1)  # (the clip holds each axis)
+    assert largest.max() <= 1.0 * (1 + 1e-12)
+    assert largest[-1000:].min() > 0.99  # pushed against the clip, never past it
     free = rf.fuse(rec.gyr, rec.acc, rec.mag, rate=rec.rate,
                    params=rf.FilterParams(bias_clip_dps=10.0, **kw))
     assert np.degrees(np.linalg.norm(free.bias[-1])) > 2.0  # the clip, not the data, held it

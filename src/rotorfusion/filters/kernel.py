@@ -86,7 +86,7 @@ C_REST_ACC2 = 12  # rest threshold on the acc, (m/s²)²
 C_REST_MIN_T = 13  # time still before rest is declared, s
 C_BIAS_REST = 14  # 1 / time constant of the bias update at rest, 1/s
 C_BIAS_KI = 15  # integral gain of the bias update in motion, 1/s
-C_BIAS_CLIP = 16  # largest bias magnitude, rad/s
+C_BIAS_CLIP = 16  # largest bias on each axis, rad/s
 C_ACC_ITOL = 17  # 1 / the | |acc| − g | that closes the inclination gate, s²/m (0: no gate)
 C_MAG_ITOL = 18  # 1 / the relative deviation of |mag| that closes the heading gate (0: no gate)
 C_DIP_ITOL = 19  # 1 / the deviation of the dip sine that closes the heading gate (0: no gate)
@@ -431,8 +431,8 @@ def detect_rest(st, cf, gx, gy, gz, ax, ay, az, dt):  # type: ignore[no-untyped-
     dgx, dgy, dgz = gx - st[S_GLX], gy - st[S_GLY], gz - st[S_GLZ]
     dax, day, daz = ax - st[S_ALX], ay - st[S_ALY], az - st[S_ALZ]
     still = (dgx * dgx + dgy * dgy + dgz * dgz < cf[C_REST_GYR2]
-             and st[S_GLX] * st[S_GLX] + st[S_GLY] * st[S_GLY] + st[S_GLZ] * st[S_GLZ]
-             < cf[C_BIAS_CLIP] * cf[C_BIAS_CLIP]
+             and abs(st[S_GLX]) < cf[C_BIAS_CLIP] and abs(st[S_GLY]) < cf[C_BIAS_CLIP]
+             and abs(st[S_GLZ]) < cf[C_BIAS_CLIP]
              and dax * dax + day * day + daz * daz < cf[C_REST_ACC2])
     if still:
         st[S_REST_T] += dt
@@ -443,14 +443,21 @@ def detect_rest(st, cf, gx, gy, gz, ax, ay, az, dt):  # type: ignore[no-untyped-
 
 @kernel
 def clip_bias(st, cf):  # type: ignore[no-untyped-def]
-    """Scale the bias estimate back to the largest magnitude allowed."""
-    b2 = st[S_BX] * st[S_BX] + st[S_BY] * st[S_BY] + st[S_BZ] * st[S_BZ]
+    """Clamp each axis of the bias estimate to ``±cf[C_BIAS_CLIP]`` (a gyro's zero-rate offset is
+    specified per axis)."""
     lim = cf[C_BIAS_CLIP]
-    if b2 > lim * lim:
-        k = lim / np.sqrt(b2)
-        st[S_BX] *= k
-        st[S_BY] *= k
-        st[S_BZ] *= k
+    if st[S_BX] > lim:
+        st[S_BX] = lim
+    elif st[S_BX] < -lim:
+        st[S_BX] = -lim
+    if st[S_BY] > lim:
+        st[S_BY] = lim
+    elif st[S_BY] < -lim:
+        st[S_BY] = -lim
+    if st[S_BZ] > lim:
+        st[S_BZ] = lim
+    elif st[S_BZ] < -lim:
+        st[S_BZ] = -lim
 
 
 @kernel

@@ -77,8 +77,8 @@ class FilterParams:
     rest_gyr_dps : float, default 2.0
         Rest threshold on the gyro, °/s: the deviation of the rate from its low-pass must stay
         below it (the noise of a still gyro). The low-passed rate itself must stay within
-        ``bias_clip_dps``: a gyro whose own offset is up to that large still rests, a steady
-        rotation faster than any plausible bias does not.
+        ``bias_clip_dps`` on every axis: a gyro whose own offset is up to that large still
+        rests, a steady rotation faster than any plausible bias does not.
     rest_acc : float, default 0.5
         Rest threshold on the accelerometer's deviation from its low-pass, m/s².
     rest_min_s : float, default 1.5
@@ -103,11 +103,13 @@ class FilterParams:
         from ``1/(4 tau²)`` (the loop critically damped) down to ``1/bias_tau_motion²``, with
         ``T`` the time weighted by the largest gate on the residuals (while vibration or a
         lasting acceleration keeps the gates low, the mean does not count the seconds it
-        hardly saw); a rest settles it there at once. Converges in about a minute of motion without rest; over
-        hours of continuous rotation the estimate stays at the simulated offset.
+        hardly saw); a rest settles it there at once. Converges in about a minute of motion
+        without rest; over hours of continuous rotation the estimate stays at the simulated
+        offset.
     bias_clip_dps : float, default 5.0
-        Largest bias magnitude the estimate may take, °/s: the zero-rate offset consumer MEMS
-        gyroscopes are specified to (±3–5 °/s).
+        Largest bias the estimate may take on each axis, °/s: the zero-rate offset consumer
+        MEMS gyroscopes are specified to (±3–5 °/s, per axis; a bound on the vector's norm
+        would refuse an offset of (3, −4, 5) °/s, which every axis allows).
     acc_tol : float, default 2.0
         Acceleration gate, m/s²: as ``| |acc| − g |`` grows to ``acc_tol`` the heading
         correction's weight falls linearly to a quarter (never to zero, so that long
