@@ -24,8 +24,11 @@ its training trials and all BROAD conditions (each condition's own metric: the i
 Leave-one-out (LOO): ten folds of one trial; leave-one-group-out (LOGO): four folds of a trial
 group (rotation, translation, tapping+vibration, magnets). A BROAD condition's LOO (LOGO) figure
 is the mean over trials, each scored with the point of the fold that held it out; a simulated
-condition's is the mean over folds of its score with the fold's point. ``--quick`` evaluates the
-defaults only (no folds).
+condition's is the mean over folds of its score with the fold's point. The folds are run a
+second time with every BROAD condition weighted alike (each condition's errors divided by their
+mean over the grid and the training trials, :func:`folds` with ``balanced=True``), reported in
+their own section: the plain mean is dominated by the conditions with the largest errors.
+``--quick`` evaluates the defaults only (no folds).
 
 The fields of ``FilterParams`` are referenced only through the grids; a grid field that
 ``FilterParams`` no longer has is dropped with a note.
@@ -401,12 +404,15 @@ def _broad_table(mx: Matrix, method: str, conditions: Sequence[Condition]
     return table, [c.name for c in conditions], trials
 
 
-def folds(mx: Matrix, method: str, conditions: Sequence[Condition] = BROAD_CONDITIONS
-          ) -> dict[str, list[dict[str, Any]]]:
+def folds(mx: Matrix, method: str, conditions: Sequence[Condition] = BROAD_CONDITIONS, *,
+          balanced: bool = False) -> dict[str, list[dict[str, Any]]]:
     """LOO and LOGO folds of one of our modes: held-out trials and the point each fold picked.
 
     The criterion of a point on a set of trials is the mean over them and over all BROAD
     conditions of each condition's metric (a NaN, a failed run, counts as infinitely bad).
+    ``balanced``: each condition's errors are first divided by their mean over every point and
+    the training trials (the finite ones), so that every condition weighs alike whatever its
+    scale of error (the uncalibrated magnetometer's 15–25° otherwise outweigh the rest).
     """
     conds = [c for c in conditions if c.broad and c.name in {k[0] for k in mx.cases}]
     if not conds:
@@ -416,7 +422,12 @@ def folds(mx: Matrix, method: str, conditions: Sequence[Condition] = BROAD_CONDI
     group = {t: g for (_c, t, g) in mx.cases if t in trials}
 
     def pick(train: np.ndarray) -> int:
-        return int(np.argmin(crit[:, :, train].mean(axis=(1, 2))))
+        c = crit[:, :, train]
+        if balanced:
+            finite = np.where(np.isfinite(c), c, np.nan)
+            scale = np.nanmean(finite, axis=(0, 2), keepdims=True)
+            c = c / np.where(scale > 0, scale, 1.0)
+        return int(np.argmin(c.mean(axis=(1, 2))))
 
     out: dict[str, list[dict[str, Any]]] = {"loo": [], "logo": []}
     for i, t in enumerate(trials):
@@ -454,7 +465,9 @@ def fold_score(mx: Matrix, method: str, fold_list: list[dict[str, Any]], cond: C
 def summarise(mx: Matrix, conditions: Sequence[Condition], *, with_folds: bool = True
               ) -> dict[str, Any]:
     """Per condition: mean errors of each method (defaults), wins against vqf, LOO and LOGO."""
-    fl = {m: folds(mx, m, conditions) for m in ("ours_online", "ours_offline")} if with_folds else {}
+    modes = ("ours_online", "ours_offline")
+    fl = {m: folds(mx, m, conditions) for m in modes} if with_folds else {}
+    fb = {m: folds(mx, m, conditions, balanced=True) for m in modes} if with_folds else {}
     rows = []
     for cond in conditions:
         idx = mx.indices(cond.name)
@@ -462,7 +475,7 @@ def summarise(mx: Matrix, conditions: Sequence[Condition], *, with_folds: bool =
             continue
         row: dict[str, Any] = {"condition": cond.name, "metric": cond.metric, "n": len(idx),
                                "broad": cond.broad, "mean": {}, "won": {}, "loo": {}, "logo": {},
-                               "per_case": {}}
+                               "loo_balanced": {}, "logo_balanced": {}, "per_case": {}}
         for m in mx.results:
             row["mean"][m] = {k: float(np.mean([mx.value(m, i, metric=k) for i in idx]))
                               for k in METRICS}
@@ -475,14 +488,18 @@ def summarise(mx: Matrix, conditions: Sequence[Condition], *, with_folds: bool =
             if with_folds:
                 row["loo"][mode] = fold_score(mx, ours, fl[ours]["loo"], cond)
                 row["logo"][mode] = fold_score(mx, ours, fl[ours]["logo"], cond)
+                row["loo_balanced"][mode] = fold_score(mx, ours, fb[ours]["loo"], cond)
+                row["logo_balanced"][mode] = fold_score(mx, ours, fb[ours]["logo"], cond)
         segs = [s for s in mx.results["ours_online"][idx[0]][0] if s != "all"]
         if segs:
             row["segments"] = {m: {s: float(np.mean([mx.value(m, i, segment=s) for i in idx]))
                                    for s in segs} for m in mx.results}
         rows.append(row)
-    fold_info = {m: {k: [{**f, "point": mx.points[m][f["point"]]} for f in v]
-                     for k, v in fl[m].items()} for m in fl}
-    return {"rows": rows, "folds": fold_info}
+    def info(f: dict[str, dict[str, list[dict[str, Any]]]]) -> dict[str, Any]:
+        return {m: {k: [{**x, "point": mx.points[m][x["point"]]} for x in v]
+                    for k, v in f[m].items()} for m in f}
+
+    return {"rows": rows, "folds": info(fl), "folds_balanced": info(fb)}
 
 
 def _f(x: Any, digits: int = 2) -> str:
@@ -635,7 +652,46 @@ def render_markdown(summary: dict[str, Any], mx: Matrix, info: dict[str, Any], *
                     held = ", ".join(t[:2] for t in f["held_out"])
                     out.append(f"| {m.replace('ours_', '')} | {kind.upper()} {label} | {held} | "
                                f"`{json.dumps(f['point'])}` |")
+        out += ["", *balanced_section(summary)]
     return "\n".join(out) + "\n"
+
+
+def balanced_section(summary: dict[str, Any]) -> list[str]:
+    """The folds again, with every BROAD condition weighted alike (``folds(balanced=True)``)."""
+    fb = summary.get("folds_balanced") or {}
+    if not fb:
+        return []
+    out = ["## Folds with every condition weighted alike", "",
+           "The same folds, choosing by the mean over the BROAD conditions of each condition's "
+           "errors divided by their mean over every grid point and the fold's training trials: "
+           "each condition weighs alike, where the criterion above is dominated by the "
+           "uncalibrated magnetometer's errors of 15–25°. Held-out means, degrees "
+           "(the in-sample defaults and the criterion above in brackets).", "",
+           "| condition | online LOO | online LOGO | offline LOO | offline LOGO |",
+           "|---|---|---|---|---|"]
+    for r in summary["rows"]:
+        if not r["broad"] or not r.get("loo_balanced"):
+            continue
+        cells = []
+        for mode in ("online", "offline"):
+            ins = r["mean"][f"ours_{mode}"][r["metric"]]
+            for kind in ("loo", "logo"):
+                cells.append(f"{_f(r[f'{kind}_balanced'][mode])} ({_f(ins)} / "
+                             f"{_f(r[kind][mode])})")
+        out.append(f"| {r['condition']} | " + " | ".join(cells) + " |")
+    out += ["", "Points chosen:", ""]
+    for m, fk in fb.items():
+        chosen: dict[str, int] = {}
+        for fl in fk.values():
+            for f in fl:
+                key = json.dumps(f["point"])
+                chosen[key] = chosen.get(key, 0) + 1
+        ranked = sorted(chosen.items(), key=lambda kv: -kv[1])
+        others = [f"{kind.upper()} {f.get('group', f['held_out'][0][:2])}"
+                  for kind, fl in fk.items() for f in fl if json.dumps(f["point"]) != ranked[0][0]]
+        out.append(f"- {m.replace('ours_', '')}: " + "; ".join(f"`{k}` {v}×" for k, v in ranked)
+                   + (f" (chosen by: {', '.join(others)})" if others else ""))
+    return out
 
 
 def machine_info() -> dict[str, Any]:

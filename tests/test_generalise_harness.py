@@ -53,6 +53,7 @@ def test_generalise_harness_runs_on_tiny_simulations():
     assert len(summary["folds"]["ours_online"]["loo"]) == 2
     assert {f["group"] for f in summary["folds"]["ours_offline"]["logo"]} == {"rotation",
                                                                            "translation"}
+    assert len(summary["folds_balanced"]["ours_online"]["logo"]) == 2
     for r in rows.values():
         for m in mx.results:
             assert np.isfinite(r["mean"][m][r["metric"]])
@@ -64,6 +65,7 @@ def test_generalise_harness_runs_on_tiny_simulations():
                              conditions=conds, with_vqf="vqf_online" in mx.results,
                              with_folds=True, notes=notes, data_dir="none")
     assert "## Main table" in md
+    assert "## Folds with every condition weighted alike" in md
     assert "| plain | total | 2 |" in md
 
 
@@ -93,6 +95,27 @@ def test_folds_pick_the_best_point_on_the_training_trials():
     cond = gen.BROAD_CONDITIONS[0]
     assert gen.fold_score(mx, "m", fl["loo"], cond) == pytest.approx((5.0 + 2.0 + 1.5) / 3)
     assert gen.fold_score(mx, "m", fl["logo"], cond) == pytest.approx((5.0 + 1.0 + 1.5) / 3)
+
+
+def test_balanced_folds_weigh_every_condition_alike():
+    # point 1 is twice as bad on the plain trials and 7 % better on the uncalibrated ones: the
+    # plain mean (1 + 30 against 2 + 28) picks it, each condition divided by its own mean does
+    # not (0.67 + 1.03 against 1.33 + 0.97)
+    mx = gen.Matrix(points={"m": [{"tau": 1.0}, {"tau": 2.0}]}, centre={"m": 0})
+    mx.results["m"] = []
+    conds = [c for c in gen.BROAD_CONDITIONS if c.name in ("plain", "uncalibrated mag")]
+    for t, g in (("a", "rotation"), ("b", "magnets"), ("c", "magnets")):
+        for cond, (v0, v1) in zip(conds, ((1.0, 2.0), (30.0, 28.0)), strict=True):
+            mx.cases.append((cond.name, t, g))
+            mx.results["m"].append([{"all": [v, 0.0, 0.0]} for v in (v0, v1)])
+    plain = gen.folds(mx, "m", conds)
+    balanced = gen.folds(mx, "m", conds, balanced=True)
+    assert {f["point"] for k in ("loo", "logo") for f in plain[k]} == {1}
+    assert {f["point"] for k in ("loo", "logo") for f in balanced[k]} == {0}
+    # a failed run (NaN) still counts as infinitely bad, not as a missing value
+    mx.results["m"][0][0]["all"][0] = float("nan")
+    assert {f["point"] for f in gen.folds(mx, "m", conds, balanced=True)["logo"]
+            if "a" not in f["held_out"]} == {1}
 
 
 def test_grid_points_drop_unknown_fields_and_find_the_default():
