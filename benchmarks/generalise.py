@@ -665,12 +665,13 @@ def balanced_section(summary: dict[str, Any]) -> list[str]:
            "The same folds, choosing by the mean over the BROAD conditions of each condition's "
            "errors divided by their mean over every grid point and the fold's training trials: "
            "each condition weighs alike, where the criterion above is dominated by the "
-           "uncalibrated magnetometer's errors of 15–25°. Held-out means, degrees "
-           "(the in-sample defaults and the criterion above in brackets).", "",
+           "uncalibrated magnetometer's errors of 15–25°. Held-out means, degrees, of every "
+           "condition (the simulations scored with each fold's point, as above; the in-sample "
+           "defaults and the criterion above in brackets).", "",
            "| condition | online LOO | online LOGO | offline LOO | offline LOGO |",
            "|---|---|---|---|---|"]
     for r in summary["rows"]:
-        if not r["broad"] or not r.get("loo_balanced"):
+        if not r.get("loo_balanced"):
             continue
         cells = []
         for mode in ("online", "offline"):
