@@ -58,21 +58,6 @@ def test_bias_beyond_clip_is_clipped_not_learned_wrong() -> None:
     assert np.degrees(res.bias[-1, 2]) > 0.0  # what it learned points the right way
 
 
-def test_offset_within_range_on_every_axis_is_learned_past_the_range_as_a_norm() -> None:
-    # (3, −4, 5) °/s: every axis within the ±5 °/s a datasheet allows, the norm 7.1 °/s. A clip
-    # of the norm held the estimate at 5 °/s (2.1 °/s left for ever, 7.4° RMS); per axis it
-    # is learned in motion without rest
-    q = S.random_motion(300.0, RATE, max_rate_dps=100.0, seed=100)
-    bias_dps = (3.0, -4.0, 5.0)
-    sim = S.imu_from_trajectory(q, RATE, noise=S.SensorNoise.mpu9250(RATE, bias_dps=bias_dps),
-                                seed=0)
-    res = rf.fuse(sim.gyr, sim.acc, sim.mag, rate=RATE)
-    assert not (res.flags & K.FLAG_REST).any()
-    np.testing.assert_allclose(np.degrees(res.bias[-1]), bias_dps, atol=0.3)
-    e = _errors(res.quat, sim.quat).total_deg[-len(q) // 5:]
-    assert np.sqrt(np.mean(e**2)) < 1.0
-
-
 def test_still_gyro_rests_with_an_offset_within_range_on_every_axis() -> None:
     # (4, 4, 0) °/s, norm 5.7 °/s: the rest detector compared the norm of the low-passed rate
     # with bias_clip_dps and never declared rest; it now compares each axis
@@ -326,10 +311,12 @@ def test_time_constants_in_seconds_rate_independent() -> None:
     assert abs(out[50.0] - out[200.0]) < 0.1
 
 
-def test_bias_learned_in_motion_without_rest() -> None:
-    # continuous motion, never still: the offset is learned from the corrections' residuals
+@pytest.mark.parametrize("bias_dps", [(2.0, -3.0, 1.5), (3.0, -4.0, 5.0)])
+def test_bias_learned_in_motion_without_rest(bias_dps: tuple[float, float, float]) -> None:
+    # continuous motion, never still: the offset is learned from the corrections' residuals.
+    # (3, −4, 5) °/s: every axis within the ±5 °/s a datasheet allows, the norm 7.1 °/s; a clip
+    # of the norm held the estimate at 5 °/s (2.1 °/s left for ever), the clip is per axis
     q = S.random_motion(1200.0, RATE, max_rate_dps=90.0, seed=3)
-    bias_dps = (2.0, -3.0, 1.5)
     sim = S.imu_from_trajectory(q, RATE, noise=S.SensorNoise.mpu9250(RATE, bias_dps=bias_dps),
                                 seed=1)
     res = rf.fuse(sim.gyr, sim.acc, sim.mag, rate=RATE)
